@@ -1,0 +1,93 @@
+"""Protocol parameters (paper notation) and the runtime's robustness knobs.
+
+Lengths in metres, times in seconds, speeds in m/s, angular rates in rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+
+@dataclass(frozen=True, slots=True)
+class Params:
+    """Parameters of the coordination protocol, Section V of the paper."""
+
+    rho: float = 0.4  # m, agent radius ϱ (all agents share it)
+    rho_eps: float = 0.0  # m, clearance ϱ_ε to static obstacles
+    d_m: float = 0.8  # m, minimum allowed centre-to-centre separation
+    d_r: float = 1.0  # m, inner edge of the blending band of (21)
+    d_c: float = 1.2  # m, conflict distance: outer edge of (21)
+    R_c: float = 1.25  # m, sensing / communication radius
+    epsilon: float = 0.05  # m, d_ε = d_r − epsilon
+    epsilon_i: float = 0.5  # 1, share of the safe speed taken at d_m, 0 < ε_i < 1
+    k_u: float = 0.5  # m/s, nominal speed gain: u_c = k_u tanh(‖r − r_g‖)
+    k_omega: float = 2.5  # 1/s, heading gain of (18)/(26)
+    u_max: float = 1.0  # m/s, actuator limit |u|
+    omega_max: float = 10.0  # rad/s, actuator limit |ω|
+    hysteresis: float = 0.0  # m, Remark 9 band on d_c and d_r switching (0 = off)
+    # m, arrival latch: within this of the goal the nominal speed is 0. The goal
+    # of the dipole field (8) is unstable along its own axis ahead of it, so an
+    # agent left with u = k_u tanh(‖δ‖) > 0 creeps away from it exponentially.
+    goal_radius: float = 0.02
+
+    @property
+    def d_eps(self) -> float:
+        """d_ε = d_r − ε (m)."""
+        return self.d_r - self.epsilon
+
+    def problems(self) -> list[tuple[str, str]]:
+        """Every inconsistency as (field, message); empty when valid."""
+        out: list[tuple[str, str]] = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                out.append((f.name, f"must be a finite number, got {v!r}"))
+        if out:
+            return out
+        for name in ("rho", "d_m", "d_r", "d_c", "R_c", "epsilon", "k_u", "k_omega",
+                     "u_max", "omega_max"):
+            if getattr(self, name) <= 0:
+                out.append((name, f"must be > 0, got {getattr(self, name)}"))
+        if self.rho_eps < 0:
+            out.append(("rho_eps", f"must be >= 0, got {self.rho_eps}"))
+        if self.goal_radius < 0:
+            out.append(("goal_radius", f"must be >= 0, got {self.goal_radius}"))
+        if self.hysteresis < 0:
+            out.append(("hysteresis", f"must be >= 0, got {self.hysteresis}"))
+        if not (self.d_m < self.d_r < self.d_c <= self.R_c):
+            out.append(("d_m", f"need d_m < d_r < d_c <= R_c, got d_m={self.d_m}, "
+                        f"d_r={self.d_r}, d_c={self.d_c}, R_c={self.R_c}"))
+        if self.d_m < 2 * self.rho:
+            out.append(("d_m", f"must be >= 2*rho = {2 * self.rho} (bodies would touch)"))
+        if not self.d_m < self.d_eps:
+            out.append(("epsilon", f"need d_m < d_r - epsilon, got d_r - epsilon = {self.d_eps}"))
+        if not 0.0 < self.epsilon_i < 1.0:
+            out.append(("epsilon_i", f"must be in (0, 1), got {self.epsilon_i}"))
+        if self.k_u > self.u_max:
+            out.append(("k_u", f"must be <= u_max = {self.u_max}, got {self.k_u}"))
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Robust:
+    """How the runtime stays safe with old information (our addition to the paper)."""
+
+    # s, a sensed class-A neighbour silent this long is treated as class-B
+    stale_timeout: float = 0.5
+    inflate: bool = True  # shrink distances by u_max × age of the information
+    predict: bool = True  # dead-reckon neighbours forward by the age of their information
+    margin: float = 0.0  # m, extra margin added to d_m inside the decision function
+    brake_on_miss: bool = True  # an agent that misses its own control deadline commands u = 0
+
+    def problems(self) -> list[tuple[str, str]]:
+        out: list[tuple[str, str]] = []
+        for name in ("stale_timeout", "margin"):
+            v = getattr(self, name)
+            if (not isinstance(v, (int, float)) or isinstance(v, bool)
+                    or not math.isfinite(v) or v < 0):
+                out.append((name, f"must be a finite number >= 0, got {v!r}"))
+        for name in ("inflate", "predict", "brake_on_miss"):
+            if not isinstance(getattr(self, name), bool):
+                out.append((name, f"must be true or false, got {getattr(self, name)!r}"))
+        return out
