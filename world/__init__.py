@@ -1,0 +1,2 @@
+"""The world: kinematics, sensing, radio channel, safety record, the in-process
+simulator and the CLI."""
