@@ -1,0 +1,224 @@
+"""Fuzzing ``decode``: whatever arrives, it returns a message or raises WireError.
+
+Three generators: raw bytes, structured msgpack (nested arrays, maps, ints,
+floats, strings, bins), and mutations of valid payloads (which reach the deep
+validation paths random bytes rarely get to). Each has a fast variant (300
+examples) and a ``slow`` one (10 000). Plus round-trip properties.
+"""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from protocol import wire
+from protocol.wire import (
+    MAX_PAYLOAD,
+    REJECT_REASONS,
+    Body,
+    Clock,
+    Control,
+    Odometry,
+    Sensed,
+    State,
+    WireError,
+    decode,
+    encode,
+)
+
+FAST = settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow])
+SLOW = settings(max_examples=10_000, deadline=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+MESSAGE_TYPES = (State, Control, Odometry, Sensed, Clock)
+
+
+def check(payload, expected=None) -> None:
+    """The property: a valid message (that re-encodes) or a WireError with a known reason."""
+    try:
+        msg = decode(payload, expected)
+    except WireError as e:
+        assert e.reason in REJECT_REASONS
+        return
+    assert isinstance(msg, MESSAGE_TYPES)
+    if expected is not None:
+        assert type(msg) is expected
+    # Anything a receiver accepts, a sender could have produced.
+    assert decode(encode(msg)) == msg
+
+
+# ------------------------------------------------------------------ strategies
+
+scalars = (st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1)
+           | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=40)
+           | st.binary(max_size=8) | st.sampled_from(["a01", "b-1", "x_y", "", "A"]))
+# Values that sit right on a validation boundary.
+edge_values = st.sampled_from([math.nan, math.inf, -math.inf, 1e6, 1e6 + 1, -1e7, 1e3 + 0.5, -1,
+                               0, 2**63 - 1, 2**63, True, False, 1.0, "a" * 32, "a" * 33, "A"])
+trees = st.recursive(
+    scalars,
+    lambda kids: st.lists(kids, max_size=8)
+    | st.dictionaries(st.text(max_size=4) | st.integers(-(2**63), 2**64 - 1), kids, max_size=3),
+    max_leaves=40,
+)
+
+
+def near_valid_array(draw) -> list:
+    """A message-shaped array: right version and tag, fields from the scalar pool."""
+    tag = draw(st.integers(0, 6))
+    n = draw(st.integers(0, 13))
+    fields = draw(st.lists(scalars | st.lists(st.lists(scalars, max_size=7), max_size=4),
+                           min_size=n, max_size=n))
+    return [draw(st.sampled_from([1, 1, 1, 0, 2])), tag, *fields]
+
+
+near_valid = st.composite(near_valid_array)()
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+ids = st.from_regex(r"[a-z0-9_-]{1,32}", fullmatch=True)
+states = st.builds(
+    State,
+    sender=ids,
+    incarnation=st.integers(0, 2**63 - 1),
+    seq=st.integers(0, 2**63 - 1),
+    t=st.floats(-1e12, 1e12),
+    x=st.floats(-1e6, 1e6),
+    y=st.floats(-1e6, 1e6),
+    theta=st.floats(-1e6, 1e6),
+    u=st.floats(-1e3, 1e3),
+    phi=st.floats(-1e6, 1e6),
+    b=st.booleans(),
+    mu=st.booleans(),
+)
+bodies = st.builds(Body, ids, st.floats(-1e6, 1e6), st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
+                   st.floats(-1e3, 1e3), st.booleans())
+messages = st.one_of(
+    states,
+    st.builds(Control, ids, st.integers(0, 2**63 - 1), st.integers(0, 2**63 - 1),
+              st.floats(-1e12, 1e12), st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)),
+    st.builds(Odometry, st.floats(-1e12, 1e12), st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
+              st.floats(-1e6, 1e6), st.integers(0, 2**63 - 1)),
+    st.builds(Sensed, st.floats(-1e12, 1e12), st.lists(bodies, max_size=20).map(tuple)),
+    st.builds(Clock, st.floats(-1e12, 1e12), st.integers(0, 2**63 - 1), st.floats(0, 1e6),
+              st.booleans()),
+)
+
+
+@st.composite
+def mutated(draw) -> bytes:
+    """A valid payload with a few bytes overwritten, inserted or cut."""
+    data = bytearray(encode(draw(messages)))
+    for _ in range(draw(st.integers(1, 4))):
+        op = draw(st.sampled_from(["set", "insert", "delete", "truncate"]))
+        i = draw(st.integers(0, max(0, len(data) - 1)))
+        if op == "set" and data:
+            data[i] = draw(st.integers(0, 255))
+        elif op == "insert":
+            data[i:i] = draw(st.binary(min_size=1, max_size=9))
+        elif op == "delete" and data:
+            del data[i]
+        elif op == "truncate":
+            del data[i:]
+    return bytes(data)
+
+
+@st.composite
+def field_swapped(draw) -> list:
+    """A valid message's array with one or two elements replaced by arbitrary values:
+    right arity, so it reaches the type, finiteness, id and range checks."""
+    raw = _to_lists(msgpack.unpackb(encode(draw(messages))))
+    for _ in range(draw(st.integers(1, 2))):
+        target = raw
+        bodies = raw[3] if len(raw) == 4 and isinstance(raw[3], list) else None
+        if bodies and all(isinstance(b, list) for b in bodies) and draw(st.booleans()):
+            target = bodies[draw(st.integers(0, len(bodies) - 1))]  # inside a body
+        target[draw(st.integers(0, len(target) - 1))] = draw(edge_values | scalars | trees)
+    return raw
+
+
+def _to_lists(x):
+    return [_to_lists(v) for v in x] if isinstance(x, (list, tuple)) else x
+
+
+def packed(tree) -> bytes:
+    return msgpack.packb(tree, use_bin_type=True)
+
+
+# ------------------------------------------------------------------ raw bytes
+
+
+@FAST
+@given(st.binary(max_size=8192), st.sampled_from((None, *MESSAGE_TYPES)))
+@example(b"\xdd\xff\xff\xff\xff", None)
+@example(b"\x91" * 2000 + b"\x90", None)
+@example(b"\xc7\x00\x05", None)  # ext8 of length 0
+def test_fuzz_bytes_fast(payload, expected):
+    check(payload, expected)
+
+
+@pytest.mark.slow
+@SLOW
+@given(st.binary(max_size=8192), st.sampled_from((None, *MESSAGE_TYPES)))
+def test_fuzz_bytes_slow(payload, expected):
+    check(payload, expected)
+
+
+# ------------------------------------------------------------------ structured
+
+
+@FAST
+@given(trees | near_valid | field_swapped())
+def test_fuzz_structured_fast(tree):
+    check(packed(tree))
+
+
+@pytest.mark.slow
+@SLOW
+@given(trees | near_valid | field_swapped())
+def test_fuzz_structured_slow(tree):
+    check(packed(tree))
+
+
+@FAST
+@given(mutated())
+def test_fuzz_mutated_fast(payload):
+    check(payload)
+
+
+@pytest.mark.slow
+@SLOW
+@given(mutated())
+def test_fuzz_mutated_slow(payload):
+    check(payload)
+
+
+# ------------------------------------------------------------------ round trips
+
+
+@FAST
+@given(states)
+def test_state_round_trip(msg):
+    payload = encode(msg)
+    assert len(payload) <= MAX_PAYLOAD
+    assert decode(payload, State) == msg
+
+
+@FAST
+@given(messages)
+def test_every_message_round_trips(msg):
+    assert decode(encode(msg)) == msg
+
+
+@FAST
+@given(states, st.sampled_from(["x", "y", "t", "theta", "u", "phi"]),
+       st.sampled_from([math.nan, math.inf, -math.inf]))
+def test_any_non_finite_field_rejected(msg, field, bad):
+    raw = list(msgpack.unpackb(encode(msg)))
+    raw[2 + list(wire.State.__dataclass_fields__).index(field)] = bad
+    with pytest.raises(WireError) as e:
+        decode(msgpack.packb(raw))
+    assert e.value.reason == "non_finite"
