@@ -1,0 +1,529 @@
+"""The per-agent decision function: Section V's coordination protocol for one
+class-A agent, computed only from what that agent knows.
+
+``decide`` is the single copy of the protocol. The agent process calls it once
+per control period with what it has received over Zenoh; the in-process
+simulator calls it for every agent with what the simulated channel delivered.
+``build_neighbours`` turns that raw knowledge (sensed bodies, last state heard
+from each class-A agent, and their ages) into the neighbour list ``decide``
+takes, applying the stale-information rules of ``docs/reliability.md``.
+
+Readings of the paper taken here (details in ``docs/protocol.md``):
+- η in the safety terms (22)–(25) is the actual heading θ, not the field
+  direction φ: the body moves along θ, so that is what the distance derivative
+  depends on.
+- The speed law (23) uses the band [d_m, d_ε] for class-A terms and [d_m, d_c]
+  for class-B terms; u_iε is held from the moment the agent enters a conflict
+  (some neighbour within d_c) until it leaves it.
+- φ̇ is analytic: the time derivative of F*_i along the agent's own motion and
+  the neighbours' received motion.
+
+Everything here is plain-Python float arithmetic on purpose: with a handful of
+neighbours it is several times faster than numpy on 2-vectors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import NamedTuple
+
+from protocol.fields import TINY, AgentBump, ObstacleGeom, static_plan, wrap
+from protocol.params import Params, Robust
+
+__all__ = [
+    "CASES",
+    "Decision",
+    "Goal",
+    "Heard",
+    "Memory",
+    "Neighbour",
+    "Sensed",
+    "brake",
+    "build_neighbours",
+    "decide",
+    "field_and_rate",
+]
+
+# Names of the branches of (23), plus the two regimes outside any conflict.
+CASES = ("free", "conflict", "a", "b", "c", "d")
+_FREE, _CONFLICT, _A, _B, _C, _D = range(6)
+
+
+class Goal(NamedTuple):
+    """An agent's goal pose, with the unit vector p_g of (8) precomputed."""
+
+    x: float  # m
+    y: float  # m
+    theta: float  # rad
+    px: float  # cos θ_g
+    py: float  # sin θ_g
+
+    @staticmethod
+    def make(x: float, y: float, theta: float) -> Goal:
+        return Goal(x, y, theta, math.cos(theta), math.sin(theta))
+
+
+class Neighbour(NamedTuple):
+    """One neighbour as the decision function sees it (already predicted to now)."""
+
+    id: str
+    x: float  # m, best estimate of its position now
+    y: float  # m
+    theta: float  # rad, its heading
+    u: float  # m/s, its linear speed (received for class-A; measured or 0 for class-B)
+    age: float  # s, age of the information behind this estimate
+    is_b: bool  # class-B (or a class-A agent treated as one because it went silent)
+    b: bool  # its reported flag b_k (class-A only)
+    nc: bool  # it announced it is not cooperating (in case (23b), or squeezed)
+    ubound: float  # m/s, bound on its speed: u_o for class-B, u_max for class-A
+
+
+class Sensed(NamedTuple):
+    """A body reported by onboard sensing (Assumption 1)."""
+
+    id: str
+    x: float  # m
+    y: float  # m
+    theta: float  # rad
+    speed: float  # m/s, measured signed speed along θ (0 if the sensor gives none)
+    is_b: bool
+    t: float  # s, time of the measurement
+
+
+class Heard(NamedTuple):
+    """The latest state received from a class-A agent (Assumptions 2 and 5)."""
+
+    t: float  # s, sender's time stamp
+    x: float  # m
+    y: float  # m
+    theta: float  # rad
+    u: float  # m/s
+    b: bool
+    nc: bool = False  # not cooperating with class-A neighbours
+
+
+class Memory:
+    """What an agent carries from one control period to the next."""
+
+    __slots__ = ("arrived", "band", "in_conflict", "n_dropped", "n_sat_omega", "n_sat_safe", "n_sat_u",
+                 "seen", "u_eps")
+
+    def __init__(self) -> None:
+        self.u_eps: float | None = None  # m/s, u_ic held since entering the conflict zone
+        self.in_conflict = False
+        self.arrived = False  # latched at the goal (see Params.goal_radius)
+        self.band: set[str] = set()  # neighbours inside the safe-speed band (hysteresis only)
+        self.n_sat_u = 0  # control periods in which |u| was clipped to u_max
+        self.n_sat_omega = 0  # ... |ω| clipped to ω_max
+        self.n_sat_safe = 0  # safe speeds (24)/(25) whose denominator blew up
+        self.n_dropped = 0  # constraint levels dropped because they could not all be met
+        self.seen: dict[str, float] = {}  # class-A bodies sensed but not heard: since when
+
+
+class Decision(NamedTuple):
+    """What ``decide`` returns: the control, what to broadcast, and diagnostics."""
+
+    u: float  # m/s
+    omega: float  # rad/s
+    b: bool  # broadcast: N_iB ≠ ∅
+    mu: bool  # µ_i
+    nc: bool  # broadcast: i is not cooperating with class-A neighbours this period
+    phi: float  # rad, direction of F*_i
+    case: int  # index into CASES
+    n_a: int  # class-A neighbours used
+    n_b: int  # class-B neighbours used (including silent class-A)
+    d_min: float  # m, smallest effective (inflated) distance to a neighbour, inf if none
+
+
+def build_neighbours(now: float, x: float, y: float, params: Params, robust: Robust,
+                     heard: Mapping[str, Heard], sensed: Iterable[Sensed] | None = None,
+                     b_speed: Mapping[str, float] | None = None, self_id: str = "",
+                     memory: Memory | None = None) -> list[Neighbour]:
+    """Merge sensing and communication into the neighbour list of agent ``self_id``.
+
+    World mode (``sensed`` given): a body's pose comes from sensing. A class-A
+    body's speed and flags come from its last message. A class-A body that is
+    sensed but has been silent longer than ``robust.stale_timeout`` is treated
+    as class-B with speed bound u_max; the silence is counted from when its
+    last message was sent, or from when it came into view if that is later
+    (``memory.seen``), so a body that has just come into range is not declared
+    failed before it had a chance to be heard; meanwhile its sensed speed and
+    the age since it came into view stand in for its message.
+
+    Field mode (``sensed`` is None): poses come from the messages themselves,
+    dead-reckoned forward by their age when ``robust.predict`` is set; a silent
+    agent is simply out of view. Only bodies within R_c are neighbours.
+    """
+    rc2 = params.R_c * params.R_c
+    timeout = robust.stale_timeout
+    u_max = params.u_max
+    out: list[Neighbour] = []
+    if sensed is not None:
+        seen = memory.seen if memory is not None else None
+        seen_now: dict[str, float] | None = {} if seen is not None else None
+        for s in sensed:
+            if s.id == self_id:
+                continue
+            dx = s.x - x
+            dy = s.y - y
+            if dx * dx + dy * dy > rc2:
+                continue
+            age_s = now - s.t if now > s.t else 0.0
+            if s.is_b:
+                ub = u_max if b_speed is None else b_speed.get(s.id, u_max)
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
+                                     ub))
+                continue
+            h = heard.get(s.id)
+            age_h = now - h.t if h is not None else math.inf
+            if h is not None and age_h <= timeout:
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, h.u, max(age_h, age_s, 0.0),
+                                     False, h.b, h.nc, u_max))
+                continue
+            since = now
+            if seen is not None:
+                since = seen.get(s.id, now)
+                seen_now[s.id] = since
+            silent = now - since
+            if silent > timeout:
+                # Silent but sensed: to everyone else it is exactly a class-B agent.
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
+                                     u_max))
+            else:
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, max(silent, age_s),
+                                     False, False, False, u_max))
+        if seen is not None:
+            memory.seen = seen_now
+        return out
+    predict = robust.predict
+    for nid, h in heard.items():
+        if nid == self_id:
+            continue
+        age = now - h.t
+        if age < 0.0:
+            age = 0.0
+        if age > timeout:
+            continue
+        hx, hy = h.x, h.y
+        if predict and age > 0.0:
+            hx += h.u * age * math.cos(h.theta)
+            hy += h.u * age * math.sin(h.theta)
+        dx = hx - x
+        dy = hy - y
+        if dx * dx + dy * dy > rc2:
+            continue
+        out.append(Neighbour(nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max))
+    return out
+
+
+def brake(theta: float) -> Decision:
+    """The fallback when an agent misses its own deadline: stop, keep heading."""
+    return Decision(0.0, 0.0, False, False, True, theta, _FREE, 0, 0, math.inf)
+
+
+def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Neighbour],
+           params: Params, robust: Robust, memory: Memory,
+           obstacles: Sequence[ObstacleGeom] = (), bump: AgentBump | None = None) -> Decision:
+    """One control step of agent i: speed law (23)–(25), field (19)–(21), steering (26).
+
+    ``memory`` is updated in place (held u_iε, hysteresis state, saturation
+    counters). ``bump`` caches the coefficients of (21); pass one built from
+    ``params`` to save the work on every call.
+    """
+    d_m = params.d_m
+    d_c = params.d_c
+    d_eps = params.d_r - params.epsilon
+    u_max = params.u_max
+    hyst = params.hysteresis
+    eps_i = params.epsilon_i
+    inflate = robust.inflate
+    margin = robust.margin
+    ct = math.cos(theta)
+    st = math.sin(theta)
+
+    dgx = x - goal.x
+    dgy = y - goal.y
+    dist_g = math.sqrt(dgx * dgx + dgy * dgy)
+    if memory.arrived:
+        if dist_g > 2.0 * params.goal_radius:
+            memory.arrived = False  # pushed off the goal: drive back
+    elif dist_g <= params.goal_radius:
+        memory.arrived = True
+    u_c = 0.0 if memory.arrived else params.k_u * math.tanh(dist_g)
+
+    if not neighbours:
+        # Nobody within R_c: (18) alone. Most calls in a sparse fleet end here.
+        if memory.in_conflict:
+            memory.in_conflict = False
+            memory.u_eps = None
+        if memory.band:
+            memory.band = set()
+        if u_c == 0.0:
+            return Decision(0.0, 0.0, False, False, False, theta, _FREE, 0, 0, math.inf)
+        fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
+                                              obstacles, bump)
+        if fx * fx + fy * fy > TINY:
+            omega = -params.k_omega * wrap(theta - phi) + phi_dot
+            om = params.omega_max
+            if omega > om or omega < -om:
+                omega = om if omega > 0 else -om
+                memory.n_sat_omega += 1
+        else:
+            phi = theta
+            omega = 0.0
+        return Decision(u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf)
+
+    # --- pass 1: distances, sets N_iA / N_iB, flags b_i and µ_i -------------
+    n_a = 0
+    n_b = 0
+    mu = False
+    d_min = math.inf
+    geo = []
+    for nb in neighbours:
+        rx = x - nb.x
+        ry = y - nb.y
+        d = math.sqrt(rx * rx + ry * ry)
+        # Stale information: the neighbour may have moved ubound × age since.
+        de = d - margin - (nb.ubound * nb.age if inflate else 0.0)
+        if de < d_min:
+            d_min = de
+        if nb.is_b:
+            n_b += 1
+        else:
+            n_a += 1
+            if nb.b:
+                mu = True
+        geo.append((rx, ry, d, de))
+    b_flag = n_b > 0
+
+    # --- held u_iε (value of u_ic on entering the conflict zone) -------------
+    if memory.in_conflict:
+        if d_min > d_c + hyst:
+            memory.in_conflict = False
+            memory.u_eps = None
+    elif d_min <= d_c:
+        memory.in_conflict = True
+        memory.u_eps = u_c
+    u_eps = memory.u_eps if memory.u_eps is not None else u_c
+
+    # --- pass 2: safe speeds (24) and (25) as bounds on u -------------------
+    # Each neighbour in its band constrains u_i through the sign of J = r_kiᵀη_i:
+    # moving towards it (J < 0) the safe speed is an upper bound, moving away
+    # (J > 0) a lower bound. Bounds are honoured nearest neighbour first; one
+    # that cannot be met together with nearer ones is dropped and u is pushed
+    # as close to it as they allow. Dropping a class-A neighbour's bound makes
+    # the agent announce it is not cooperating (nc), so that neighbour takes
+    # full responsibility (share 1 instead of ε_i) from the next period on.
+    # lev: 0 class-B, 1 class-A that announced nc, 2 cooperative class-A.
+    bounds: list[tuple[float, bool, float, int]] = []  # (distance, is_upper, value, lev)
+    band = memory.band if hyst > 0.0 else None
+    new_band: set[str] | None = set() if band is not None else None
+    for nb, (rx, ry, _d, de) in zip(neighbours, geo, strict=True):
+        jk = rx * ct + ry * st  # J = r_kiᵀ η_i (r_ki = r_i − r_k)
+        if nb.is_b:
+            if de > d_c:
+                continue
+            if -TINY < jk < TINY:
+                memory.n_sat_safe += 1
+                continue
+            u_s = nb.ubound * d_c / jk  # (25): u_is|o = u_o d_c / (r_ioᵀ η_i)
+            w = (de - d_m) / (d_c - d_m)
+            if w < 0.0:
+                w = 0.0
+            v = u_c * w + u_s * (1.0 - w)
+            lev = 0
+        else:
+            limit = d_eps
+            if band is not None and nb.id in band:
+                limit = d_eps + hyst
+            if de > limit:
+                continue
+            if new_band is not None:
+                new_band.add(nb.id)
+            if -TINY < jk < TINY:
+                memory.n_sat_safe += 1
+                continue
+            lev = 1 if nb.nc else 2
+            share = 1.0 if nb.nc else eps_i  # a neighbour that will not help gets none
+            # (24): u_is|k = u_k r_kiᵀη_k / r_kiᵀη_i, of which i takes the share ε_i
+            u_s = share * nb.u * (rx * math.cos(nb.theta) + ry * math.sin(nb.theta)) / jk
+            w = (de - d_m) / (d_eps - d_m)
+            if w < 0.0:
+                w = 0.0
+            elif w > 1.0:
+                w = 1.0
+            # Away from the neighbour the bound relaxes to "none" at d_ε.
+            v = (u_eps if jk < 0.0 else -u_max) * w + u_s * (1.0 - w)
+        if v > u_max or v < -u_max:
+            v = u_max if v > 0.0 else -u_max
+            memory.n_sat_safe += 1
+        bounds.append((de, jk < 0.0, v, lev))
+    if new_band is not None:
+        memory.band = new_band
+
+    if b_flag:
+        case = _D if mu else _B
+    elif mu:
+        case = _C
+    else:
+        case = _A
+    nominal = u_eps if memory.in_conflict else u_c
+    nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield
+    if bounds:
+        low = -u_max
+        high = u_max
+        if len(bounds) > 1:
+            bounds.sort()  # nearest neighbour first
+        target = nominal
+        dropped = False
+        for _de, upper, v, lev in bounds:
+            if (v < low) if upper else (v > high):
+                # Cannot also honour this one: it loses to nearer neighbours, and
+                # u is pushed as close to it as they allow.
+                if not dropped:
+                    target = v
+                    dropped = True
+                if lev > 0:
+                    nc = True
+                memory.n_dropped += 1
+            elif upper:
+                if v < high:
+                    high = v
+            elif v > low:
+                low = v
+        nominal = target
+        u = nominal
+        if u < low:
+            u = low
+        elif u > high:
+            u = high
+        if case == _A and u < 0.0:
+            u = 0.0  # (23a): never reverse, to avoid back-to-back collisions
+    else:
+        u = nominal
+        case = _CONFLICT if memory.in_conflict else _FREE
+    if u > u_max or u < -u_max:
+        u = u_max if u > 0 else -u_max
+        memory.n_sat_u += 1
+
+    # --- field (19) with the obstacles' plan (17) as attractive term; φ̇ ------
+    fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, neighbours, params,
+                                          obstacles, bump, geo)
+    if u == 0.0 and memory.arrived and not memory.in_conflict:
+        phi = theta  # parked at the goal: keep the heading the approach gave
+        omega = 0.0
+    elif fx * fx + fy * fy > TINY:
+        omega = -params.k_omega * wrap(theta - phi) + phi_dot
+    else:
+        # At the goal or where the blend cancels, the direction is undefined: hold.
+        phi = theta
+        omega = 0.0
+    om = params.omega_max
+    if omega > om or omega < -om:
+        omega = om if omega > 0 else -om
+        memory.n_sat_omega += 1
+    return Decision(u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min)
+
+
+def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
+                   neighbours: Sequence[Neighbour], params: Params,
+                   obstacles: Sequence[ObstacleGeom] = (), bump: AgentBump | None = None,
+                   geo: Sequence[tuple[float, float, float, float]] | None = None,
+                   ) -> tuple[float, float, float, float]:
+    """F*_i of (19) at r = (x, y), its direction φ and φ̇ along ṙ_i = (vx, vy).
+
+    The attractive term is the unit static plan (17) (just (8) without
+    obstacles); neighbours move with their received speed along their heading.
+    φ̇ is analytic: (F* × Ḟ*) / ‖F*‖². Returns (F*_x, F*_y, φ, φ̇); φ is 0 and
+    φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·) per neighbour
+    already computed by the caller.
+    """
+    if obstacles:
+        fx, fy, fdx, fdy = static_plan(x, y, goal.x, goal.y, goal.px, goal.py, obstacles,
+                                       vx, vy)
+        # (19) blends unit fields; (17) is not unit length in blending zones.
+        n = math.sqrt(fx * fx + fy * fy)
+        if n > TINY:
+            gx = fx / n
+            gy = fy / n
+            proj = gx * fdx + gy * fdy
+            fx, fy, fdx, fdy = gx, gy, (fdx - gx * proj) / n, (fdy - gy * proj) / n
+    else:
+        # (8) inlined (this is the hot path of every simulation): the unit dipole
+        # G = F/‖F‖, F = 2(pᵀδ)δ − p‖δ‖², and Ġ = (Ḟ − G(GᵀḞ))/‖F‖.
+        px = goal.px
+        py = goal.py
+        dx = x - goal.x
+        dy = y - goal.y
+        pr = px * dx + py * dy
+        rr = dx * dx + dy * dy
+        fx = 2.0 * pr * dx - px * rr
+        fy = 2.0 * pr * dy - py * rr
+        n = math.sqrt(fx * fx + fy * fy)
+        if n > TINY:
+            pv = px * vx + py * vy
+            rv = dx * vx + dy * vy
+            fdx = 2.0 * (pv * dx + pr * vx) - 2.0 * px * rv
+            fdy = 2.0 * (pv * dy + pr * vy) - 2.0 * py * rv
+            fx /= n
+            fy /= n
+            proj = fx * fdx + fy * fdy
+            fdx = (fdx - fx * proj) / n
+            fdy = (fdy - fy * proj) / n
+        else:
+            fx = fy = fdx = fdy = 0.0
+        if not neighbours:
+            if n <= TINY:
+                return 0.0, 0.0, 0.0, 0.0
+            return fx, fy, math.atan2(fy, fx), fx * fdy - fy * fdx
+    if bump is None:
+        bump = AgentBump(params.d_r, params.d_c)
+    d_r = bump.d_r
+    d_c = bump.d_c
+    ba, bb, bc, be = bump.a, bump.b, bump.c, bump.e
+    prod = 1.0
+    prod_dot_sum = 0.0  # Σ σ̇_j / (1 − σ_j), so that d/dt Π(1 − σ_j) = −Π · Σ
+    saturated = False
+    rep_x = rep_y = rep_dx = rep_dy = 0.0
+    for k, nb in enumerate(neighbours):
+        if geo is None:
+            rx = x - nb.x
+            ry = y - nb.y
+            d = math.sqrt(rx * rx + ry * ry)
+        else:
+            rx, ry, d, _ = geo[k]
+        if d > d_c or d < TINY:
+            continue
+        nx = rx / d
+        ny = ry / d
+        wx = vx - nb.u * math.cos(nb.theta)  # relative velocity ṙ_i − ṙ_j
+        wy = vy - nb.u * math.sin(nb.theta)
+        ddot = nx * wx + ny * wy
+        if d < d_r:
+            s = 1.0
+            sdot = 0.0
+            saturated = True
+        else:
+            s = ((ba * d + bb) * d + bc) * d + be
+            sdot = ((3.0 * ba * d + 2.0 * bb) * d + bc) * ddot
+            prod *= 1.0 - s
+            if s < 1.0:
+                prod_dot_sum += sdot / (1.0 - s)
+        rep_x += s * nx
+        rep_y += s * ny
+        rep_dx += sdot * nx + s * (wx - nx * ddot) / d
+        rep_dy += sdot * ny + s * (wy - ny * ddot) / d
+    if saturated:
+        prod = 0.0
+        pdot = 0.0
+    else:
+        pdot = -prod * prod_dot_sum
+    Fx = prod * fx + rep_x
+    Fy = prod * fy + rep_y
+    n2 = Fx * Fx + Fy * Fy
+    if n2 <= TINY:
+        return Fx, Fy, 0.0, 0.0
+    Fdx = pdot * fx + prod * fdx + rep_dx
+    Fdy = pdot * fy + prod * fdy + rep_dy
+    return Fx, Fy, math.atan2(Fy, Fx), (Fx * Fdy - Fy * Fdx) / n2

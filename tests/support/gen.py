@@ -1,0 +1,72 @@
+"""Seeded generators of feasible random scenarios, for property tests and sweeps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from protocol.scenario import Scenario, parse_scenario
+
+PARAMS = {"rho": 0.4, "rho_eps": 0.0, "d_m": 0.8, "d_r": 1.0, "d_c": 1.2, "R_c": 1.25,
+          "epsilon": 0.05, "epsilon_i": 0.5, "k_u": 0.5, "k_omega": 2.5, "u_max": 1.0,
+          "omega_max": 10.0}
+
+
+def _spread(rng, n, lo, hi, min_gap, tries=20000):
+    pts = []
+    for _ in range(tries):
+        if len(pts) == n:
+            break
+        p = rng.uniform(lo, hi, size=2)
+        if all(math.dist(p, q) >= min_gap for q in pts):
+            pts.append(p)
+    if len(pts) < n:
+        raise RuntimeError("could not place points")
+    return pts
+
+
+def random_crossing(seed: int, n: int = 12, size: float = 10.0, n_b: int = 0,
+                    duration: float = 120.0, control_period: float = 0.05,
+                    channel: dict | None = None) -> Scenario:
+    """Starts on one side of a square, goals spread over the other: dense crossings."""
+    rng = np.random.default_rng(seed)
+    # the area grows with n so that goals 2.6 m apart always fit
+    size = max(size, 2.6 * math.sqrt(n) * 1.25)
+    starts = _spread(rng, n + n_b, -size / 2, size / 2, 1.3)
+    goals = _spread(rng, n, -size / 2, size / 2, 2.6)
+    agents = []
+    for k in range(n):
+        s = starts[k]
+        g = goals[k]
+        th = math.atan2(g[1] - s[1], g[0] - s[0]) + rng.normal(0, 0.2)
+        agents.append({"id": f"a{k:02d}", "class": "A", "start": [float(s[0]), float(s[1]), th],
+                       "goal": [float(g[0]), float(g[1])]})
+    for k in range(n_b):
+        s = starts[n + k]
+        aim = rng.uniform(-size / 3, size / 3, 2)  # through the crowd, not all at one point
+        th = math.atan2(aim[1] - s[1], aim[0] - s[0])
+        agents.append({"id": f"b{k:02d}", "class": "B", "start": [float(s[0]), float(s[1]), th],
+                       "speed": float(rng.uniform(0.1, 0.3)), "turn_rate": 0.0})
+    # goals must not sit on top of each other or of starts of others (validator checks)
+    data = {"name": f"random-{seed}", "params": dict(PARAMS),
+            "sim": {"dt": 0.01, "control_period": control_period, "duration": duration,
+                    "seed": seed, "goal_tolerance": 0.1},
+            "channel": channel or {}, "agents": agents}
+    return parse_scenario(data, source=f"random:{seed}")
+
+
+def perturbed_circle(seed: int, n: int = 10, radius: float = 6.0, duration: float = 150.0,
+                     channel: dict | None = None) -> Scenario:
+    rng = np.random.default_rng(seed)
+    agents = []
+    for k in range(n):
+        a = 2 * math.pi * k / n + rng.normal(0, 0.02)
+        s = (radius * math.cos(a) + rng.normal(0, 0.05), radius * math.sin(a) + rng.normal(0, 0.05))
+        g = (-radius * math.cos(a) + rng.normal(0, 0.05), -radius * math.sin(a) + rng.normal(0, 0.05))
+        agents.append({"id": f"a{k:02d}", "class": "A", "start": [s[0], s[1], a + math.pi],
+                       "goal": [g[0], g[1]]})
+    data = {"name": f"circle-{seed}", "params": dict(PARAMS),
+            "sim": {"dt": 0.01, "control_period": 0.05, "duration": duration, "seed": seed},
+            "channel": channel or {}, "agents": agents}
+    return parse_scenario(data, source=f"circle:{seed}")

@@ -1,0 +1,259 @@
+"""The per-agent decision function: each speed-law case (23a–d) on a worked
+example, the steering law, φ̇ against a finite difference, the stale-information
+rules and the arrival latch."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import pytest
+
+from protocol.decision import (
+    CASES,
+    Goal,
+    Heard,
+    Memory,
+    Neighbour,
+    Sensed,
+    build_neighbours,
+    decide,
+    field_and_rate,
+)
+from protocol.fields import ObstacleGeom
+from protocol.params import Params, Robust
+
+P = Params()
+R = Robust(inflate=False)
+FAR = Goal.make(10.0, 0.0, 0.0)  # u_c = 0.5 tanh(10) ≈ 0.5
+UC = 0.5 * math.tanh(10.0)
+
+
+def nb_a(x, y, theta, u, b=False, nc=False, age=0.0, nid="k"):
+    return Neighbour(nid, x, y, theta, u, age, False, b, nc, P.u_max)
+
+
+def nb_b(x, y, theta, u=0.3, ubound=0.3, nid="o"):
+    return Neighbour(nid, x, y, theta, u, 0.0, True, False, False, ubound)
+
+
+def run(nbrs, x=0.0, y=0.0, theta=0.0, goal=FAR, params=P, robust=R, memory=None):
+    return decide(x, y, theta, goal, nbrs, params, robust, memory or Memory())
+
+
+def test_protocol_package_does_not_import_zenoh():
+    for name in list(sys.modules):
+        if name == "zenoh" or name.startswith("zenoh."):
+            pytest.skip("zenoh already imported by another test in this process")
+    import importlib
+
+    import protocol.decision
+    import protocol.fields
+    import protocol.scenario
+    import protocol.wire  # noqa: F401
+
+    importlib.reload(protocol.decision)
+    assert "zenoh" not in sys.modules
+
+
+def test_free_agent_drives_at_nominal_speed():
+    d = run([])
+    assert CASES[d.case] == "free"
+    assert d.u == pytest.approx(UC)
+    assert (d.b, d.mu, d.nc) == (False, False, False)
+
+
+def test_23a_head_on_class_a_neighbour():
+    # k ahead at 0.9 m coming towards i at 0.5 m/s: J = -0.9, u_is|k = 0.5·0.45/(-0.9)
+    d = run([nb_a(0.9, 0.0, math.pi, 0.5)])
+    w = (0.9 - 0.8) / (0.95 - 0.8)
+    expected = UC * w + 0.5 * (0.5 * 0.9 / -0.9) * (1 - w)
+    assert CASES[d.case] == "a"
+    assert d.u == pytest.approx(expected)
+    assert (d.b, d.mu, d.nc) == (False, False, False)
+
+
+def test_23a_neighbour_moving_away_allows_more():
+    d = run([nb_a(0.9, 0.0, 0.0, 0.5)])
+    w = (0.9 - 0.8) / (0.95 - 0.8)
+    assert d.u == pytest.approx(min(UC, UC * w + 0.5 * 0.5 * (1 - w)))
+
+
+def test_23a_never_reverses_at_d_m():
+    d = run([nb_a(0.8, 0.0, math.pi, 0.5)])
+    assert CASES[d.case] == "a"
+    assert d.u == 0.0
+
+
+def test_23a_ignores_neighbour_behind_that_cooperates():
+    # i moves away from k (J > 0) and k is slower: no constraint binds.
+    d = run([nb_a(-0.9, 0.0, 0.0, 0.1)])
+    assert d.u == pytest.approx(UC)
+
+
+def test_23b_class_b_ahead_makes_i_back_off():
+    d = run([nb_b(0.9, 0.0, math.pi)])
+    w = (0.9 - 0.8) / (1.2 - 0.8)
+    u_s = 0.3 * 1.2 / -0.9
+    assert CASES[d.case] == "b"
+    assert d.u == pytest.approx(UC * w + u_s * (1 - w))
+    assert d.u < 0
+    assert (d.b, d.mu, d.nc) == (True, False, True)
+
+
+def test_23b_class_b_behind_makes_i_flee_forward():
+    d = run([nb_b(-0.82, 0.0, 0.0)], memory=None)
+    w = (0.82 - 0.8) / (1.2 - 0.8)
+    u_s = 0.3 * 1.2 / 0.82
+    assert d.u == pytest.approx(max(UC, UC * w + u_s * (1 - w)))
+    # at the boundary the radial escape rate u·cos exceeds the class-B bound u_o
+    assert d.u >= 0.3
+
+
+def test_23c_neighbour_busy_with_class_b_gets_full_responsibility():
+    # k reports b = 1 and is in case (b) (nc): i takes the whole safe speed, may reverse
+    d = run([nb_a(0.9, 0.0, math.pi, 0.5, b=True, nc=True)])
+    w = (0.9 - 0.8) / (0.95 - 0.8)
+    assert CASES[d.case] == "c"
+    assert d.mu is True
+    assert d.u == pytest.approx(UC * w + (0.5 * 0.9 / -0.9) * (1 - w))
+    d = run([nb_a(0.8, 0.0, math.pi, 0.5, b=True, nc=True)])
+    assert d.u == pytest.approx(-0.5)  # reversing is allowed in (23c)
+
+
+def test_23c_lower_bound_from_non_cooperating_neighbour_behind():
+    # k behind, backing into i (its b = 1, nc): i must move away at least as fast
+    d = run([nb_a(-0.8, 0.0, math.pi, -0.6, b=True, nc=True)])
+    assert d.u == pytest.approx(0.6)
+
+
+def test_23d_both_sets():
+    k = nb_a(0.9, 0.0, math.pi, 0.5, b=True, nc=False)
+    o = nb_b(-1.1, 0.0, 0.0)
+    d = run([k, o])
+    w = (0.9 - 0.8) / (0.95 - 0.8)
+    upper = UC * w + 0.5 * (0.5 * 0.9 / -0.9) * (1 - w)
+    assert CASES[d.case] == "d"
+    assert (d.b, d.mu) == (True, True)
+    # the nearer class-A bound wins over the farther class-B lower bound
+    assert d.u == pytest.approx(upper)
+
+
+def test_squeezed_agent_obeys_nearer_neighbour_and_says_so():
+    front = nb_a(0.85, 0.0, math.pi, 0.5, b=True, nc=True, nid="f")
+    back = nb_a(-0.82, 0.0, 0.0, 0.5, b=True, nc=True, nid="r")
+    d = run([front, back])
+    # the nearer one (behind, 0.82 m) sets a lower bound; the front's upper bound
+    # cannot also be met, so u sits at the lower bound, as close to it as allowed
+    w = (0.82 - 0.8) / (0.95 - 0.8)
+    assert d.u == pytest.approx(-1.0 * w + (0.5 * 0.82 / 0.82) * (1 - w))
+    assert d.nc is True
+
+
+def test_inflation_by_age_shrinks_distance():
+    fresh = run([nb_a(1.0, 0.0, math.pi, 0.5)], robust=Robust())
+    old = run([nb_a(1.0, 0.0, math.pi, 0.5, age=0.15)], robust=Robust())
+    assert CASES[fresh.case] == "conflict" and fresh.u == pytest.approx(UC)
+    # 1.0 − 1.0·0.15 = 0.85 is inside the safe-speed band
+    assert CASES[old.case] == "a" and old.u < fresh.u
+    assert old.d_min == pytest.approx(0.85)
+
+
+def test_u_eps_is_held_through_the_conflict():
+    m = Memory()
+    goal = Goal.make(3.0, 0.0, 0.0)
+    run([nb_a(1.0, 0.6, 0.0, 0.5)], x=0.0, goal=goal, memory=m)
+    held = m.u_eps
+    assert held == pytest.approx(0.5 * math.tanh(3.0))
+    d = run([nb_a(2.5, 0.6, 0.0, 0.5)], x=1.5, goal=goal, memory=m)
+    assert m.u_eps == held and d.u == pytest.approx(held)
+    run([], x=1.6, goal=goal, memory=m)
+    assert m.u_eps is None and not m.in_conflict
+
+
+def test_hysteresis_keeps_neighbour_in_band():
+    p = Params(hysteresis=0.05)
+    m = Memory()
+    run([nb_a(0.9, 0.0, math.pi, 0.5)], params=p, memory=m)
+    assert "k" in m.band
+    d = run([nb_a(0.97, 0.0, math.pi, 0.5)], params=p, memory=m)  # beyond d_ε, within h
+    assert "k" in m.band and CASES[d.case] == "a"
+    d = run([nb_a(0.97, 0.0, math.pi, 0.5)], params=P, memory=Memory())
+    assert CASES[d.case] == "conflict"
+
+
+def test_steering_law_26_and_saturation():
+    # heading off the field by 0.5 rad with no neighbours: ω = −k_ω(θ − φ) + φ̇
+    goal = FAR
+    d = run([], theta=0.5, goal=goal)
+    fx, fy, phi, phi_dot = field_and_rate(0.0, 0.0, d.u * math.cos(0.5), d.u * math.sin(0.5),
+                                          goal, [], P)
+    assert d.omega == pytest.approx(-2.5 * (0.5 - phi) + phi_dot)
+    m = Memory()
+    d = run([], theta=3.0, goal=goal, params=Params(omega_max=0.5), memory=m)
+    assert d.omega == pytest.approx(-0.5) and m.n_sat_omega == 1
+
+
+@pytest.mark.parametrize("obstacles", [False, True])
+def test_phi_dot_matches_finite_difference(obstacles):
+    goal = Goal.make(4.0, 1.0, 0.3)
+    obs = (ObstacleGeom.make(1.6, 0.9, 0.3, 0.5, 0.4, 0.0, goal.x, goal.y),) if obstacles else ()
+    nbrs = [nb_a(0.9, 0.6, 2.0, 0.4, nid="n1"), nb_a(-0.3, -1.05, 0.5, 0.3, nid="n2"),
+            nb_b(0.2, 1.1, -1.5, u=0.25)]
+    x, y, vx, vy = 0.5, 0.2, 0.35, 0.1
+    _, _, phi, phi_dot = field_and_rate(x, y, vx, vy, goal, nbrs, P, obs)
+    h = 1e-6
+
+    def phi_at(s):
+        moved = [n._replace(x=n.x + s * n.u * math.cos(n.theta),
+                            y=n.y + s * n.u * math.sin(n.theta)) for n in nbrs]
+        return field_and_rate(x + s * vx, y + s * vy, vx, vy, goal, moved, P, obs)[2]
+
+    fd = (phi_at(h) - phi_at(-h)) / (2 * h)
+    assert phi_dot == pytest.approx(fd, rel=1e-4, abs=1e-6)
+
+
+def test_arrival_latch_parks_the_agent():
+    goal = Goal.make(0.0, 0.0, 0.0)
+    m = Memory()
+    d = run([], x=0.01, y=0.0, goal=goal, memory=m)
+    assert m.arrived and d.u == 0.0 and d.omega == 0.0
+    d = run([], x=0.05, y=0.0, goal=goal, memory=m)  # pushed off: drives again
+    assert not m.arrived and d.u > 0
+
+
+# --- build_neighbours: stale information -------------------------------------
+def sensed(nid, x, y, is_b=False, t=10.0, speed=0.4):
+    return Sensed(nid, x, y, 0.0, speed, is_b, t)
+
+
+def test_fresh_class_a_neighbour_uses_its_message():
+    heard = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, True, False)}
+    (n,) = build_neighbours(10.0, 0.0, 0.0, P, Robust(), heard, [sensed("k", 1.0, 0.0)])
+    assert not n.is_b and n.u == 0.33 and n.b and n.age == pytest.approx(0.05)
+
+
+def test_silent_sensed_class_a_becomes_class_b_after_timeout():
+    rb = Robust(stale_timeout=0.5)
+    heard = {"k": Heard(9.0, 1.0, 0.0, 0.0, 0.33, False, False)}  # 1 s old
+    m = Memory()
+    (n,) = build_neighbours(10.0, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0)], memory=m)
+    # just came into view: not failed yet, its sensed speed stands in
+    assert not n.is_b and n.u == 0.4
+    (n,) = build_neighbours(10.6, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0, t=10.6)],
+                            memory=m)
+    assert n.is_b and n.ubound == P.u_max
+
+
+def test_class_b_uses_its_known_speed_bound_and_range_limit():
+    out = build_neighbours(10.0, 0.0, 0.0, P, Robust(), {},
+                           [sensed("o", 1.0, 0.0, is_b=True), sensed("far", 2.0, 0.0, True)],
+                           b_speed={"o": 0.25})
+    assert [n.id for n in out] == ["o"] and out[0].ubound == 0.25
+
+
+def test_field_mode_predicts_forward():
+    heard = {"k": Heard(9.8, 1.0, 0.0, 0.0, 0.5, False, False),
+             "old": Heard(5.0, 0.5, 0.0, 0.0, 0.5, False, False)}
+    (n,) = build_neighbours(10.0, 0.0, 0.0, P, Robust(), heard, None)
+    assert n.id == "k" and n.x == pytest.approx(1.1) and n.age == pytest.approx(0.2)

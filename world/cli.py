@@ -1,0 +1,174 @@
+"""The ``zfleet`` console script: sim, run, agent, world, validate, compose.
+
+Exit codes (interfaces.md §1): 0 the run completed, whatever its safety figures
+say; 2 bad input, with a message naming the field; 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_BAD_INPUT = 2
+
+
+def default_out(name: str, mode: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{stamp}-{mode}-{name}"
+    out = base
+    k = 1
+    while out.exists():
+        k += 1
+        out = Path(f"{base}-{k}")
+    return out
+
+
+class ProgressLine:
+    """One status line on stderr: redrawn in place on a terminal, a line every few
+    seconds otherwise (CI logs), silent for runs shorter than ``after`` seconds."""
+
+    def __init__(self, stream=sys.stderr, after: float = 2.0) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.t0 = time.perf_counter()
+        self.after = after
+        self.last = 0.0
+        self.drawn = False
+
+    def __call__(self, t: float, duration: float, dmin: float, arrived: int, n_a: int,
+                  extra: str = "") -> None:
+        now = time.perf_counter()
+        if now - self.t0 < self.after:
+            return
+        if not self.tty and now - self.last < 5.0:
+            return
+        self.last = now
+        frac = min(1.0, t / duration) if duration > 0 else 1.0
+        bar = "#" * int(frac * 24)
+        dm = f"{dmin:.3f}" if dmin != float("inf") else "  -  "
+        line = (f"[{bar:<24}] t={t:7.1f}/{duration:.0f} s  min dist {dm} m  "
+                f"arrived {arrived}/{n_a}{extra}")
+        if self.tty:
+            self.stream.write("\r" + line)
+            self.drawn = True
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _add_scenario_args(p: argparse.ArgumentParser, out: bool = True) -> None:
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="TOML file or bundled scenario name (default: paper-20-classB)")
+    if out:
+        p.add_argument("--out", type=Path, default=None,
+                       help="output folder (default: a new folder under runs/)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field by dotted path with a TOML value; repeatable")
+
+
+def _load(args: argparse.Namespace):
+    from protocol.scenario import load_scenario
+
+    return load_scenario(args.scenario, args.overrides)
+
+
+def _print_outcome(summary: dict, out: Path) -> None:
+    md = summary["min_distance"]
+    print(f"{summary['scenario']} ({summary['mode']}): collisions {summary['collisions']}, "
+          f"violations {summary['violations']}, converged {summary['converged']}/"
+          f"{summary['agents']['A']}, min distance AA {md['AA']} AB {md['AB']}, "
+          f"time to converge {summary['time_to_converge']}")
+    print(f"outputs in {out}")
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from world.sim import simulate
+
+    sc = _load(args)
+    out = args.out or default_out(sc.name, "sim")
+    progress = ProgressLine()
+    try:
+        res = simulate(sc, progress=progress)
+    finally:
+        progress.close()
+    res.world.write_outputs(out, res.summary, plots=not args.no_plots)
+    _print_outcome(res.summary, out)
+    return EXIT_OK
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from protocol.scenario import check_scenario
+
+    problems = check_scenario(args.scenario, args.overrides)
+    if problems:
+        for path, msg in problems:
+            print(f"error: {path}: {msg}", file=sys.stderr)
+        print(f"{len(problems)} problem(s) found", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"{args.scenario or 'default scenario'}: ok")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="zfleet",
+        description="Fleets of unicycle robots coordinating over Zenoh (Panagou's protocol).")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("sim", help="simulate a scenario in one process (deterministic)")
+    _add_scenario_args(p)
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("validate", help="check a scenario file; exit 2 on any problem")
+    _add_scenario_args(p, out=False)
+    p.set_defaults(func=cmd_validate)
+
+    _add_runtime_commands(sub)
+    return parser
+
+
+def _add_runtime_commands(sub) -> None:
+    """Commands of the distributed runtime, registered when their modules exist."""
+    try:
+        from world import launcher
+    except ImportError:  # pragma: no cover - during bring-up only
+        launcher = None
+    if launcher is not None:
+        launcher.add_commands(sub)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from protocol.scenario import ScenarioError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except ScenarioError as e:
+        for path, msg in e.problems:
+            print(f"error: {path}: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return EXIT_ERROR
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""The world's physics, shared by the world process and the in-process simulator:
+true poses, kinematics at dt, class-B motion, onboard sensing (who is within
+R_c of whom), the safety record, arrivals, path lengths and the trajectory.
+
+It knows nothing about how controls arrive (Zenoh or a function call) or how
+agent-to-agent messages travel (that is ``world.channel``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.scenario import Scenario
+from world.kinematics import unicycle_step
+from world.record import TrajectoryRecorder, save_trajectory, save_trajectory_csv
+from world.safety import SafetyRecord
+from world.summary import Arrivals, build_summary, per_agent_table, write_summary
+
+
+class WorldCore:
+    """True state of every body and the measurements taken on it."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        p = scenario.params
+        agents = scenario.agents
+        self.ids = [a.id for a in agents]
+        self.index = {a.id: k for k, a in enumerate(agents)}
+        self.classes = [a.cls for a in agents]
+        self.is_a = np.array([c == "A" for c in self.classes], dtype=bool)
+        self.a_idx = np.nonzero(self.is_a)[0]
+        self.b_idx = np.nonzero(~self.is_a)[0]
+        self.n = len(agents)
+        self.poses = np.array([a.start for a in agents], dtype=float).reshape(self.n, 3)
+        self._next = np.empty_like(self.poses)
+        goals = np.full((self.n, 3), np.nan)
+        for k, a in enumerate(agents):
+            if a.goal is not None:
+                goals[k] = a.goal
+        self.goals = goals
+        self.controls = np.zeros((self.n, 2))
+        # Class-B bodies follow their scenario motion (constant speed and turn rate).
+        for k in self.b_idx:
+            a = agents[k]
+            self.controls[k] = (a.speed, a.turn_rate)
+        self.b_speed = {agents[k].id: float(agents[k].speed) for k in self.b_idx}
+        self.dt = scenario.sim.dt
+        self.t = 0.0
+        self.tick = 0  # integration steps done
+        obstacles = [(o.center[0], o.center[1], o.radius) for o in scenario.obstacles]
+        self.obstacles = obstacles
+        rng = scenario.channel.range if scenario.channel.range is not None else p.R_c
+        self.sense_radius = p.R_c
+        self.safety = SafetyRecord(self.ids, self.classes, p.rho, p.d_m, obstacles,
+                                   cutoff=max(2.0 * p.d_m, p.R_c, rng) + 1e-9)
+        self.recorder = TrajectoryRecorder(self.ids, self.classes, goals, self.poses.copy(),
+                                           capacity_hint=int(scenario.sim.duration
+                                                             / scenario.sim.record_every) + 2)
+        self.arrivals = Arrivals(goals[self.a_idx], scenario.sim.goal_tolerance)
+        self.path = np.zeros(self.n)
+        self.record_every = max(1, round(scenario.sim.record_every / self.dt))
+        self._pairs = self.safety.update(0.0, self.poses)
+        self.recorder.add_pose(0.0, self.poses)
+        self.recorder.add_min_distance(0.0, self.safety.last_d_aa, self.safety.last_d_ab)
+        self.safety.observe_far(self.poses)
+        self.arrivals.update(0.0, self.poses[self.a_idx, :2])
+        self.u_max = p.u_max
+        self.omega_max = p.omega_max
+        # For stall detection: where each class-A agent was 10 s ago.
+        self._stall_window = 10.0
+        self._stall_mark = (0.0, self.poses[self.a_idx, :2].copy())
+        self.stalled: list[str] = []
+
+    # -- controls ---------------------------------------------------------------
+    def set_control(self, k: int, u: float, omega: float) -> None:
+        """Apply an agent's command, clipped to the actuator limits (the robot's own)."""
+        if not (math.isfinite(u) and math.isfinite(omega)):
+            u = omega = 0.0
+        self.controls[k, 0] = max(-self.u_max, min(self.u_max, u))
+        self.controls[k, 1] = max(-self.omega_max, min(self.omega_max, omega))
+
+    def set_controls(self, idx: list[int], u: list[float], omega: list[float]) -> None:
+        """Vectorised ``set_control`` for many agents at once (the simulator's path)."""
+        if not idx:
+            return
+        uu = np.clip(np.nan_to_num(np.asarray(u, dtype=float)), -self.u_max, self.u_max)
+        ww = np.clip(np.nan_to_num(np.asarray(omega, dtype=float)), -self.omega_max,
+                     self.omega_max)
+        self.controls[idx, 0] = uu
+        self.controls[idx, 1] = ww
+
+    # -- time -------------------------------------------------------------------
+    def advance(self, n_steps: int) -> None:
+        """Integrate ``n_steps`` steps of dt under the current (held) controls."""
+        dt = self.dt
+        speed = np.abs(self.controls[:, 0]) * dt
+        for _ in range(n_steps):
+            unicycle_step(self.poses, self.controls, dt, out=self._next)
+            self.poses, self._next = self._next, self.poses
+            self.tick += 1
+            self.t = self.tick * dt
+            self.path += speed
+            self._pairs = self.safety.update(self.t, self.poses)
+            self.recorder.add_min_distance(self.t, self.safety.last_d_aa, self.safety.last_d_ab)
+            if self.tick % self.record_every == 0:
+                self.recorder.add_pose(self.t, self.poses)
+                self.safety.observe_far(self.poses)
+        self.arrivals.update(self.t, self.poses[self.a_idx, :2])
+        t0, xy0 = self._stall_mark
+        if self.t - t0 >= self._stall_window:
+            self._check_stall(xy0)
+            self._stall_mark = (self.t, self.poses[self.a_idx, :2].copy())
+
+    def _check_stall(self, xy0: np.ndarray) -> None:
+        xy = self.poses[self.a_idx, :2]
+        moved = np.hypot(*(xy - xy0).T)
+        stuck = (moved < 0.05) & ~self.arrivals.inside
+        self.stalled = [self.ids[self.a_idx[k]] for k in np.nonzero(stuck)[0]]
+
+    # -- sensing ----------------------------------------------------------------
+    def neighbours_of(self) -> dict[int, list[int]]:
+        """Bodies within R_c of each body, from the last safety sweep."""
+        I, J, D = self._pairs
+        rc = self.sense_radius
+        out: dict[int, list[int]] = {}
+        for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
+            if d <= rc:
+                out.setdefault(i, []).append(j)
+                out.setdefault(j, []).append(i)
+        return out
+
+    def pair_distances(self) -> dict[tuple[int, int], float]:
+        I, J, D = self._pairs
+        return {(i, j): d for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True)}
+
+    @property
+    def min_distance_so_far(self) -> float:
+        return min(self.safety.min_aa, self.safety.min_ab)
+
+    # -- results ----------------------------------------------------------------
+    def summary(self, *, mode: str, messages: dict[str, Any], runtime: dict[str, Any],
+                extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        sc = self.scenario
+        a = self.a_idx
+        final = np.hypot(self.poses[a, 0] - self.goals[a, 0], self.poses[a, 1] - self.goals[a, 1])
+        per_agent = per_agent_table([self.ids[k] for k in a], final,
+                                    self.safety.per_agent_min[a], self.path[a])
+        ex = {"stalled": list(self.stalled), "seed": sc.sim.seed}
+        if self.safety.first_violation is not None:
+            ex["first_violation"] = round(self.safety.first_violation, 6)
+        if self.safety.first_collision is not None:
+            ex["first_collision"] = round(self.safety.first_collision, 6)
+        ex["violation_pairs"] = sorted("-".join(p) for p in self.safety.violation_pairs)
+        if extra:
+            ex.update(extra)
+        return build_summary(scenario=sc.name, mode=mode, duration=self.t, n_a=len(a),
+                             n_b=len(self.b_idx), safety=self.safety.summary(),
+                             arrivals=self.arrivals, per_agent=per_agent, messages=messages,
+                             runtime=runtime, extra=ex)
+
+    def write_outputs(self, out_dir: str | Path, summary: dict[str, Any],
+                      plots: bool = True) -> Path:
+        """summary.json, trajectory.npz/.csv, scenario.toml-equivalent JSON and the plots."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        traj = self.recorder.finish()
+        save_trajectory(traj, out / "trajectory.npz")
+        save_trajectory_csv(traj, out / "trajectory.csv")
+        write_summary(out / "summary.json", summary)
+        write_summary(out / "scenario.json", self.scenario.to_dict())
+        if plots:
+            from world.plots import plot_min_distance, plot_trajectories
+
+            p = self.scenario.params
+            title = f"{self.scenario.name} ({summary['mode']})"
+            plot_trajectories(traj, out / "trajectories.png", obstacles=self.obstacles,
+                              rho=p.rho, title=title)
+            plot_min_distance(traj, out / "min_distance.png", d_m=p.d_m, rho=p.rho, title=title)
+        return out

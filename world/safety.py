@@ -1,0 +1,181 @@
+"""The safety record: smallest distances, collisions and violations, measured on
+true poses at every integration step. Used by the world process and by the
+in-process simulator alike.
+
+Definitions (interfaces.md §3): a collision is a distinct pair (A–A, A–B or
+A–obstacle) that ever came closer than touching (2ϱ, or clearance < 0); a
+violation is a distinct A–A or A–B pair that ever came closer than d_m. B–B
+pairs are not counted: class-B agents do not avoid each other.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+
+_ALL_PAIRS_MAX = 48
+_TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _triu(n: int) -> tuple[np.ndarray, np.ndarray]:
+    if n not in _TRIU:
+        _TRIU[n] = np.triu_indices(n, 1)
+    return _TRIU[n]
+
+
+def close_pairs(xs: np.ndarray, ys: np.ndarray, cutoff: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pairs (i < j) closer than ``cutoff``: indices I, J and distances D.
+
+    Sweep over agents sorted by x: only neighbours in sort order whose x-gap is
+    below the cutoff can be close, so the cost grows with local density, not
+    with N². This is the grid-free equivalent of a cell list, and vectorised.
+    """
+    n = xs.shape[0]
+    if n < 2:
+        e = np.empty(0, dtype=np.intp)
+        return e, e, np.empty(0)
+    if n <= _ALL_PAIRS_MAX:
+        # Small fleets: every pair at once is fewer numpy calls than the sweep.
+        I, J = _triu(n)
+        dx = xs[I] - xs[J]
+        dy = ys[I] - ys[J]
+        d = np.sqrt(dx * dx + dy * dy)
+        keep = np.nonzero(d < cutoff)[0]
+        return I[keep], J[keep], d[keep]
+    order = np.argsort(xs, kind="stable")
+    sx = xs[order]
+    sy = ys[order]
+    Is, Js, Ds = [], [], []
+    for k in range(1, n):
+        gap = sx[k:] - sx[:-k]
+        cand = gap < cutoff
+        if not cand.any():
+            break
+        idx = np.nonzero(cand)[0]
+        dx = gap[idx]
+        dy = sy[idx + k] - sy[idx]
+        d = np.sqrt(dx * dx + dy * dy)
+        keep = d < cutoff
+        if keep.any():
+            a = order[idx[keep]]
+            b = order[idx[keep] + k]
+            Is.append(np.minimum(a, b))
+            Js.append(np.maximum(a, b))
+            Ds.append(d[keep])
+    if not Is:
+        e = np.empty(0, dtype=np.intp)
+        return e, e, np.empty(0)
+    return np.concatenate(Is), np.concatenate(Js), np.concatenate(Ds)
+
+
+class SafetyRecord:
+    """Accumulates the safety figures of one run."""
+
+    def __init__(self, ids: Sequence[str], classes: Sequence[str], rho: float, d_m: float,
+                 obstacles: Sequence[tuple[float, float, float]] = (),
+                 cutoff: float | None = None) -> None:
+        self.ids = list(ids)
+        self.is_a = np.array([c == "A" for c in classes], dtype=bool)
+        self.n = len(self.ids)
+        self.rho = float(rho)
+        self.d_m = float(d_m)
+        self.cutoff = float(cutoff) if cutoff is not None else 2.0 * d_m
+        self.obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+        self.min_aa = math.inf
+        self.min_ab = math.inf
+        self.min_obstacle = math.inf
+        self.per_agent_min = np.full(self.n, math.inf)
+        self.collision_pairs: set[tuple[str, str]] = set()
+        self.violation_pairs: set[tuple[str, str]] = set()
+        self.first_collision: float | None = None
+        self.first_violation: float | None = None
+        self.last_d_aa = math.nan
+        self.last_d_ab = math.nan
+        self.steps = 0
+
+    def update(self, t: float, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measure one instant; returns the close pairs (I, J, D) for reuse."""
+        xs = poses[:, 0]
+        ys = poses[:, 1]
+        self.steps += 1
+        I, J, D = close_pairs(xs, ys, self.cutoff)
+        d_aa = d_ab = math.nan
+        if D.size:
+            ai = self.is_a[I]
+            aj = self.is_a[J]
+            aa = ai & aj
+            ab = ai ^ aj
+            if aa.any():
+                d_aa = float(D[aa].min())
+                self.min_aa = min(self.min_aa, d_aa)
+            if ab.any():
+                d_ab = float(D[ab].min())
+                self.min_ab = min(self.min_ab, d_ab)
+            counted = aa | ab
+            if counted.any():
+                np.minimum.at(self.per_agent_min, I[counted], D[counted])
+                np.minimum.at(self.per_agent_min, J[counted], D[counted])
+                bad = counted & (D < self.d_m)
+                if bad.any():
+                    self._mark(t, I[bad], J[bad], D[bad])
+        self.last_d_aa = d_aa
+        self.last_d_ab = d_ab
+        if self.obstacles.size:
+            a = np.nonzero(self.is_a)[0]
+            dx = xs[a, None] - self.obstacles[None, :, 0]
+            dy = ys[a, None] - self.obstacles[None, :, 1]
+            clear = np.sqrt(dx * dx + dy * dy) - self.obstacles[None, :, 2] - self.rho
+            m = float(clear.min())
+            self.min_obstacle = min(self.min_obstacle, m)
+            if m < 0.0:
+                for ia, io in zip(*np.nonzero(clear < 0.0), strict=True):
+                    self.collision_pairs.add((self.ids[a[ia]], f"obstacle{io}"))
+                if self.first_collision is None:
+                    self.first_collision = t
+        return I, J, D
+
+    def _mark(self, t: float, I: np.ndarray, J: np.ndarray, D: np.ndarray) -> None:
+        touch = 2.0 * self.rho
+        for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
+            pair = (self.ids[i], self.ids[j])
+            self.violation_pairs.add(pair)
+            if self.first_violation is None:
+                self.first_violation = t
+            if d < touch:
+                self.collision_pairs.add(pair)
+                if self.first_collision is None:
+                    self.first_collision = t
+
+    def observe_far(self, poses: np.ndarray) -> None:
+        """Exact smallest distances when no pair came within the cutoff (rare, cheap)."""
+        if math.isfinite(self.min_aa) and (math.isfinite(self.min_ab) or self.is_a.all()):
+            return
+        p = poses[:, :2]
+        diff = p[:, None, :] - p[None, :, :]
+        d = np.sqrt((diff ** 2).sum(-1))
+        np.fill_diagonal(d, math.inf)
+        a = self.is_a
+        if a.sum() > 1:
+            self.min_aa = min(self.min_aa, float(d[np.ix_(a, a)].min()))
+        if a.any() and (~a).any():
+            self.min_ab = min(self.min_ab, float(d[np.ix_(a, ~a)].min()))
+        np.minimum(self.per_agent_min, np.where(a[:, None] | a[None, :], d, math.inf).min(1),
+                   out=self.per_agent_min)
+
+    def summary(self) -> dict:
+        def fin(v: float) -> float | None:
+            return None if not math.isfinite(v) else round(v, 6)
+        has_b = not self.is_a.all()
+        return {
+            "min_distance": {
+                "AA": fin(self.min_aa) if self.is_a.sum() > 1 else None,
+                "AB": fin(self.min_ab) if has_b else None,
+                "obstacle": fin(self.min_obstacle) if self.obstacles.size else None,
+            },
+            "collisions": len(self.collision_pairs),
+            "violations": len(self.violation_pairs),
+        }

@@ -1,0 +1,234 @@
+"""``zfleet sim``: the whole fleet in one process, deterministic for a seed.
+
+Every class-A agent's control is computed by ``protocol.decision.decide`` (the
+same function the agent process calls) from what that agent knows: sensing of
+the bodies within R_c, and the last state it heard from each class-A agent,
+delivered by the same link model the world process uses. All agents decide
+from the same snapshot (Jacobi), controls are held for a control period
+(zero-order hold) and the kinematics and safety record run at every dt.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from protocol.decision import CASES, Goal, Heard, Memory, Sensed, build_neighbours, decide
+from protocol.fields import AgentBump, ObstacleGeom
+from protocol.scenario import Scenario
+from world.channel import DelayLine, LinkConfig, LinkModel
+from world.core import WorldCore
+from world.faults import FaultClock
+from world.summary import AgeStats
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[float, float, float, int, int], None]
+
+
+@dataclass
+class _Agent:
+    """One simulated class-A agent: exactly what an agent process would hold."""
+
+    idx: int
+    id: str
+    goal: Goal
+    obstacles: tuple[ObstacleGeom, ...]
+    memory: Memory = field(default_factory=Memory)
+    heard: dict[str, Heard] = field(default_factory=dict)
+    alive: bool = True  # its process runs (not killed, not paused)
+    killed: bool = False
+    incarnation: int = 0
+
+
+@dataclass
+class SimResult:
+    summary: dict[str, Any]
+    world: WorldCore
+
+
+def _goal_obstacles(sc: Scenario, goal: Goal) -> tuple[ObstacleGeom, ...]:
+    p = sc.params
+    return tuple(ObstacleGeom.make(o.center[0], o.center[1], o.radius, o.blend, p.rho,
+                                   p.rho_eps, goal.x, goal.y) for o in sc.obstacles)
+
+
+def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
+    """Run the scenario to its duration and return its summary and final world."""
+    wall0 = time.perf_counter()
+    p = sc.params
+    rb = sc.robust
+    world = WorldCore(sc)
+    cp = sc.sim.control_period
+    n_sub = max(1, round(cp / sc.sim.dt))
+    n_steps = max(1, round(sc.sim.duration / cp))
+    link = LinkModel(LinkConfig.from_channel(sc.channel, p.R_c), sc.sim.seed)
+    line = DelayLine()
+    bump = AgentBump(p.d_r, p.d_c)
+    ids = world.ids
+    is_a = world.is_a.tolist()
+    b_speed = world.b_speed
+    agents: list[_Agent] = []
+    for k in world.a_idx.tolist():
+        spec = sc.agents[k]
+        g = Goal.make(*spec.goal)
+        agents.append(_Agent(k, spec.id, g, _goal_obstacles(sc, g)))
+    by_id = {a.id: a for a in agents}
+    faults = FaultClock(sc.faults)
+    ages = AgeStats()
+    sent = 0
+    rejected = 0
+    steps_done = 0
+    case_counts = [0] * len(CASES)
+    last_report = wall0
+
+    for step in range(n_steps):
+        t = step * cp
+        for ev in faults.due(t):
+            _apply_fault(ev, t, by_id, link, sc)
+            faults.mark(ev, t)
+        for rcv, snd, h in line.pop_due(t + 1e-9):
+            ag = agents[rcv]
+            if not ag.alive:
+                continue
+            old = ag.heard.get(snd)
+            if old is not None and h.t <= old.t:
+                rejected += 1  # reordered by jitter: the receiver's sequence filter drops it
+                continue
+            ag.heard[snd] = h
+
+        nbrs_of = world.neighbours_of()
+        poses = world.poses.tolist()
+        speeds = world.controls[:, 0].tolist()
+        decided = []
+        for ag in agents:
+            if not ag.alive:
+                continue
+            x, y, th = poses[ag.idx]
+            js = nbrs_of.get(ag.idx)
+            if js:
+                sensed = [Sensed(ids[j], poses[j][0], poses[j][1], poses[j][2], speeds[j],
+                                 not is_a[j], t) for j in js]
+                nbrs = build_neighbours(t, x, y, p, rb, ag.heard, sensed, b_speed, ag.id,
+                                        ag.memory)
+                for nb in nbrs:
+                    if not nb.is_b:
+                        ages.add(nb.age)
+            else:
+                nbrs = ()
+                if ag.memory.seen:
+                    ag.memory.seen = {}
+            dec = decide(x, y, th, ag.goal, nbrs, p, rb, ag.memory, ag.obstacles, bump)
+            decided.append((ag, dec, x, y, th, js))
+            case_counts[dec.case] += 1
+        steps_done += len(decided)
+
+        # Jacobi: controls and messages go out only after everyone has decided.
+        if decided:
+            dist = world.pair_distances()
+        world.set_controls([d[0].idx for d in decided], [d[1].u for d in decided],
+                           [d[1].omega for d in decided])
+        sent += len(decided)
+        for ag, dec, x, y, th, js in decided:
+            if not js:
+                continue
+            h = Heard(t, x, y, th, dec.u, dec.b, dec.nc)
+            for j in js:
+                if not is_a[j]:
+                    continue
+                i0, j0 = (ag.idx, j) if ag.idx < j else (j, ag.idx)
+                at = link.decide(ag.id, ids[j], t, dist[(i0, j0)])
+                if at is not None:
+                    line.push(at, (_a_index(agents, j), ag.id, h))
+        for ag in agents:
+            if not ag.alive:
+                # A dead or frozen process sends nothing; the robot's watchdog brakes.
+                world.set_control(ag.idx, 0.0, 0.0)
+        world.advance(n_sub)
+
+        if progress is not None:
+            now = time.perf_counter()
+            if now - last_report > 0.5:
+                last_report = now
+                progress(world.t, sc.sim.duration, world.min_distance_so_far,
+                         world.arrivals.count, len(agents))
+    wall = time.perf_counter() - wall0
+    sat = {"u": sum(a.memory.n_sat_u for a in agents),
+           "omega": sum(a.memory.n_sat_omega for a in agents),
+           "safe_speed": sum(a.memory.n_sat_safe for a in agents),
+           "dropped_constraints": sum(a.memory.n_dropped for a in agents)}
+    messages = {"sent": sent, "delivered": link.delivered, "dropped": link.dropped,
+                "rejected": rejected, "age_p50": ages.quantile(0.5), "age_p99": ages.quantile(0.99)}
+    runtime = {"wall_time": round(wall, 3), "control_steps": steps_done, "deadline_misses": 0}
+    extra = {
+        "faults": faults.applied,
+        "saturation": sat,
+        "cases": {name: c for name, c in zip(CASES, case_counts, strict=True)},
+        "rejected_by_reason": {"replay": rejected} if rejected else {},
+    }
+    summary = world.summary(mode="sim", messages=messages, runtime=runtime, extra=extra)
+    return SimResult(summary, world)
+
+
+def _a_index(agents: list[_Agent], body: int) -> int:
+    # Class-A agents are stored in body order, so a bisection finds the slot.
+    lo, hi = 0, len(agents)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if agents[mid].idx < body:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+def _apply_fault(ev: Any, t: float, by_id: dict[str, _Agent], link: LinkModel,
+                 sc: Scenario) -> None:
+    kind = ev.kind
+    targets = [by_id[x] for x in ev.targets if x in by_id]
+    if kind == "kill":
+        for a in targets:
+            a.alive = False
+            a.killed = True
+    elif kind == "pause":
+        for a in targets:
+            a.alive = False
+    elif kind == "resume":
+        for a in targets:
+            if not a.killed:
+                a.alive = True
+    elif kind == "restart":
+        for a in targets:
+            # A new process: fresh memory, nothing heard yet, a new incarnation.
+            a.alive = True
+            a.killed = False
+            a.memory = Memory()
+            a.heard = {}
+            a.incarnation += 1
+    elif kind == "partition":
+        link.partition(ev.targets)
+    elif kind == "heal":
+        link.heal(ev.targets)
+    elif kind == "degrade":
+        base = {f: getattr(sc.channel, f) for f in ("delay", "jitter", "loss", "burst", "range")}
+        base.update(ev.channel or {})
+        link.set_override(ev.targets, LinkConfig.from_channel(_NS(base), sc.params.R_c))
+    elif kind == "restore":
+        link.set_override(ev.targets, None)
+    else:  # pragma: no cover - the scenario validator rejects unknown kinds
+        log.warning("unknown fault kind %r ignored", kind)
+    _ = math
+
+
+class _NS:
+    """Attribute view of a dict, for LinkConfig.from_channel."""
+
+    def __init__(self, d: dict[str, Any]) -> None:
+        for k, v in d.items():
+            if k == "burst" and isinstance(v, dict):
+                v = _NS({"loss_good": 0.0, "loss_bad": 1.0, **v})
+            setattr(self, k, v)
