@@ -50,6 +50,7 @@ CASES = ("free", "conflict", "a", "b", "c", "d")
 _FREE, _CONFLICT, _A, _B, _C, _D = range(6)
 
 
+
 class Goal(NamedTuple):
     """An agent's goal pose, with the unit vector p_g of (8) precomputed."""
 
@@ -106,13 +107,14 @@ class Heard(NamedTuple):
 class Memory:
     """What an agent carries from one control period to the next."""
 
-    __slots__ = ("arrived", "band", "in_conflict", "n_dropped", "n_sat_omega", "n_sat_safe", "n_sat_u",
-                 "seen", "u_eps")
+    __slots__ = ("aim", "arrived", "band", "in_conflict", "n_dropped", "n_sat_omega",
+                 "n_sat_safe", "n_sat_u", "seen", "u_eps")
 
     def __init__(self) -> None:
         self.u_eps: float | None = None  # m/s, u_ic held since entering the conflict zone
         self.in_conflict = False
         self.arrived = False  # latched at the goal (see Params.goal_radius)
+        self.aim: Goal | None = None  # re-approach direction after being pushed off the goal
         self.band: set[str] = set()  # neighbours inside the safe-speed band (hysteresis only)
         self.n_sat_u = 0  # control periods in which |u| was clipped to u_max
         self.n_sat_omega = 0  # ... |ω| clipped to ω_max
@@ -247,9 +249,20 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     dist_g = math.sqrt(dgx * dgx + dgy * dgy)
     if memory.arrived:
         if dist_g > 2.0 * params.goal_radius:
-            memory.arrived = False  # pushed off the goal: drive back
+            # Pushed off the goal (a class-B ran through it, say). From ahead of
+            # the goal the dipole (8) would send it round a loop of diameter
+            # ‖δ‖²/|δ⊥|: re-approach along the straight bearing instead.
+            memory.arrived = False
+            # u_iε held while parked would be 0 and hold it still for the
+            # rest of the conflict: re-enter the conflict afresh instead.
+            memory.in_conflict = False
+            memory.u_eps = None
+            if goal.px * dgx + goal.py * dgy > 0.0:
+                memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
     elif dist_g <= params.goal_radius:
         memory.arrived = True
+    if memory.aim is not None:
+        goal = memory.aim
     u_c = 0.0 if memory.arrived else params.k_u * math.tanh(dist_g)
 
     if not neighbours:
@@ -310,13 +323,16 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # --- pass 2: safe speeds (24) and (25) as bounds on u -------------------
     # Each neighbour in its band constrains u_i through the sign of J = r_kiᵀη_i:
     # moving towards it (J < 0) the safe speed is an upper bound, moving away
-    # (J > 0) a lower bound. Bounds are honoured nearest neighbour first; one
-    # that cannot be met together with nearer ones is dropped and u is pushed
-    # as close to it as they allow. Dropping a class-A neighbour's bound makes
-    # the agent announce it is not cooperating (nc), so that neighbour takes
-    # full responsibility (share 1 instead of ε_i) from the next period on.
+    # (J > 0) a lower bound. Bounds are met in priority order: class-B first
+    # (they never yield), then class-A neighbours that announced they are not
+    # cooperating, then cooperative class-A (who also do their share). Within
+    # what the higher levels allow, u is the nominal speed clipped into the
+    # bounds; a level that does not fit gets the best compromise (_max_min).
+    # Not meeting a class-A neighbour's bound makes the agent announce it is
+    # not cooperating (nc), so that neighbour takes full responsibility (share
+    # 1 instead of ε_i) from the next period on.
     # lev: 0 class-B, 1 class-A that announced nc, 2 cooperative class-A.
-    bounds: list[tuple[float, bool, float, int]] = []  # (distance, is_upper, value, lev)
+    bounds: list[tuple[bool, float, int, float]] = []  # (is_upper, value, lev, weight)
     band = memory.band if hyst > 0.0 else None
     new_band: set[str] | None = set() if band is not None else None
     for nb, (rx, ry, _d, de) in zip(neighbours, geo, strict=True):
@@ -358,7 +374,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if v > u_max or v < -u_max:
             v = u_max if v > 0.0 else -u_max
             memory.n_sat_safe += 1
-        bounds.append((de, jk < 0.0, v, lev))
+        # Weight for the squeeze case: radial effect of u, and nearness to d_m.
+        # For the squeeze case: how much u moves this distance (|J|/d), and
+        # how near the neighbour already is to d_m.
+        wgt = (abs(jk) / _d if _d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
+        bounds.append((jk < 0.0, v, lev, wgt))
     if new_band is not None:
         memory.band = new_band
 
@@ -373,26 +393,21 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if bounds:
         low = -u_max
         high = u_max
-        if len(bounds) > 1:
-            bounds.sort()  # nearest neighbour first
-        target = nominal
-        dropped = False
-        for _de, upper, v, lev in bounds:
-            if (v < low) if upper else (v > high):
-                # Cannot also honour this one: it loses to nearer neighbours, and
-                # u is pushed as close to it as they allow.
-                if not dropped:
-                    target = v
-                    dropped = True
-                if lev > 0:
-                    nc = True
-                memory.n_dropped += 1
-            elif upper:
+        for upper, v, _lev, _w in bounds:
+            if upper:
                 if v < high:
                     high = v
             elif v > low:
                 low = v
-        nominal = target
+        if low > high:
+            # Squeezed: no u meets every bound. Take the best compromise
+            # (_max_min), and tell class-A neighbours whose bound is not met
+            # that i is not cooperating with them.
+            low = high = _max_min(bounds, -u_max, u_max)
+            memory.n_dropped += 1
+            for upper, v, lev, _w in bounds:
+                if lev > 0 and ((low > v + 1e-9) if upper else (low < v - 1e-9)):
+                    nc = True
         u = nominal
         if u < low:
             u = low
@@ -424,6 +439,37 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
     return Decision(u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min)
+
+
+def _max_min(bounds: Sequence[tuple[bool, float, int, float]], low: float,
+             high: float) -> float:
+    """argmax over low ≤ u ≤ high of min_k w_k s_k(u), s_k the slack of bound k.
+
+    The objective is concave and piecewise linear (upper bounds decrease in u,
+    lower bounds increase), so its maximum is at an end of the interval or
+    where an upper and a lower bound's weighted slacks are equal.
+    """
+    cands = [low, high]
+    for up_a, va, _la, wa in bounds:
+        if not up_a:
+            continue
+        for up_b, vb, _lb, wb in bounds:
+            if not up_b:
+                u = (wa * va + wb * vb) / (wa + wb)
+                if low < u < high:
+                    cands.append(u)
+    best_u = low
+    best = -math.inf
+    for u in cands:
+        worst = math.inf
+        for up, v, _lev, w in bounds:
+            sl = w * ((v - u) if up else (u - v))
+            if sl < worst:
+                worst = sl
+        if worst > best:
+            best = worst
+            best_u = u
+    return best_u
 
 
 def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
@@ -482,6 +528,7 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     d_r = bump.d_r
     d_c = bump.d_c
     ba, bb, bc, be = bump.a, bump.b, bump.c, bump.e
+    k_b = params.k_b
     prod = 1.0
     prod_dot_sum = 0.0  # Σ σ̇_j / (1 − σ_j), so that d/dt Π(1 − σ_j) = −Π · Σ
     saturated = False
@@ -510,6 +557,10 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
             prod *= 1.0 - s
             if s < 1.0:
                 prod_dot_sum += sdot / (1.0 - s)
+        if nb.is_b:
+            # A class-B will not turn away: its repelling node weighs k_b.
+            s *= k_b
+            sdot *= k_b
         rep_x += s * nx
         rep_y += s * ny
         rep_dx += sdot * nx + s * (wx - nx * ddot) / d

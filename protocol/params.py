@@ -26,6 +26,10 @@ class Params:
     u_max: float = 1.0  # m/s, actuator limit |u|
     omega_max: float = 10.0  # rad/s, actuator limit |ω|
     hysteresis: float = 0.0  # m, Remark 9 band on d_c and d_r switching (0 = off)
+    # 1, weight of a class-B neighbour's repelling node (20) in the field (19);
+    # 1 is the paper. A class-B will not turn away, so the agent's heading must
+    # turn away from it first: with 4, escapes are cleaner (docs/protocol.md).
+    k_b: float = 4.0
     # m, arrival latch: within this of the goal the nominal speed is 0. The goal
     # of the dipole field (8) is unstable along its own axis ahead of it, so an
     # agent left with u = k_u tanh(‖δ‖) > 0 creeps away from it exponentially.
@@ -46,7 +50,7 @@ class Params:
         if out:
             return out
         for name in ("rho", "d_m", "d_r", "d_c", "R_c", "epsilon", "k_u", "k_omega",
-                     "u_max", "omega_max"):
+                     "u_max", "omega_max", "k_b"):
             if getattr(self, name) <= 0:
                 out.append((name, f"must be > 0, got {getattr(self, name)}"))
         if self.rho_eps < 0:

@@ -15,7 +15,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-
 _ALL_PAIRS_MAX = 48
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 

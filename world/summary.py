@@ -25,7 +25,7 @@ class AgeStats:
         self.max = 0.0
 
     def add(self, age: float) -> None:
-        k = int(age / self.BIN) if age > 0.0 else 0
+        k = int(age / self.BIN + 0.5) if age > 0.0 else 0  # nearest ms
         if k >= self.NBINS:
             k = self.NBINS - 1
         self.hist[k] += 1
@@ -48,7 +48,7 @@ class AgeStats:
         for k, c in enumerate(self.hist):
             acc += c
             if acc >= target:
-                return round((k + 0.5) * self.BIN, 6)
+                return round(k * self.BIN, 6)
         return round(self.max, 6)
 
 

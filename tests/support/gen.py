@@ -33,7 +33,7 @@ def random_crossing(seed: int, n: int = 12, size: float = 10.0, n_b: int = 0,
     rng = np.random.default_rng(seed)
     # the area grows with n so that goals 2.6 m apart always fit
     size = max(size, 2.6 * math.sqrt(n) * 1.25)
-    starts = _spread(rng, n + n_b, -size / 2, size / 2, 1.3)
+    starts = _spread(rng, n, -size / 2, size / 2, 1.3)
     goals = _spread(rng, n, -size / 2, size / 2, 2.6)
     agents = []
     for k in range(n):
@@ -43,8 +43,11 @@ def random_crossing(seed: int, n: int = 12, size: float = 10.0, n_b: int = 0,
         agents.append({"id": f"a{k:02d}", "class": "A", "start": [float(s[0]), float(s[1]), th],
                        "goal": [float(g[0]), float(g[1])]})
     for k in range(n_b):
-        s = starts[n + k]
-        aim = rng.uniform(-size / 3, size / 3, 2)  # through the crowd, not all at one point
+        # Class-B traffic enters from outside the crowd and drives through it,
+        # each on its own line (not all through one point).
+        a = 2 * math.pi * (k + rng.uniform(0.2, 0.8)) / n_b
+        s = ((size / 2 + 2.5) * math.cos(a), (size / 2 + 2.5) * math.sin(a))
+        aim = rng.uniform(-size / 4, size / 4, 2)
         th = math.atan2(aim[1] - s[1], aim[0] - s[0])
         agents.append({"id": f"b{k:02d}", "class": "B", "start": [float(s[0]), float(s[1]), th],
                        "speed": float(rng.uniform(0.1, 0.3)), "turn_rate": 0.0})
@@ -62,8 +65,9 @@ def perturbed_circle(seed: int, n: int = 10, radius: float = 6.0, duration: floa
     agents = []
     for k in range(n):
         a = 2 * math.pi * k / n + rng.normal(0, 0.02)
-        s = (radius * math.cos(a) + rng.normal(0, 0.05), radius * math.sin(a) + rng.normal(0, 0.05))
-        g = (-radius * math.cos(a) + rng.normal(0, 0.05), -radius * math.sin(a) + rng.normal(0, 0.05))
+        jx, jy, kx, ky = rng.normal(0, 0.05, 4)
+        s = (radius * math.cos(a) + jx, radius * math.sin(a) + jy)
+        g = (-radius * math.cos(a) + kx, -radius * math.sin(a) + ky)
         agents.append({"id": f"a{k:02d}", "class": "A", "start": [s[0], s[1], a + math.pi],
                        "goal": [g[0], g[1]]})
     data = {"name": f"circle-{seed}", "params": dict(PARAMS),

@@ -5,6 +5,7 @@ rules and the arrival latch."""
 from __future__ import annotations
 
 import math
+import subprocess
 import sys
 
 import pytest
@@ -42,18 +43,11 @@ def run(nbrs, x=0.0, y=0.0, theta=0.0, goal=FAR, params=P, robust=R, memory=None
 
 
 def test_protocol_package_does_not_import_zenoh():
-    for name in list(sys.modules):
-        if name == "zenoh" or name.startswith("zenoh."):
-            pytest.skip("zenoh already imported by another test in this process")
-    import importlib
-
-    import protocol.decision
-    import protocol.fields
-    import protocol.scenario
-    import protocol.wire  # noqa: F401
-
-    importlib.reload(protocol.decision)
-    assert "zenoh" not in sys.modules
+    # In a fresh interpreter: other tests in this process may have imported zenoh.
+    code = ("import sys, protocol.decision, protocol.fields, protocol.scenario, protocol.wire, "
+            "protocol.classify; print('zenoh' in sys.modules, 'asyncio' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
 
 
 def test_free_agent_drives_at_nominal_speed():
@@ -128,25 +122,45 @@ def test_23c_lower_bound_from_non_cooperating_neighbour_behind():
 
 
 def test_23d_both_sets():
-    k = nb_a(0.9, 0.0, math.pi, 0.5, b=True, nc=False)
-    o = nb_b(-1.1, 0.0, 0.0)
+    o = nb_b(1.1, 0.0, math.pi)  # class-B ahead: upper bound (25)
+    k = nb_a(-0.9, 0.0, 0.0, 0.1, b=True, nc=False)  # class-A behind, busy with a class-B
     d = run([k, o])
-    w = (0.9 - 0.8) / (0.95 - 0.8)
-    upper = UC * w + 0.5 * (0.5 * 0.9 / -0.9) * (1 - w)
+    w_o = (1.1 - 0.8) / (1.2 - 0.8)
+    upper = UC * w_o + (0.3 * 1.2 / -1.1) * (1 - w_o)
     assert CASES[d.case] == "d"
     assert (d.b, d.mu) == (True, True)
-    # the nearer class-A bound wins over the farther class-B lower bound
     assert d.u == pytest.approx(upper)
 
 
-def test_squeezed_agent_obeys_nearer_neighbour_and_says_so():
+def _weight(d, j_over_d=1.0):
+    return j_over_d / (max(d - 0.8, 0.0) + 0.05)
+
+
+def test_squeeze_between_class_b_and_class_a_takes_the_max_min_speed():
+    k = nb_a(0.9, 0.0, math.pi, 0.5, b=True, nc=False)  # ahead: upper bound
+    o = nb_b(-1.1, 0.0, 0.0)  # class-B behind: lower bound, larger than the upper one
+    d = run([k, o])
+    w_k = (0.9 - 0.8) / (0.95 - 0.8)
+    upper = UC * w_k + 0.5 * (0.5 * 0.9 / -0.9) * (1 - w_k)
+    w_o = (1.1 - 0.8) / (1.2 - 0.8)
+    lower = UC * w_o + (0.3 * 1.2 / 1.1) * (1 - w_o)
+    assert lower > upper
+    wu, wl = _weight(0.9), _weight(1.1)
+    assert d.u == pytest.approx((wu * upper + wl * lower) / (wu + wl))
+    assert d.nc is True  # the class-A neighbour's bound is not met: it is told
+
+
+def test_squeezed_agent_balances_weighted_shortfalls_and_says_so():
     front = nb_a(0.85, 0.0, math.pi, 0.5, b=True, nc=True, nid="f")
     back = nb_a(-0.82, 0.0, 0.0, 0.5, b=True, nc=True, nid="r")
     d = run([front, back])
-    # the nearer one (behind, 0.82 m) sets a lower bound; the front's upper bound
-    # cannot also be met, so u sits at the lower bound, as close to it as allowed
-    w = (0.82 - 0.8) / (0.95 - 0.8)
-    assert d.u == pytest.approx(-1.0 * w + (0.5 * 0.82 / 0.82) * (1 - w))
+    w_f = (0.85 - 0.8) / (0.95 - 0.8)
+    upper = UC * w_f + (0.5 * 0.85 / -0.85) * (1 - w_f)
+    w_r = (0.82 - 0.8) / (0.95 - 0.8)
+    lower = -1.0 * w_r + (0.5 * 0.82 / 0.82) * (1 - w_r)
+    wu, wl = _weight(0.85), _weight(0.82)
+    assert d.u == pytest.approx((wu * upper + wl * lower) / (wu + wl))
+    assert upper < d.u < lower  # nearer (behind) weighs more: u leans to its bound
     assert d.nc is True
 
 
@@ -186,7 +200,7 @@ def test_steering_law_26_and_saturation():
     # heading off the field by 0.5 rad with no neighbours: ω = −k_ω(θ − φ) + φ̇
     goal = FAR
     d = run([], theta=0.5, goal=goal)
-    fx, fy, phi, phi_dot = field_and_rate(0.0, 0.0, d.u * math.cos(0.5), d.u * math.sin(0.5),
+    _, _, phi, phi_dot = field_and_rate(0.0, 0.0, d.u * math.cos(0.5), d.u * math.sin(0.5),
                                           goal, [], P)
     assert d.omega == pytest.approx(-2.5 * (0.5 - phi) + phi_dot)
     m = Memory()
@@ -201,7 +215,7 @@ def test_phi_dot_matches_finite_difference(obstacles):
     nbrs = [nb_a(0.9, 0.6, 2.0, 0.4, nid="n1"), nb_a(-0.3, -1.05, 0.5, 0.3, nid="n2"),
             nb_b(0.2, 1.1, -1.5, u=0.25)]
     x, y, vx, vy = 0.5, 0.2, 0.35, 0.1
-    _, _, phi, phi_dot = field_and_rate(x, y, vx, vy, goal, nbrs, P, obs)
+    *_, phi_dot = field_and_rate(x, y, vx, vy, goal, nbrs, P, obs)
     h = 1e-6
 
     def phi_at(s):

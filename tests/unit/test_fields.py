@@ -3,6 +3,7 @@ tangential property and the analytic derivatives against finite differences."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -124,7 +125,7 @@ def test_obstacle_bump_values_and_flat_ends():
     assert F.bump_obstacle(bz, bf, bz)[1] == pytest.approx(0.0, abs=1e-9)
     betas = np.linspace(bf, bz, 101)
     vals = [F.bump_obstacle(b, bf, bz)[0] for b in betas]
-    assert all(a >= b for a, b in zip(vals, vals[1:], strict=False))  # monotone
+    assert all(a >= b for a, b in itertools.pairwise(vals))  # monotone
     for b in betas[1:-1]:
         h = 1e-7
         fd = (F.bump_obstacle(b + h, bf, bz)[0] - F.bump_obstacle(b - h, bf, bz)[0]) / (2 * h)
@@ -142,7 +143,7 @@ def test_agent_bump_values_and_flat_ends():
     assert F.bump_agent(1.1, dr, dc)[0] == pytest.approx(0.5)
     ds = np.linspace(dr, dc, 101)
     vals = [F.bump_agent(d, dr, dc)[0] for d in ds]
-    assert all(a >= b for a, b in zip(vals, vals[1:], strict=False))
+    assert all(a >= b for a, b in itertools.pairwise(vals))
 
 
 # --- repulsive field, Lemma 1, plan derivative ------------------------------

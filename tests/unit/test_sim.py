@@ -1,0 +1,89 @@
+"""zfleet sim in process: the paper's experiments reproduced, determinism,
+the summary's contract, and a seeded property test over random scenarios."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from protocol.scenario import load_scenario
+from tests.support.gen import perturbed_circle, random_crossing
+from world.sim import simulate
+
+REQUIRED = {"scenario", "mode", "duration", "agents", "min_distance", "collisions", "violations",
+            "converged", "time_to_converge", "per_agent", "messages", "runtime"}
+
+
+def _safe_and_arrived(s: dict) -> None:
+    assert s["collisions"] == 0, s["violation_pairs"]
+    assert s["violations"] == 0, s["violation_pairs"]
+    assert s["converged"] == s["agents"]["A"], s["per_agent"]
+
+
+def test_paper_static_reaches_goal_without_touching_an_obstacle():
+    s = simulate(load_scenario("paper-static")).summary
+    assert s["converged"] == 1
+    assert s["min_distance"]["obstacle"] > 0.0
+    assert s["collisions"] == 0
+    assert s["per_agent"]["a01"]["final_distance_to_goal"] < 0.01
+
+
+@pytest.mark.parametrize("name", ["paper-20", "paper-20-classB", "circle", "crossing"])
+def test_bundled_scenarios_are_safe_and_converge(name):
+    s = simulate(load_scenario(name)).summary
+    _safe_and_arrived(s)
+    assert s["min_distance"]["AA"] >= 0.8
+    if s["agents"]["B"]:
+        assert s["min_distance"]["AB"] >= 0.8
+        assert s["cases"]["b"] + s["cases"]["d"] > 0  # class-B encounters really happened
+    assert s["time_to_converge"] is not None and s["time_to_converge"] < s["duration"]
+
+
+def test_summary_contract_and_determinism():
+    sc = load_scenario("circle", ["sim.duration=30", "channel.loss=0.2", "channel.jitter=0.05"])
+    a = simulate(sc).summary
+    b = simulate(sc).summary
+    assert REQUIRED <= set(a)
+    assert a["mode"] == "sim" and a["duration"] == pytest.approx(30.0)
+    assert set(a["messages"]) >= {"sent", "delivered", "dropped", "rejected", "age_p50", "age_p99"}
+    assert set(a["runtime"]) >= {"wall_time", "control_steps", "deadline_misses"}
+    assert a["messages"]["dropped"] > 0 and a["messages"]["delivered"] > 0
+    for k in ("min_distance", "collisions", "violations", "per_agent", "messages"):
+        assert a[k] == b[k]
+    assert a["runtime"]["control_steps"] == 8 * round(30 / 0.05)
+
+
+def test_channel_delay_shows_in_age_of_information():
+    s = simulate(load_scenario("circle", ["sim.duration=40", "channel.delay=0.2"])).summary
+    assert s["messages"]["age_p50"] >= 0.2
+
+
+def test_no_neighbours_means_no_conflict_cases():
+    s = simulate(load_scenario("paper-static")).summary
+    assert s["cases"]["free"] == s["runtime"]["control_steps"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(12))
+def test_random_crossings_ideal_channel_are_collision_free(seed):
+    """Property: feasible random crossings (8–24 class-A agents), ideal channel."""
+    n = 8 + (seed * 5) % 17
+    sc = random_crossing(seed, n=n, duration=150.0)
+    s = simulate(sc).summary
+    _safe_and_arrived(s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(6))
+def test_perturbed_circle_swaps_are_collision_free(seed):
+    s = simulate(perturbed_circle(seed, n=6 + seed, radius=5.0 + seed * 0.5)).summary
+    _safe_and_arrived(s)
+
+
+def test_random_generator_is_feasible_and_seeded():
+    a = random_crossing(3, n=10)
+    b = random_crossing(3, n=10)
+    assert a == b
+    starts = [s.start for s in a.agents]
+    assert min(math.dist(p[:2], q[:2]) for i, p in enumerate(starts) for q in starts[i + 1:]) >= 0.8
