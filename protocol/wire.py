@@ -132,6 +132,7 @@ class State:
     phi: float  # rad, direction of its vector field
     b: bool  # has a class-B neighbour (Assumption 5)
     mu: bool  # µ: some class-A neighbour reported b
+    nc: bool = False  # not cooperating with class-A neighbours this period (docs/protocol.md)
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,6 +145,10 @@ class Control:
     t: float  # s, start time of the control period it applies to
     u: float  # m/s
     omega: float  # rad/s
+    step: int = 0  # control-period index it answers (the world's Observation.step)
+    rejected: int = 0  # messages this incarnation rejected so far (cumulative)
+    misses: int = 0  # control deadlines this incarnation missed so far (cumulative)
+    ages: tuple[float, ...] = ()  # s, age of each neighbour's information used this period
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,23 +191,45 @@ class Clock:
     running: bool
 
 
-Message = State | Control | Odometry | Sensed | Clock
+@dataclass(frozen=True, slots=True)
+class Observation:
+    """What one agent perceives at the start of a control period; world → that agent.
+
+    Its own true pose (odometry) and every body within R_c (sensing), plus how
+    many state messages the world delivered to it for this period, so that a
+    lock-stepped agent can wait for all of them before deciding.
+    """
+
+    t: float  # s, simulated time of the period's start
+    step: int  # control-period index
+    x: float  # m
+    y: float  # m
+    theta: float  # rad
+    bodies: tuple[Body, ...]  # at most MAX_BODIES
+    n_rx: int = 0  # state messages delivered to this agent at or before t
+
+
+Message = State | Control | Odometry | Sensed | Clock | Observation
 
 # Field kinds drive validation. Order of fields = order on the wire.
-_ID, _UINT, _TIME, _POS, _ANGLE, _RATE, _BOOL, _FACTOR, _BODIES = range(9)
+_ID, _UINT, _TIME, _POS, _ANGLE, _RATE, _BOOL, _FACTOR, _BODIES, _AGES = range(10)
+MAX_AGES = 64  # ages carried in one Control
 _FLOAT_KINDS = frozenset((_TIME, _POS, _ANGLE, _RATE, _FACTOR))
 _BOUND = {_TIME: MAX_TIME, _POS: MAX_POS, _ANGLE: MAX_ANGLE, _RATE: MAX_RATE}
 
 _SCHEMAS: dict[type, tuple[int, tuple[tuple[str, int], ...]]] = {
     State: (1, (("sender", _ID), ("incarnation", _UINT), ("seq", _UINT), ("t", _TIME),
                 ("x", _POS), ("y", _POS), ("theta", _ANGLE), ("u", _RATE),
-                ("phi", _ANGLE), ("b", _BOOL), ("mu", _BOOL))),
+                ("phi", _ANGLE), ("b", _BOOL), ("mu", _BOOL), ("nc", _BOOL))),
     Control: (2, (("sender", _ID), ("incarnation", _UINT), ("seq", _UINT), ("t", _TIME),
-                  ("u", _RATE), ("omega", _RATE))),
+                  ("u", _RATE), ("omega", _RATE), ("step", _UINT), ("rejected", _UINT),
+                  ("misses", _UINT), ("ages", _AGES))),
     Odometry: (3, (("t", _TIME), ("x", _POS), ("y", _POS), ("theta", _ANGLE),
                    ("step", _UINT))),
     Sensed: (4, (("t", _TIME), ("bodies", _BODIES))),
     Clock: (5, (("t", _TIME), ("step", _UINT), ("speed", _FACTOR), ("running", _BOOL))),
+    Observation: (6, (("t", _TIME), ("step", _UINT), ("x", _POS), ("y", _POS),
+                      ("theta", _ANGLE), ("bodies", _BODIES), ("n_rx", _UINT))),
 }
 _BY_TAG = {tag: (cls, fields) for cls, (tag, fields) in _SCHEMAS.items()}
 _BODY_KINDS = (_ID, _POS, _POS, _ANGLE, _RATE, _BOOL)
@@ -249,6 +276,8 @@ def _check_fields(fields: tuple[tuple[str, int], ...], values: tuple) -> list[An
     for (name, kind), v in zip(fields, values, strict=True):
         if kind == _BODIES:
             out.append(_check_bodies(v))
+        elif kind == _AGES:
+            out.append(_check_ages(v))
         else:
             out.append(_coerce(kind, v, name))
     for (name, kind), v in zip(fields, out, strict=True):
@@ -284,6 +313,20 @@ def _check_bodies(v: Any) -> tuple[Body, ...]:
     return tuple(out)
 
 
+def _check_ages(v: Any) -> tuple[float, ...]:
+    if type(v) is not tuple and type(v) is not list:
+        raise WireError(SCHEMA, f"ages: expected array, got {type(v).__name__}")
+    if len(v) > MAX_AGES:
+        raise WireError(SCHEMA, f"ages: {len(v)} > {MAX_AGES}")
+    out = tuple(_coerce(_TIME, a, f"ages[{i}]") for i, a in enumerate(v))
+    for a in out:
+        if not math.isfinite(a):
+            raise WireError(NON_FINITE, f"ages: {a}")
+        if not 0.0 <= a <= MAX_TIME:
+            raise WireError(RANGE, f"ages: {a}")
+    return out
+
+
 def _depth_ok(obj: tuple, limit: int) -> bool:
     """True when no array is nested deeper than ``limit`` (iterative: no recursion)."""
     stack = [(obj, 1)]
@@ -302,7 +345,7 @@ def _ext_hook(code: int, data: bytes) -> Any:
 
 
 def _max_payload(cls: type) -> int:
-    return MAX_SENSED_PAYLOAD if cls is Sensed else MAX_PAYLOAD
+    return MAX_SENSED_PAYLOAD if cls is Sensed or cls is Observation else MAX_PAYLOAD
 
 
 def encode(msg: Message) -> bytes:
@@ -318,8 +361,12 @@ def encode(msg: Message) -> bytes:
     for name, kind in fields:
         v = getattr(msg, name)
         try:
-            raw.append(_tx_scalar(kind, v) if kind != _BODIES
-                       else tuple(_normalise_body(b) for b in v))
+            if kind == _BODIES:
+                raw.append(tuple(_normalise_body(b) for b in v))
+            elif kind == _AGES:
+                raw.append(tuple(_tx_scalar(_TIME, a) for a in v))
+            else:
+                raw.append(_tx_scalar(kind, v))
         except (TypeError, ValueError) as e:
             raise WireError(SCHEMA, f"{name}: {e}") from None
     _check_fields(fields, tuple(raw))
@@ -369,7 +416,8 @@ def _decode(payload: bytes, expected: type | None) -> Message:
         raise WireError(UNDECODABLE, f"payload is {type(payload).__name__}")
     n = len(payload)
     # Size first, before msgpack allocates anything.
-    limit = MAX_PAYLOAD if expected is not None and expected is not Sensed else MAX_SENSED_PAYLOAD
+    big = expected is None or expected is Sensed or expected is Observation
+    limit = MAX_SENSED_PAYLOAD if big else MAX_PAYLOAD
     if n > limit:
         raise WireError(TOO_LARGE, f"{n} bytes > {limit}")
     try:
@@ -615,14 +663,21 @@ def tx_sub_key(fleet: str) -> str:
     return f"{_fleet(fleet)}/@v1/tx/**"
 
 
-def rx_key(fleet: str, receiver_id: str, sender_id: str) -> str:
-    """World → one receiver, a copy delivered by the link model."""
-    return f"{_fleet(fleet)}/@v1/rx/{_id(receiver_id)}/state/{_id(sender_id)}"
+def rx_key(fleet: str, receiver_id: str, cx: int, cy: int, sender_id: str) -> str:
+    """World → one receiver, a copy delivered by the link model, keyed by the
+    sender's cell: ``<fleet>/@v1/rx/<receiver>/cell/<cx>/<cy>/state/<sender>``."""
+    return (f"{_fleet(fleet)}/@v1/rx/{_id(receiver_id)}/cell/{_cell(cx)}/{_cell(cy)}"
+            f"/state/{_id(sender_id)}")
 
 
-def rx_sub_key(fleet: str, receiver_id: str) -> str:
-    """What an agent subscribes to (with a world): states delivered to it."""
-    return f"{_fleet(fleet)}/@v1/rx/{_id(receiver_id)}/state/*"
+def rx_sub_key(fleet: str, receiver_id: str, cx: int, cy: int) -> str:
+    """What an agent subscribes to (with a world), one per cell of its 3×3 block."""
+    return f"{_fleet(fleet)}/@v1/rx/{_id(receiver_id)}/cell/{_cell(cx)}/{_cell(cy)}/state/*"
+
+
+def obs_key(fleet: str, agent_id: str) -> str:
+    """World → one agent: its ``Observation`` for each control period."""
+    return f"{_fleet(fleet)}/@v1/agent/{_id(agent_id)}/obs"
 
 
 def control_key(fleet: str, agent_id: str) -> str:
@@ -703,18 +758,20 @@ def parse_tx_key(key: str) -> tuple[str, int, int, str]:
     return p[0], _int_chunk(p[4], key), _int_chunk(p[5], key), _id_chunk(p[7], key)
 
 
-def parse_rx_key(key: str) -> tuple[str, str, str]:
-    """``<fleet>/@v1/rx/<receiver>/state/<sender>`` → (fleet, receiver, sender)."""
-    p = _split(key, 6)
-    if p[2] != "rx" or p[4] != "state":
+def parse_rx_key(key: str) -> tuple[str, str, int, int, str]:
+    """``<fleet>/@v1/rx/<receiver>/cell/<cx>/<cy>/state/<sender>`` →
+    (fleet, receiver, cx, cy, sender)."""
+    p = _split(key, 9)
+    if p[2] != "rx" or p[4] != "cell" or p[7] != "state":
         raise WireError(BAD_ID, f"not an rx key {key[:120]!r}")
-    return p[0], _id_chunk(p[3], key), _id_chunk(p[5], key)
+    return (p[0], _id_chunk(p[3], key), _int_chunk(p[5], key), _int_chunk(p[6], key),
+            _id_chunk(p[8], key))
 
 
 def parse_agent_key(key: str) -> tuple[str, str, str]:
     """``<fleet>/@v1/agent/<id>/<topic>`` → (fleet, id, topic), topic control|odom|sensed."""
     p = _split(key, 5)
-    if p[2] != "agent" or p[4] not in ("control", "odom", "sensed"):
+    if p[2] != "agent" or p[4] not in ("control", "odom", "sensed", "obs"):
         raise WireError(BAD_ID, f"not an agent key {key[:120]!r}")
     return p[0], _id_chunk(p[3], key), p[4]
 
@@ -734,8 +791,8 @@ def sender_of(key: str) -> str:
         return parse_state_key(key)[3]
     if n == 8:
         return parse_tx_key(key)[3]
-    if n == 6:
-        return parse_rx_key(key)[2]
+    if n == 9:
+        return parse_rx_key(key)[4]
     if n == 5:
         _, agent_id, topic = parse_agent_key(key)
         if topic == "control":

@@ -12,6 +12,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from world.channel import LinkConfig
+
 UNDO = {"pause": "resume", "partition": "heal", "degrade": "restore"}
 
 
@@ -64,3 +66,22 @@ class FaultClock:
         d["applied_at"] = round(t, 6)
         d.update(info)
         self.applied.append(d)
+
+
+def degraded_link(channel: Any, overrides: dict[str, Any] | None,
+                  default_range: float) -> LinkConfig:
+    """The link a ``degrade`` fault installs: the scenario's channel with the
+    fault's fields replaced (a burst given as a table)."""
+    base = {f: getattr(channel, f) for f in ("delay", "jitter", "loss", "burst", "range")}
+    base.update(overrides or {})
+    return LinkConfig.from_channel(_Attrs(base), default_range)
+
+
+class _Attrs:
+    """Attribute view of a dict, for LinkConfig.from_channel."""
+
+    def __init__(self, d: dict[str, Any]) -> None:
+        for k, v in d.items():
+            if k == "burst" and isinstance(v, dict):
+                v = _Attrs({"loss_good": 0.0, "loss_bad": 1.0, **v})
+            setattr(self, k, v)

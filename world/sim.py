@@ -11,7 +11,6 @@ from the same snapshot (Jacobi), controls are held for a control period
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,7 +21,7 @@ from protocol.fields import AgentBump, ObstacleGeom
 from protocol.scenario import Scenario
 from world.channel import DelayLine, LinkConfig, LinkModel
 from world.core import WorldCore
-from world.faults import FaultClock
+from world.faults import FaultClock, degraded_link
 from world.summary import AgeStats
 
 log = logging.getLogger(__name__)
@@ -214,21 +213,8 @@ def _apply_fault(ev: Any, t: float, by_id: dict[str, _Agent], link: LinkModel,
     elif kind == "heal":
         link.heal(ev.targets)
     elif kind == "degrade":
-        base = {f: getattr(sc.channel, f) for f in ("delay", "jitter", "loss", "burst", "range")}
-        base.update(ev.channel or {})
-        link.set_override(ev.targets, LinkConfig.from_channel(_NS(base), sc.params.R_c))
+        link.set_override(ev.targets, degraded_link(sc.channel, ev.channel, sc.params.R_c))
     elif kind == "restore":
         link.set_override(ev.targets, None)
     else:  # pragma: no cover - the scenario validator rejects unknown kinds
         log.warning("unknown fault kind %r ignored", kind)
-    _ = math
-
-
-class _NS:
-    """Attribute view of a dict, for LinkConfig.from_channel."""
-
-    def __init__(self, d: dict[str, Any]) -> None:
-        for k, v in d.items():
-            if k == "burst" and isinstance(v, dict):
-                v = _NS({"loss_good": 0.0, "loss_bad": 1.0, **v})
-            setattr(self, k, v)

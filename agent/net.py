@@ -1,0 +1,235 @@
+"""Zenoh plumbing shared by the agent and world processes: the command-line
+flags of the zenoh-python examples, session configuration, and the bridge that
+carries samples from Zenoh's threads into the asyncio loop.
+
+Zenoh callbacks run on Zenoh threads; they must neither block nor call Zenoh.
+The bridges here only copy the payload and schedule work on the loop with
+``call_soon_threadsafe``; everything else (decoding, validation, the protocol)
+runs on the loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import threading
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+# Overrides applied to every session unless the user's config says otherwise.
+# Multicast scouting fails in containers and CI: explicit endpoints instead.
+# Messages here are at most a few kB: refuse anything far larger at the link.
+DEFAULT_OVERRIDES: dict[str, Any] = {
+    "scouting/multicast/enabled": False,
+    "transport/link/rx/max_message_size": 65536,
+}
+
+
+def add_zenoh_args(p: argparse.ArgumentParser) -> None:
+    """The zenoh-python examples' flags (examples/common/common.py), same meaning."""
+    g = p.add_argument_group("zenoh")
+    g.add_argument("-m", "--mode", choices=["peer", "client", "router"], default=None,
+                   help="zenoh session mode (default: peer)")
+    g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    g.add_argument("-c", "--config", default=None, metavar="FILE",
+                   help="JSON5 zenoh config file (default: $ZENOH_CONFIG if set)")
+    g.add_argument("--no-multicast-scouting", action="store_true",
+                   help="disable multicast scouting (the default here; kept for familiarity)")
+    g.add_argument("--multicast-scouting", action="store_true",
+                   help="enable multicast scouting (off by default: it fails in containers)")
+    g.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE",
+                   help="any zenoh config key with a JSON5 value, e.g. "
+                        "'transport/link/tx/lease:3000' (repeatable)")
+
+
+def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer"):
+    """A ``zenoh.Config`` from the flags: file or $ZENOH_CONFIG, then our defaults
+    for keys the file does not set, then the flags (flags win)."""
+    import zenoh
+
+    if args.config:
+        conf = zenoh.Config.from_file(args.config)
+        from_file = True
+    elif os.environ.get("ZENOH_CONFIG"):
+        conf = zenoh.Config.from_env()
+        from_file = True
+    else:
+        conf = zenoh.Config()
+        from_file = False
+    if not from_file:
+        for key, value in DEFAULT_OVERRIDES.items():
+            conf.insert_json5(key, json.dumps(value))
+    mode = args.mode or (None if from_file else default_mode)
+    if mode:
+        conf.insert_json5("mode", json.dumps(mode))
+    if args.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+    if args.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(args.listen))
+    if args.multicast_scouting:
+        conf.insert_json5("scouting/multicast/enabled", "true")
+    elif args.no_multicast_scouting:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    for item in args.cfg:
+        key, sep, value = item.partition(":")
+        if not sep or not key:
+            raise ValueError(f"--cfg expects KEY:VALUE, got {item!r}")
+        conf.insert_json5(key, value)
+    return conf
+
+
+class LatestBridge:
+    """Zenoh callback → asyncio loop, keeping only the newest payload per key.
+
+    Poses and states are idempotent and periodic: only the latest matters, so a
+    slow loop coalesces instead of queueing (Zenoh's ``RingChannel(1)`` per key,
+    without a thread per key). The callback holds a lock for a dict assignment
+    only; one ``call_soon_threadsafe`` is scheduled per batch, not per sample.
+    ``max_keys`` bounds memory against a flood of distinct keys: samples for
+    new keys past it are dropped and counted.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop,
+                 handler: Callable[[str, bytes], None], max_keys: int = 1024) -> None:
+        self._loop = loop
+        self._handler = handler
+        self._max = max_keys
+        self._lock = threading.Lock()
+        self._pending: dict[str, bytes] = {}
+        self._scheduled = False
+        self.received = 0  # samples seen by the callback
+        self.coalesced = 0  # samples overwritten before the loop got to them
+        self.overflow = 0  # samples dropped because too many distinct keys were pending
+        self.closed = False
+
+    def callback(self, sample: Any) -> None:
+        """The Zenoh handler (runs on a Zenoh thread)."""
+        if self.closed:
+            return
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        self.push(key, payload)
+
+    def push(self, key: str, payload: bytes) -> None:
+        schedule = False
+        with self._lock:
+            self.received += 1
+            if key in self._pending:
+                self.coalesced += 1
+            elif len(self._pending) >= self._max:
+                self.overflow += 1
+                return
+            self._pending[key] = payload
+            if not self._scheduled:
+                self._scheduled = True
+                schedule = True
+        if schedule:
+            try:
+                self._loop.call_soon_threadsafe(self._drain)
+            except RuntimeError:  # loop closed during shutdown
+                pass
+
+    def flush(self) -> None:
+        """Hand over what is pending now (call on the loop thread)."""
+        self._drain()
+
+    def _drain(self) -> None:
+        with self._lock:
+            batch = self._pending
+            self._pending = {}
+            self._scheduled = False
+        for key, payload in batch.items():
+            try:
+                self._handler(key, payload)
+            except Exception:  # a bad message must never kill the loop
+                log.exception("handler failed for %s", key)
+
+
+class QueueBridge:
+    """Zenoh callback → asyncio loop, every sample in order, bounded.
+
+    For streams where each message counts (the world's view of transmissions):
+    at most ``maxlen`` samples wait; older ones are dropped and counted, so a
+    flooding sender can neither block Zenoh's thread nor grow memory.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop,
+                 handler: Callable[[Sequence[tuple[str, bytes]]], None],
+                 maxlen: int = 10000) -> None:
+        self._loop = loop
+        self._handler = handler
+        self._lock = threading.Lock()
+        self._q: deque[tuple[str, bytes]] = deque(maxlen=maxlen)
+        self._scheduled = False
+        self.received = 0
+        self.overflow = 0
+        self.closed = False
+
+    def callback(self, sample: Any) -> None:
+        if self.closed:
+            return
+        self.push(str(sample.key_expr), sample.payload.to_bytes())
+
+    def push(self, key: str, payload: bytes) -> None:
+        schedule = False
+        with self._lock:
+            self.received += 1
+            if len(self._q) == self._q.maxlen:
+                self.overflow += 1
+            self._q.append((key, payload))
+            if not self._scheduled:
+                self._scheduled = True
+                schedule = True
+        if schedule:
+            with contextlib.suppress(RuntimeError):
+                self._loop.call_soon_threadsafe(self._drain)
+
+    def _drain(self) -> None:
+        with self._lock:
+            batch = list(self._q)
+            self._q.clear()
+            self._scheduled = False
+        try:
+            self._handler(batch)
+        except Exception:
+            log.exception("handler failed on a batch of %d", len(batch))
+
+
+class EventBridge:
+    """Zenoh callback → loop for rare events (liveliness): every one, in order."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop,
+                 handler: Callable[[str, bool], None]) -> None:
+        self._loop = loop
+        self._handler = handler
+        self.closed = False
+
+    def callback(self, sample: Any) -> None:
+        if self.closed:
+            return
+        import zenoh
+
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with contextlib.suppress(RuntimeError):
+            self._loop.call_soon_threadsafe(self._handler, str(sample.key_expr), alive)
+
+
+def install_signal_handlers(loop: asyncio.AbstractEventLoop, stop: asyncio.Event) -> None:
+    """SIGTERM (docker stop, our launcher) and SIGINT end the run cleanly."""
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (NotImplementedError, RuntimeError):  # not the main thread
+            pass

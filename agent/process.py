@@ -1,0 +1,326 @@
+"""One class-A agent as its own OS process: ``zfleet agent`` / ``python -m agent``.
+
+An asyncio loop around one Zenoh session. Every control period the world sends
+the agent an ``Observation`` (its own pose, the bodies within R_c); the agent
+merges it with the last state it heard from each class-A neighbour (relayed by
+the world, which plays the radio channel), calls the protocol's ``decide`` (the
+same function ``zfleet sim`` calls), sends its control to the world and
+broadcasts its state under its current region cell.
+
+Keys (all built in ``protocol.wire``): the agent publishes its state on
+``tx/cell/<cx>/<cy>/state/<id>`` through a declared publisher, moved when it
+changes cell, and subscribes to ``rx/<id>/cell/<cx>/<cy>/state/*`` for the 3×3
+cells around its own, so what reaches it grows with local density, not with
+fleet size. Presence is a liveliness token; the world's own token tells the
+agent when the run is over.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import math
+import os
+import sys
+import time
+from typing import Any
+
+from protocol import wire
+from protocol.decision import Goal, Heard, Memory, Sensed, build_neighbours, decide
+from protocol.fields import AgentBump, ObstacleGeom
+from protocol.scenario import Scenario, ScenarioError, load_scenario
+
+log = logging.getLogger(__name__)
+
+
+class AgentError(Exception):
+    """A problem that stops the agent (bad id, no world found)."""
+
+
+class Agent:
+    """State and logic of one agent process; ``run`` drives it over Zenoh."""
+
+    def __init__(self, scenario: Scenario, agent_id: str, *, world_timeout: float = 30.0,
+                 incarnation: int | None = None, speed: float = 1.0) -> None:
+        spec = next((a for a in scenario.agents if a.id == agent_id), None)
+        if spec is None:
+            known = ", ".join(a.id for a in scenario.class_a)
+            raise AgentError(f"--id {agent_id!r} is not an agent of scenario "
+                             f"{scenario.name!r} (class-A ids: {known})")
+        if spec.cls != "A":
+            raise AgentError(f"--id {agent_id!r} is class-B: class-B agents have no process")
+        self.sc = scenario
+        self.id = agent_id
+        self.params = scenario.params
+        self.robust = scenario.robust
+        self.fleet = scenario.net.fleet
+        self.cell = scenario.net.cell or self.params.R_c
+        self.period = scenario.sim.control_period
+        self.goal = Goal.make(*spec.goal)
+        p = self.params
+        self.obstacles = tuple(ObstacleGeom.make(o.center[0], o.center[1], o.radius, o.blend,
+                                                 p.rho, p.rho_eps, self.goal.x, self.goal.y)
+                               for o in scenario.obstacles)
+        self.bump = AgentBump(p.d_r, p.d_c)
+        self.memory = Memory()
+        self.b_speed = {b.id: float(b.speed) for b in scenario.class_b}
+        self.world_timeout = world_timeout
+        self.speed = speed  # the world's time factor: lateness is judged in simulated time
+        self.incarnation = incarnation if incarnation is not None else time.time_ns()
+        self.seq = 0
+        self.heard: dict[str, Heard] = {}
+        # Up to 4 states per control period per sender, bursts of 8: more is a flood.
+        self.gate = wire.Gate(wire.State, rate=4.0 / self.period, burst=8.0)
+        self.last_step = -1
+        self.now = 0.0  # simulated time of the last observation
+        self.steps = 0
+        self.misses = 0
+        self.obs_rejected = 0
+        self._obs: tuple[bytes, float] | None = None
+        self._obs_event: asyncio.Event | None = None
+        self._subs: dict[tuple[int, int], Any] = {}
+        self._cell_now: tuple[int, int] | None = None
+        self._tx_pub: Any = None
+        self._session: Any = None
+        self._rx_bridge: Any = None
+
+    # -- inputs (on the loop thread) ----------------------------------------------
+    def on_rx(self, key: str, payload: bytes) -> None:
+        msg = self.gate.admit(key, payload, self.now)
+        if msg is None:
+            return
+        # The world relays, so the key names the receiver: make sure it is us.
+        if wire.parse_rx_key(key)[1] != self.id:
+            self.gate.rejects.count(wire.ID_MISMATCH)
+            return
+        self.heard[msg.sender] = Heard(msg.t, msg.x, msg.y, msg.theta, msg.u, msg.b, msg.nc)
+
+    def on_obs(self, key: str, payload: bytes) -> None:
+        self._obs = (payload, time.monotonic())
+        if self._obs_event is not None:
+            self._obs_event.set()
+
+    # -- one control period ---------------------------------------------------------
+    def step(self, obs: wire.Observation, late: bool) -> tuple[wire.State, wire.Control]:
+        """Decide for one observation; returns the state to broadcast and the control."""
+        if self.last_step >= 0 and obs.step > self.last_step + 1:
+            self.misses += obs.step - self.last_step - 1  # periods we never answered
+        self.last_step = obs.step
+        self.now = obs.t
+        sensed = [Sensed(b.id, b.x, b.y, b.theta, b.speed, b.is_b, obs.t) for b in obs.bodies]
+        nbrs = build_neighbours(obs.t, obs.x, obs.y, self.params, self.robust, self.heard,
+                                sensed, self.b_speed, self.id, self.memory)
+        if late and self.robust.brake_on_miss:
+            # Our answer would arrive after its period started: stop rather than act
+            # on a stale picture.
+            self.misses += 1
+            u = omega = 0.0
+            phi, b, mu, nc = obs.theta, bool(nbrs) and any(n.is_b for n in nbrs), False, True
+        else:
+            d = decide(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params, self.robust,
+                       self.memory, self.obstacles, self.bump)
+            u, omega, phi, b, mu, nc = d.u, d.omega, d.phi, d.b, d.mu, d.nc
+        self.steps += 1
+        self.seq += 1
+        ages = tuple(round(n.age, 6) for n in nbrs if not n.is_b)[: wire.MAX_AGES]
+        state = wire.State(self.id, self.incarnation, self.seq, obs.t, obs.x, obs.y, obs.theta,
+                           u, phi, b, mu, nc)
+        ctrl = wire.Control(self.id, self.incarnation, self.seq, obs.t, u, omega, obs.step,
+                            self.gate.rejects.total + self.obs_rejected, self.misses, ages)
+        return state, ctrl
+
+    # -- Zenoh -----------------------------------------------------------------------
+    def _move_to_cell(self, x: float, y: float) -> None:
+        import zenoh
+
+        cx, cy = wire.cell_of(x, y, self.cell)
+        if (cx, cy) == self._cell_now:
+            return
+        wanted = set(wire.cells_around(cx, cy))
+        for c in list(self._subs):
+            if c not in wanted:
+                self._subs.pop(c).undeclare()
+        for c in wanted:
+            if c not in self._subs:
+                self._subs[c] = self._session.declare_subscriber(
+                    wire.rx_sub_key(self.fleet, self.id, c[0], c[1]), self._rx_bridge.callback)
+        if self._tx_pub is not None:
+            self._tx_pub.undeclare()
+        self._tx_pub = self._session.declare_publisher(
+            wire.tx_key(self.fleet, cx, cy, self.id),
+            congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME,
+            express=True)
+        self._cell_now = (cx, cy)
+
+    async def run(self, conf: Any, stop: asyncio.Event | None = None) -> int:
+        """Run until the world goes away, ``stop`` is set, or SIGTERM/SIGINT."""
+        import zenoh
+
+        from agent.net import EventBridge, LatestBridge, install_signal_handlers
+
+        loop = asyncio.get_running_loop()
+        stop = stop or asyncio.Event()
+        install_signal_handlers(loop, stop)
+        self._obs_event = asyncio.Event()
+        world_seen = asyncio.Event()
+        world_gone = asyncio.Event()
+
+        def on_world(key: str, alive: bool) -> None:
+            (world_seen if alive else world_gone).set()
+
+        with zenoh.open(conf) as session:
+            self._session = session
+            self._rx_bridge = LatestBridge(loop, self.on_rx)
+            obs_bridge = LatestBridge(loop, self.on_obs, max_keys=1)
+            world_bridge = EventBridge(loop, on_world)
+            bridges = (self._rx_bridge, obs_bridge, world_bridge)
+            ctrl_pub = session.declare_publisher(
+                wire.control_key(self.fleet, self.id),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME, express=True)
+            obs_sub = session.declare_subscriber(wire.obs_key(self.fleet, self.id),
+                                                 obs_bridge.callback)
+            world_sub = session.liveliness().declare_subscriber(
+                wire.world_alive_key(self.fleet), world_bridge.callback, history=True)
+            # Presence last: once the world sees us, our subscriptions are in place.
+            token = session.liveliness().declare_token(wire.alive_key(self.fleet, self.id))
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._control_loop(stop, world_seen, world_gone, ctrl_pub),
+                                   name=f"agent[{self.id}].control")
+                return 0
+            finally:
+                for b in bridges:
+                    b.closed = True
+                for s in (*self._subs.values(), obs_sub, world_sub):
+                    s.undeclare()
+                self._subs.clear()
+                if self._tx_pub is not None:
+                    self._tx_pub.undeclare()
+                ctrl_pub.undeclare()
+                token.undeclare()
+                self._session = None
+
+    async def _control_loop(self, stop: asyncio.Event, world_seen: asyncio.Event,
+                            world_gone: asyncio.Event, ctrl_pub: Any) -> None:
+        try:
+            async with asyncio.timeout(self.world_timeout):
+                await _first(world_seen, stop)
+        except TimeoutError:
+            raise AgentError(f"agent {self.id}: no world process found within "
+                             f"{self.world_timeout:g} s (check the --connect endpoints; "
+                             "multicast scouting is off)") from None
+        if stop.is_set():
+            return
+        log.info("agent %s: world found, running", self.id)
+        assert self._obs_event is not None
+        idle = max(10.0, 50 * self.period)
+        while not stop.is_set() and not world_gone.is_set():
+            self._obs_event.clear()
+            if self._obs is None:
+                try:
+                    async with asyncio.timeout(idle):
+                        await _first(self._obs_event, stop, world_gone)
+                except TimeoutError:
+                    log.warning("agent %s: no observation for %.0f s", self.id, idle)
+                    continue
+                if self._obs is None:
+                    continue
+            payload, received = self._obs
+            self._obs = None
+            try:
+                obs = wire.decode(payload, wire.Observation)
+            except wire.WireError as e:
+                self.obs_rejected += 1
+                log.debug("rejected observation: %s", e)
+                continue
+            if obs.step <= self.last_step:
+                continue  # a duplicate or an old one
+            await self._await_deliveries(obs.n_rx)
+            self._move_to_cell(obs.x, obs.y)
+            late = (time.monotonic() - received) * self.speed > self.period
+            state, ctrl = self.step(obs, late)
+            self._tx_pub.put(wire.encode(state))
+            ctrl_pub.put(wire.encode(ctrl))
+
+    async def _await_deliveries(self, n_rx: int) -> None:
+        """Lock-step: the world says how many states it delivered to us so far;
+        wait (briefly) until they are all in, so the run is reproducible."""
+        if n_rx <= 0:
+            return
+        deadline = time.monotonic() + 1.0
+        while self._rx_bridge.received < n_rx and time.monotonic() < deadline:
+            await asyncio.sleep(0.0002)
+        self._rx_bridge.flush()
+
+
+async def _first(*events: asyncio.Event) -> None:
+    """Wait until any of ``events`` is set."""
+    waiters = [asyncio.ensure_future(e.wait()) for e in events]
+    try:
+        await asyncio.wait(waiters, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for w in waiters:
+            w.cancel()
+
+
+# ---------------------------------------------------------------------------- CLI
+def add_agent_args(p: argparse.ArgumentParser) -> None:
+    from agent.net import add_zenoh_args
+
+    p.add_argument("scenario", nargs="?", default=os.environ.get("ZFLEET_SCENARIO"),
+                   help="scenario file or bundled name (default: $ZFLEET_SCENARIO, "
+                        "else the bundled default)")
+    p.add_argument("--id", default=os.environ.get("AGENT_ID"),
+                   help="this agent's id in the scenario (default: $AGENT_ID)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario override, as for zfleet sim; repeatable")
+    p.add_argument("--world-timeout", type=float, default=30.0,
+                   help="seconds to wait for the world process before giving up")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="the world's time factor (to judge lateness in simulated time)")
+    add_zenoh_args(p)
+
+
+def run_agent(args: argparse.Namespace) -> int:
+    from agent.net import config_from_args
+
+    if not args.id:
+        print("error: --id: required (or set AGENT_ID)", file=sys.stderr)
+        return 2
+    try:
+        sc = load_scenario(args.scenario, args.overrides)
+        if not math.isfinite(args.speed) or args.speed <= 0:
+            raise ValueError("--speed: must be > 0")
+        agent = Agent(sc, args.id, world_timeout=args.world_timeout, speed=args.speed)
+        conf = config_from_args(args)
+    except ScenarioError as e:
+        for path, msg in e.problems:
+            print(f"error: {path}: {msg}", file=sys.stderr)
+        return 2
+    except (AgentError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        return asyncio.run(agent.run(conf))
+    except BaseExceptionGroup as eg:  # from the TaskGroup
+        errors = [e for e in eg.exceptions if isinstance(e, AgentError)]
+        if not errors or len(errors) != len(eg.exceptions):
+            raise
+        for e in errors:
+            print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    import zenoh
+
+    p = argparse.ArgumentParser(prog="python -m agent", description=__doc__.splitlines()[0])
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    add_agent_args(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
+                        format="%(asctime)s agent %(levelname)s %(message)s")
+    zenoh.init_log_from_env_or("error")
+    return run_agent(args)

@@ -1,0 +1,453 @@
+"""The world process: ``zfleet world`` / ``python -m world``.
+
+It owns the physics (``world.core``: kinematics at dt, class-B motion, the
+safety record) and plays the radio channel (``world.channel``, the same link
+model ``zfleet sim`` uses). Every control period it sends each live class-A
+agent an ``Observation`` (odometry and the bodies within R_c), collects the
+agents' controls, relays their state broadcasts to the receivers the link
+model lets through (at exact simulated times), and integrates.
+
+Two pacings: real time (``--speed X``: simulated time runs X times faster than
+the wall clock; a control that has not arrived by its period's deadline is a
+miss and the robot brakes) and ``--lockstep`` (the world advances a period
+only when every live agent's control for it has arrived, or a timeout counts a
+miss), which with the link model's per-link seeding gives the same summary,
+run after run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from protocol import wire
+from protocol.scenario import Scenario, ScenarioError, load_scenario
+from world.channel import DelayLine, LinkConfig, LinkModel
+from world.core import WorldCore
+from world.faults import FaultClock, degraded_link
+from world.summary import AgeStats
+
+log = logging.getLogger(__name__)
+
+PROCESS_FAULTS = ("kill", "pause", "resume", "restart")  # applied by the launcher
+
+
+class WorldError(Exception):
+    """A problem that stops the world (agents never showed up)."""
+
+
+class WorldProcess:
+    """One run of the world over a Zenoh session."""
+
+    def __init__(self, scenario: Scenario, *, speed: float = 1.0, lockstep: bool = False,
+                 start_timeout: float = 30.0, step_timeout: float = 2.0,
+                 progress: Any = None, endpoints: str = "") -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"--speed must be > 0, got {speed}")
+        self.sc = scenario
+        self.speed = speed
+        self.lockstep = lockstep
+        self.start_timeout = start_timeout
+        self.step_timeout = step_timeout
+        self.progress = progress
+        self.endpoints = endpoints
+        p = scenario.params
+        self.core = WorldCore(scenario)
+        self.fleet = scenario.net.fleet
+        self.cell = scenario.net.cell or p.R_c
+        self.period = scenario.sim.control_period
+        self.n_sub = max(1, round(self.period / scenario.sim.dt))
+        self.n_steps = max(1, round(scenario.sim.duration / self.period))
+        self.link = LinkModel(LinkConfig.from_channel(scenario.channel, p.R_c), scenario.sim.seed)
+        self.line = DelayLine()
+        self.a_ids = [self.core.ids[k] for k in self.core.a_idx.tolist()]
+        self.alive: set[str] = set()
+        self.ever_alive: set[str] = set()
+        self.controls: dict[str, wire.Control] = {}
+        self.tx: list[tuple[str, bytes, wire.State]] = []
+        self.tx_step: dict[str, int] = {}  # sender -> step of its latest state
+        self.ctrl_gate = wire.Gate(wire.Control, rate=4.0 / self.period, burst=8.0)
+        self.tx_gate = wire.Gate(wire.State, rate=4.0 / self.period, burst=8.0)
+        self.n_rx: dict[str, int] = dict.fromkeys(self.a_ids, 0)
+        self.agent_rejected: dict[tuple[str, int], int] = {}
+        self.agent_misses: dict[tuple[str, int], int] = {}
+        self.ages = AgeStats()
+        self.sent = 0
+        self.delivered = 0
+        self.applied = 0
+        self.misses = 0
+        self.absent: dict[str, int] = {}  # consecutive lock-step misses per agent
+        self.faults = FaultClock([f for f in scenario.faults if f.kind not in PROCESS_FAULTS])
+        self.now = 0.0
+        self._wake: asyncio.Event | None = None
+        self._rx_pubs: dict[str, Any] = {}
+
+    # -- inputs (loop thread) -----------------------------------------------------------
+    def on_control(self, key: str, payload: bytes) -> None:
+        msg = self.ctrl_gate.admit(key, payload, self.now)
+        if msg is None:
+            return
+        self.controls[msg.sender] = msg
+        inc = (msg.sender, msg.incarnation)
+        self.agent_rejected[inc] = msg.rejected
+        self.agent_misses[inc] = msg.misses
+        self._poke()
+
+    def on_tx(self, batch: list[tuple[str, bytes]]) -> None:
+        for key, payload in batch:
+            msg = self.tx_gate.admit(key, payload, self.now)
+            if msg is None:
+                continue
+            self.sent += 1
+            self.tx.append((key, payload, msg))
+            self.tx_step[msg.sender] = round(msg.t / self.period)
+        self._poke()
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        try:
+            _, agent_id = wire.parse_alive_key(key)
+        except wire.WireError:
+            return
+        if agent_id not in self.n_rx:
+            return  # not a class-A agent of this scenario
+        if alive:
+            self.alive.add(agent_id)
+            self.ever_alive.add(agent_id)
+            self.absent.pop(agent_id, None)
+        else:
+            self.alive.discard(agent_id)
+        self._poke()
+
+    def _poke(self) -> None:
+        if self._wake is not None:
+            self._wake.set()
+
+    # -- run ------------------------------------------------------------------------------
+    async def run(self, conf: Any, stop: asyncio.Event | None = None,
+                  out: Path | None = None, plots: bool = True) -> dict[str, Any]:
+        import zenoh
+
+        from agent.net import EventBridge, LatestBridge, QueueBridge, install_signal_handlers
+
+        loop = asyncio.get_running_loop()
+        stop = stop or asyncio.Event()
+        install_signal_handlers(loop, stop)
+        self._wake = asyncio.Event()
+        wall0 = time.perf_counter()
+        with zenoh.open(conf) as session:
+            ctrl_bridge = LatestBridge(loop, self.on_control)
+            tx_bridge = QueueBridge(loop, self.on_tx)
+            alive_bridge = EventBridge(loop, self.on_alive)
+            bridges = (ctrl_bridge, tx_bridge, alive_bridge)
+            cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
+            self._cc = cc
+            obs_pubs = {i: session.declare_publisher(wire.obs_key(self.fleet, i),
+                                                     congestion_control=cc,
+                                                     priority=zenoh.Priority.REAL_TIME,
+                                                     express=True) for i in self.a_ids}
+            clock_pub = session.declare_publisher(wire.clock_key(self.fleet))
+            subs = [
+                session.declare_subscriber(wire.control_sub_key(self.fleet), ctrl_bridge.callback),
+                session.declare_subscriber(wire.tx_sub_key(self.fleet), tx_bridge.callback),
+                session.liveliness().declare_subscriber(wire.alive_sub_key(self.fleet),
+                                                        alive_bridge.callback, history=True),
+            ]
+            token = session.liveliness().declare_token(wire.world_alive_key(self.fleet))
+            self._session = session
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._main(stop, obs_pubs, clock_pub),
+                                   name="world.main")
+                summary = self._summary(time.perf_counter() - wall0)
+                if out is not None:
+                    self.core.write_outputs(out, summary, plots=plots)
+                session.put(wire.summary_key(self.fleet), json.dumps(summary).encode())
+                clock_pub.put(wire.encode(wire.Clock(self.core.t, self.core.tick, self.speed,
+                                                     False)))
+                return summary
+            finally:
+                for b in bridges:
+                    b.closed = True
+                token.undeclare()
+                for s in subs:
+                    s.undeclare()
+                for pub in (*obs_pubs.values(), *self._rx_pubs.values(), clock_pub):
+                    pub.undeclare()
+                self._rx_pubs.clear()
+
+    async def _main(self, stop: asyncio.Event, obs_pubs: dict[str, Any], clock_pub: Any) -> None:
+        await self._wait_for_agents(stop)
+        wall0 = time.monotonic()
+        for k in range(self.n_steps):
+            if stop.is_set():
+                break
+            t = k * self.period
+            self.now = t
+            for ev in self.faults.due(t):
+                self._apply_fault(ev)
+                self.faults.mark(ev, t)
+            self._deliver(t)
+            self._observe(k, t, obs_pubs)
+            if self.lockstep:
+                await self._collect_lockstep(k, t, stop, obs_pubs)
+            else:
+                await self._sleep_until(wall0 + (t + self.period) / self.speed, stop)
+            self._apply_controls(k)
+            self._relay(k, t)
+            self.core.advance(self.n_sub)
+            clock_pub.put(wire.encode(wire.Clock(self.core.t, self.core.tick, self.speed, True)))
+            if self.progress is not None:
+                self.progress(self.core.t, self.sc.sim.duration, self.core.min_distance_so_far,
+                              self.core.arrivals.count, len(self.a_ids))
+
+    async def _wait_for_agents(self, stop: asyncio.Event) -> None:
+        deadline = time.monotonic() + self.start_timeout
+        while not stop.is_set() and set(self.a_ids) - self.alive:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                missing = sorted(set(self.a_ids) - self.alive)
+                raise WorldError(
+                    f"{len(missing)} of {len(self.a_ids)} agents never appeared within "
+                    f"{self.start_timeout:g} s: {', '.join(missing[:10])}"
+                    f"{' ...' if len(missing) > 10 else ''} (world endpoints: "
+                    f"{self.endpoints or 'zenoh defaults'}; multicast scouting is off, so "
+                    "agents must --connect to them)")
+            self._wake.clear()
+            try:
+                async with asyncio.timeout(min(left, 0.5)):
+                    await self._wake.wait()
+            except TimeoutError:
+                pass
+        log.info("world: all %d agents present", len(self.a_ids))
+
+    def _deliver(self, t: float) -> None:
+        for rid, key, payload in self.line.pop_due(t + 1e-9):
+            pub = self._rx_pubs.get(key)
+            if pub is None:
+                import zenoh
+
+                if len(self._rx_pubs) > 4096:  # bounded: drop the oldest publisher
+                    self._rx_pubs.pop(next(iter(self._rx_pubs))).undeclare()
+                pub = self._session.declare_publisher(key, congestion_control=self._cc,
+                                                      priority=zenoh.Priority.REAL_TIME,
+                                                      express=True)
+                self._rx_pubs[key] = pub
+            pub.put(payload)
+            self.n_rx[rid] += 1
+            self.delivered += 1
+
+    def _observe(self, k: int, t: float, obs_pubs: dict[str, Any],
+                 only: list[str] | None = None) -> None:
+        core = self.core
+        nbrs_of = core.neighbours_of()
+        poses = core.poses.tolist()
+        speeds = core.controls[:, 0].tolist()
+        ids = core.ids
+        is_a = core.is_a.tolist()
+        for aid in self.a_ids if only is None else only:
+            if aid not in self.alive:
+                continue
+            i = core.index[aid]
+            bodies = tuple(wire.Body(ids[j], poses[j][0], poses[j][1], poses[j][2], speeds[j],
+                                     not is_a[j]) for j in nbrs_of.get(i, ()))
+            x, y, th = poses[i]
+            obs = wire.Observation(t, k, x, y, th, bodies[: wire.MAX_BODIES],
+                                   self.n_rx[aid] if self.lockstep else 0)
+            obs_pubs[aid].put(wire.encode(obs))
+
+    async def _collect_lockstep(self, k: int, t: float, stop: asyncio.Event,
+                                obs_pubs: dict[str, Any]) -> None:
+        deadline = time.monotonic() + self.step_timeout
+        resend = time.monotonic() + 0.1
+        while not stop.is_set():
+            waiting = [a for a in self.alive
+                       if self.absent.get(a, 0) < 3
+                       and not (a in self.controls and self.controls[a].step == k
+                                and self.tx_step.get(a) == k)]
+            if not waiting:
+                return
+            now = time.monotonic()
+            if now >= deadline:
+                for a in waiting:
+                    self.absent[a] = self.absent.get(a, 0) + 1
+                return
+            if now >= resend:
+                # An observation can be lost while an agent's subscription is still
+                # propagating: ask again (agents ignore steps they have answered).
+                self._observe(k, t, obs_pubs, only=waiting)
+                resend = now + 0.1
+            self._wake.clear()
+            try:
+                async with asyncio.timeout(min(deadline, resend) - now):
+                    await self._wake.wait()
+            except TimeoutError:
+                pass
+
+    async def _sleep_until(self, wall: float, stop: asyncio.Event) -> None:
+        left = wall - time.monotonic()
+        if left > 0:
+            try:
+                async with asyncio.timeout(left):
+                    await stop.wait()
+            except TimeoutError:
+                pass
+        else:
+            await asyncio.sleep(0)  # let the bridges drain even when behind
+
+    def _apply_controls(self, k: int) -> None:
+        core = self.core
+        for aid in self.a_ids:
+            i = core.index[aid]
+            c = self.controls.get(aid)
+            if aid in self.alive and c is not None and c.step == k:
+                core.set_control(i, c.u, c.omega)
+                self.applied += 1
+                self.absent.pop(aid, None)
+                for a in c.ages:
+                    self.ages.add(a)
+                continue
+            if aid in self.alive:
+                self.misses += 1
+            if (not self.lockstep and aid in self.alive and c is not None
+                    and c.step == k - 1):
+                core.set_control(i, c.u, c.omega)  # one period late: hold it once
+            else:
+                core.set_control(i, 0.0, 0.0)  # silent, dead or frozen: the robot brakes
+
+    def _relay(self, k: int, t: float) -> None:
+        """Play the radio channel for this period's broadcasts."""
+        if not self.tx:
+            return
+        batch = self.tx
+        self.tx = []
+        if self.lockstep:
+            batch.sort(key=lambda item: (item[2].sender, item[2].seq))
+        core = self.core
+        nbrs_of = core.neighbours_of()
+        dist = core.pair_distances()
+        is_a = core.is_a.tolist()
+        for _key, payload, msg in batch:
+            i = core.index.get(msg.sender)
+            if i is None or not is_a[i]:
+                continue
+            cx, cy = wire.cell_of(msg.x, msg.y, self.cell)
+            t_send = msg.t if self.lockstep else t
+            for j in nbrs_of.get(i, ()):
+                if not is_a[j]:
+                    continue
+                rid = core.ids[j]
+                d = dist[(i, j) if i < j else (j, i)]
+                at = self.link.decide(msg.sender, rid, t_send, d)
+                if at is not None:
+                    self.line.push(at, (rid, wire.rx_key(self.fleet, rid, cx, cy, msg.sender),
+                                        payload))
+
+    def _apply_fault(self, ev: Any) -> None:
+        if ev.kind == "partition":
+            self.link.partition(ev.targets)
+        elif ev.kind == "heal":
+            self.link.heal(ev.targets)
+        elif ev.kind == "degrade":
+            self.link.set_override(ev.targets, degraded_link(self.sc.channel, ev.channel,
+                                                             self.sc.params.R_c))
+        elif ev.kind == "restore":
+            self.link.set_override(ev.targets, None)
+
+    def _summary(self, wall: float) -> dict[str, Any]:
+        rejected = (self.ctrl_gate.rejects.total + self.tx_gate.rejects.total
+                    + sum(self.agent_rejected.values()))
+        by_reason = {k: v for k, v in self.tx_gate.rejects.as_dict().items() if v}
+        for k, v in self.ctrl_gate.rejects.as_dict().items():
+            if v:
+                by_reason[k] = by_reason.get(k, 0) + v
+        messages = {"sent": self.sent, "delivered": self.link.delivered,
+                    "dropped": self.link.dropped,
+                    "rejected": rejected, "age_p50": self.ages.quantile(0.5),
+                    "age_p99": self.ages.quantile(0.99)}
+        runtime = {"wall_time": round(wall, 3), "control_steps": self.applied,
+                   "deadline_misses": self.misses}
+        extra = {"faults": self.faults.applied,
+                 "rejected_by_reason": by_reason,
+                 "agent_deadline_misses": sum(self.agent_misses.values()),
+                 "pacing": "lockstep" if self.lockstep else f"speed {self.speed:g}",
+                 "agents_seen": sorted(self.ever_alive),
+                 "relayed": self.delivered}
+        return self.core.summary(mode="run", messages=messages, runtime=runtime, extra=extra)
+
+
+# ---------------------------------------------------------------------------- CLI
+def add_world_args(p: argparse.ArgumentParser) -> None:
+    from agent.net import add_zenoh_args
+
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario file or bundled name (default: the bundled default)")
+    p.add_argument("--out", type=Path, default=None, help="output folder")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario override; repeatable")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per wall-clock second (default 1)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance only when every live agent has answered (reproducible)")
+    p.add_argument("--start-timeout", type=float, default=30.0,
+                   help="seconds to wait for every class-A agent to appear")
+    p.add_argument("--step-timeout", type=float, default=2.0,
+                   help="lock-step: wall seconds to wait for a period's controls")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    add_zenoh_args(p)
+
+
+def run_world(args: argparse.Namespace) -> int:
+    from agent.net import config_from_args
+    from world.cli import ProgressLine, _print_outcome, default_out
+
+    try:
+        sc = load_scenario(args.scenario, args.overrides)
+        if not args.listen and not args.connect:
+            args.listen = ["tcp/127.0.0.1:7447"]
+        conf = config_from_args(args)
+        progress = ProgressLine()
+        w = WorldProcess(sc, speed=args.speed, lockstep=args.lockstep,
+                         start_timeout=args.start_timeout, step_timeout=args.step_timeout,
+                         progress=progress,
+                         endpoints=", ".join(args.listen + args.connect))
+    except ScenarioError as e:
+        for path, msg in e.problems:
+            print(f"error: {path}: {msg}", file=sys.stderr)
+        return 2
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = args.out or default_out(sc.name, "run")
+    try:
+        summary = asyncio.run(w.run(conf, out=out, plots=not args.no_plots))
+    except BaseExceptionGroup as eg:  # from the TaskGroup
+        progress.close()
+        errors = [e for e in eg.exceptions if isinstance(e, WorldError)]
+        if not errors or len(errors) != len(eg.exceptions):
+            raise
+        for e in errors:
+            print(f"error: {e}", file=sys.stderr)
+        return 1
+    progress.close()
+    _print_outcome(summary, out)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    import zenoh
+
+    p = argparse.ArgumentParser(prog="python -m world", description=__doc__.splitlines()[0])
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    add_world_args(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
+                        format="%(asctime)s world %(levelname)s %(message)s")
+    zenoh.init_log_from_env_or("error")
+    return run_world(args)
