@@ -81,6 +81,9 @@ class Agent:
         self._obs_event: asyncio.Event | None = None
         self._subs: dict[tuple[int, int], Any] = {}
         self._cell_now: tuple[int, int] | None = None
+        # m: pre-subscribe this close to a cell border (≥ 0.25 s of travel at u_max)
+        self._border_margin = min(0.25 * self.params.u_max, 0.45 * self.cell)
+        self._start = spec.start
         self._tx_pub: Any = None
         self._session: Any = None
         self._rx_bridge: Any = None
@@ -132,12 +135,16 @@ class Agent:
 
     # -- Zenoh -----------------------------------------------------------------------
     def _move_to_cell(self, x: float, y: float) -> None:
+        """Keep the subscriptions on the 3×3 block around our cell and the
+        publisher on our cell. Near a border the block of the cell we are
+        about to enter is subscribed already: a new subscription takes a few
+        milliseconds to reach the world, and anything sent meanwhile is lost."""
         import zenoh
 
-        cx, cy = wire.cell_of(x, y, self.cell)
-        if (cx, cy) == self._cell_now:
-            return
-        wanted = set(wire.cells_around(cx, cy))
+        m = self._border_margin
+        wanted: set[tuple[int, int]] = set()
+        for px, py in ((x - m, y - m), (x + m, y - m), (x - m, y + m), (x + m, y + m)):
+            wanted.update(wire.cells_around(*wire.cell_of(px, py, self.cell)))
         for c in list(self._subs):
             if c not in wanted:
                 self._subs.pop(c).undeclare()
@@ -145,6 +152,9 @@ class Agent:
             if c not in self._subs:
                 self._subs[c] = self._session.declare_subscriber(
                     wire.rx_sub_key(self.fleet, self.id, c[0], c[1]), self._rx_bridge.callback)
+        cx, cy = wire.cell_of(x, y, self.cell)
+        if (cx, cy) == self._cell_now:
+            return
         if self._tx_pub is not None:
             self._tx_pub.undeclare()
         self._tx_pub = self._session.declare_publisher(
@@ -183,6 +193,7 @@ class Agent:
                                                  obs_bridge.callback)
             world_sub = session.liveliness().declare_subscriber(
                 wire.world_alive_key(self.fleet), world_bridge.callback, history=True)
+            self._move_to_cell(self._start[0], self._start[1])
             # Presence last: once the world sees us, our subscriptions are in place.
             token = session.liveliness().declare_token(wire.alive_key(self.fleet, self.id))
             try:

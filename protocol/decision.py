@@ -66,10 +66,10 @@ class Goal(NamedTuple):
 
 
 class Neighbour(NamedTuple):
-    """One neighbour as the decision function sees it (already predicted to now)."""
+    """One neighbour as the decision function sees it."""
 
     id: str
-    x: float  # m, best estimate of its position now
+    x: float  # m, its position (sensed now, or as received and dead-reckoned in field mode)
     y: float  # m
     theta: float  # rad, its heading
     u: float  # m/s, its linear speed (received for class-A; measured or 0 for class-B)
@@ -119,7 +119,7 @@ class Memory:
         self.n_sat_u = 0  # control periods in which |u| was clipped to u_max
         self.n_sat_omega = 0  # ... |ω| clipped to ω_max
         self.n_sat_safe = 0  # safe speeds (24)/(25) whose denominator blew up
-        self.n_dropped = 0  # constraint levels dropped because they could not all be met
+        self.n_dropped = 0  # control periods squeezed: the bounds could not all be met
         self.seen: dict[str, float] = {}  # class-A bodies sensed but not heard: since when
 
 
@@ -177,22 +177,24 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
                                      ub))
                 continue
-            h = heard.get(s.id)
-            age_h = now - h.t if h is not None else math.inf
-            if h is not None and age_h <= timeout:
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, h.u, max(age_h, age_s, 0.0),
-                                     False, h.b, h.nc, u_max))
-                continue
-            since = now
+            # Silence is counted from the later of its last message and the
+            # moment it came into view (continuously sensed since).
+            in_view = now
             if seen is not None:
-                since = seen.get(s.id, now)
-                seen_now[s.id] = since
-            silent = now - since
+                in_view = seen.get(s.id, now)
+                seen_now[s.id] = in_view
+            h = heard.get(s.id)
+            last = h.t if h is not None else -math.inf
+            silent = now - (last if last > in_view else in_view)
             if silent > timeout:
                 # Silent but sensed: to everyone else it is exactly a class-B agent.
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
                                      u_max))
+            elif h is not None and now - h.t <= timeout:
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, h.u, max(now - h.t, age_s, 0.0),
+                                     False, h.b, h.nc, u_max))
             else:
+                # Just came into view and not heard yet: its sensed speed stands in.
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, max(silent, age_s),
                                      False, False, False, u_max))
         if seen is not None:
@@ -261,6 +263,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
     elif dist_g <= params.goal_radius:
         memory.arrived = True
+        memory.aim = None
     if memory.aim is not None:
         goal = memory.aim
     u_c = 0.0 if memory.arrived else params.k_u * math.tanh(dist_g)
@@ -297,7 +300,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         rx = x - nb.x
         ry = y - nb.y
         d = math.sqrt(rx * rx + ry * ry)
-        # Stale information: the neighbour may have moved ubound × age since.
+        # Stale information: the neighbour may have moved ubound × age since
+        # (u_max for class-A, u_o for class-B).
         de = d - margin - (nb.ubound * nb.age if inflate else 0.0)
         if de < d_min:
             d_min = de
@@ -323,15 +327,14 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # --- pass 2: safe speeds (24) and (25) as bounds on u -------------------
     # Each neighbour in its band constrains u_i through the sign of J = r_kiᵀη_i:
     # moving towards it (J < 0) the safe speed is an upper bound, moving away
-    # (J > 0) a lower bound. Bounds are met in priority order: class-B first
-    # (they never yield), then class-A neighbours that announced they are not
-    # cooperating, then cooperative class-A (who also do their share). Within
-    # what the higher levels allow, u is the nominal speed clipped into the
-    # bounds; a level that does not fit gets the best compromise (_max_min).
-    # Not meeting a class-A neighbour's bound makes the agent announce it is
-    # not cooperating (nc), so that neighbour takes full responsibility (share
-    # 1 instead of ε_i) from the next period on.
-    # lev: 0 class-B, 1 class-A that announced nc, 2 cooperative class-A.
+    # (J > 0) a lower bound. When all bounds fit together, u is the nominal
+    # speed clipped into them. When they do not (squeezed), u is the best
+    # compromise of _max_min over all of them, and the agent announces it is
+    # not cooperating (nc) if a class-A neighbour's bound is not met, so that
+    # neighbour takes full responsibility (share 1 instead of ε_i) from the
+    # next period on. (A strict priority of class-B bounds over class-A ones
+    # was tried and measured worse: it pushed agents into chains of class-A
+    # collisions.) lev: 0 class-B, 1 class-A that announced nc, 2 cooperative.
     bounds: list[tuple[bool, float, int, float]] = []  # (is_upper, value, lev, weight)
     band = memory.band if hyst > 0.0 else None
     new_band: set[str] | None = set() if band is not None else None
@@ -374,7 +377,6 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if v > u_max or v < -u_max:
             v = u_max if v > 0.0 else -u_max
             memory.n_sat_safe += 1
-        # Weight for the squeeze case: radial effect of u, and nearness to d_m.
         # For the squeeze case: how much u moves this distance (|J|/d), and
         # how near the neighbour already is to d_m.
         wgt = (abs(jk) / _d if _d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
@@ -388,7 +390,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         case = _C
     else:
         case = _A
-    nominal = u_eps if memory.in_conflict else u_c
+    # Parked at the goal, the nominal speed is 0 even within a conflict; only
+    # a neighbour's bound can move the agent then.
+    nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield
     if bounds:
         low = -u_max

@@ -25,7 +25,7 @@ class Params:
     k_omega: float = 2.5  # 1/s, heading gain of (18)/(26)
     u_max: float = 1.0  # m/s, actuator limit |u|
     omega_max: float = 10.0  # rad/s, actuator limit |ω|
-    hysteresis: float = 0.0  # m, Remark 9 band on d_c and d_r switching (0 = off)
+    hysteresis: float = 0.0  # m, Remark 9 band on the d_c and d_ε switches (0 = off)
     # 1, weight of a class-B neighbour's repelling node (20) in the field (19);
     # 1 is the paper. A class-B will not turn away, so the agent's heading must
     # turn away from it first: with 4, escapes are cleaner (docs/protocol.md).
@@ -79,7 +79,7 @@ class Robust:
 
     # s, a sensed class-A neighbour silent this long is treated as class-B
     stale_timeout: float = 0.5
-    inflate: bool = True  # shrink distances by u_max × age of the information
+    inflate: bool = True  # shrink distances by (speed bound) × age of the information
     predict: bool = True  # dead-reckon neighbours forward by the age of their information
     margin: float = 0.0  # m, extra margin added to d_m inside the decision function
     brake_on_miss: bool = True  # an agent that misses its own control deadline commands u = 0

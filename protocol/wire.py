@@ -9,7 +9,7 @@ Payloads
 --------
 A payload is one msgpack array ``[WIRE_VERSION, TAG, field, ...]`` (arrays, not
 maps: the field names are this module, not the bytes). Tags: 1 State, 2 Control,
-3 Odometry, 4 Sensed, 5 Clock. ``decode`` treats every payload as hostile: it
+3 Odometry, 4 Sensed, 5 Clock, 6 Observation. ``decode`` treats every payload as hostile: it
 checks the size before unpacking, unpacks with bounded lengths and no ext types,
 bounds the nesting depth, then checks version, schema (exact types: a bool is
 not an int, an int is accepted where a float is expected), finiteness, ids and
@@ -19,9 +19,10 @@ from a fixed set. No other exception escapes ``decode`` (fuzz-tested).
 would reject. ``WireError`` subclasses ``ValueError``.
 
 Size: ``MAX_PAYLOAD`` (4096 bytes) bounds every message an agent, or anyone on
-the network, can publish. ``Sensed``, which only the world sends to one agent,
-may carry up to ``MAX_BODIES`` bodies and is bounded by ``MAX_SENSED_PAYLOAD``
-instead (256 bodies with 32-character ids do not fit in 4096 bytes).
+the network, can publish. ``Observation`` and ``Sensed``, which only the world
+sends to one agent, may carry up to ``MAX_BODIES`` bodies and are bounded by
+``MAX_SENSED_PAYLOAD`` instead (256 bodies with 32-character ids do not fit in
+4096 bytes).
 
 Keys (``<fleet>/@v1/...``)
 --------------------------
@@ -37,10 +38,13 @@ does NOT match these keys; filters and ACLs must say ``<fleet>/@v1/**``.
   each other directly: an agent publishes on
   ``<fleet>/@v1/tx/cell/<cx>/<cy>/state/<id>`` (the world subscribes
   ``<fleet>/@v1/tx/**``), the link model decides per receiver, and the world
-  re-publishes the unchanged bytes on ``<fleet>/@v1/rx/<receiver>/state/<sender>``
-  (each agent subscribes ``<fleet>/@v1/rx/<own id>/state/*``).
-- ``<fleet>/@v1/agent/<id>/control`` (agent → world), ``.../odom`` and
-  ``.../sensed`` (world → that agent), ``<fleet>/@v1/world/clock`` (world → all),
+  re-publishes the unchanged bytes on
+  ``<fleet>/@v1/rx/<receiver>/cell/<cx>/<cy>/state/<sender>``, keyed by the
+  sender's cell; each agent subscribes ``<fleet>/@v1/rx/<own id>/cell/<cx>/<cy>/state/*``
+  for the 3×3 cells around its own, so region scoping holds here too.
+- ``<fleet>/@v1/agent/<id>/control`` (agent → world), ``.../obs`` (world → that
+  agent: its Observation each period; ``.../odom`` and ``.../sensed`` are the
+  same content split, for tools), ``<fleet>/@v1/world/clock`` (world → all),
   ``<fleet>/@v1/world/summary`` (the final summary JSON bytes).
 - Presence is Zenoh liveliness: ``<fleet>/@v1/alive/<id>`` per agent,
   ``<fleet>/@v1/world/alive`` for the world.
@@ -283,6 +287,8 @@ def _check_fields(fields: tuple[tuple[str, int], ...], values: tuple) -> list[An
     for (name, kind), v in zip(fields, out, strict=True):
         if kind in _FLOAT_KINDS and not math.isfinite(v):
             raise WireError(NON_FINITE, f"{name}={v}")
+        if kind == _AGES and not all(math.isfinite(a) for a in v):
+            raise WireError(NON_FINITE, f"{name}")
     for (name, kind), v in zip(fields, out, strict=True):
         if kind == _ID and not _ID_RE.fullmatch(v):
             raise WireError(BAD_ID, f"{name}={v[:40]!r}")
@@ -295,6 +301,8 @@ def _check_fields(fields: tuple[tuple[str, int], ...], values: tuple) -> list[An
                 raise WireError(RANGE, f"{name}={v}")
         elif kind in _BOUND and abs(v) > _BOUND[kind]:
             raise WireError(RANGE, f"{name}={v}")
+        elif kind == _AGES and not all(0.0 <= a <= MAX_TIME for a in v):
+            raise WireError(RANGE, f"{name}")
     return out
 
 
@@ -318,13 +326,9 @@ def _check_ages(v: Any) -> tuple[float, ...]:
         raise WireError(SCHEMA, f"ages: expected array, got {type(v).__name__}")
     if len(v) > MAX_AGES:
         raise WireError(SCHEMA, f"ages: {len(v)} > {MAX_AGES}")
-    out = tuple(_coerce(_TIME, a, f"ages[{i}]") for i, a in enumerate(v))
-    for a in out:
-        if not math.isfinite(a):
-            raise WireError(NON_FINITE, f"ages: {a}")
-        if not 0.0 <= a <= MAX_TIME:
-            raise WireError(RANGE, f"ages: {a}")
-    return out
+    # Types only here: finiteness and range are checked with the other fields,
+    # so one payload's reason does not depend on the order of its fields.
+    return tuple(_coerce(_TIME, a, f"ages[{i}]") for i, a in enumerate(v))
 
 
 def _depth_ok(obj: tuple, limit: int) -> bool:
@@ -380,9 +384,11 @@ def encode(msg: Message) -> bytes:
 def _tx_scalar(kind: int, v: Any) -> Any:
     """Sender-side leniency: numpy scalars become Python ones; bools stay bools
     (and so still fail a numeric field, as they would on the receiver)."""
-    if type(v) is bool:
-        return v
+    if type(v) is bool or type(v) is str:
+        return v  # and so still fails a numeric field, as it would on the receiver
     if kind in _FLOAT_KINDS:
+        if hasattr(v, "dtype") and v.dtype.kind == "b":
+            return bool(v)  # numpy.bool_: not a number either
         return v if type(v) is int else float(v)  # ints stay compact on the wire
     if kind == _UINT:
         return operator.index(v)
@@ -769,7 +775,7 @@ def parse_rx_key(key: str) -> tuple[str, str, int, int, str]:
 
 
 def parse_agent_key(key: str) -> tuple[str, str, str]:
-    """``<fleet>/@v1/agent/<id>/<topic>`` → (fleet, id, topic), topic control|odom|sensed."""
+    """``<fleet>/@v1/agent/<id>/<topic>`` → (fleet, id, topic), topic control|odom|sensed|obs."""
     p = _split(key, 5)
     if p[2] != "agent" or p[4] not in ("control", "odom", "sensed", "obs"):
         raise WireError(BAD_ID, f"not an agent key {key[:120]!r}")

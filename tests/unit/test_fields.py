@@ -30,7 +30,8 @@ def num_jacobian(f, x, y, h=1e-6):
 @settings(max_examples=200, deadline=None)
 @given(lams, angles, coords, coords)
 def test_theorem1_only_singular_point_is_origin(lam, a, x, y):
-    """For λ ≠ 1, F vanishes only at r = 0 and det ∂F/∂r = −(λ−1)‖r‖⁴."""
+    """For λ ≠ 1, F = A(λ, r) p vanishes only at r = 0: det A = −(λ−1)‖r‖⁴ (and the
+    analytic Jacobian matches a finite difference)."""
     px, py = math.cos(a), math.sin(a)
     r2 = x * x + y * y
     fx, fy = F.family(lam, px, py, x, y)

@@ -11,14 +11,17 @@ import pytest
 
 from protocol import wire
 from protocol.wire import (
+    MAX_AGES,
     MAX_PAYLOAD,
     MAX_SENSED_PAYLOAD,
+    MAX_TIME,
     REJECT_REASONS,
     WIRE_VERSION,
     Body,
     Clock,
     Control,
     Gate,
+    Observation,
     Odometry,
     RateLimiter,
     RejectCounter,
@@ -31,26 +34,46 @@ from protocol.wire import (
 )
 
 STATE = State("a01", 1_700_000_000_000_000_000, 42, 12.5, -3.25, 4.0, 0.5, 0.8, -1.2, True, False)
+BODIES = (Body("a02", 1.0, 2.0, 0.1, 0.5, False), Body("b01", -1.0, 0.0, 3.0, 0.3, True))
 MESSAGES = [
     STATE,
+    State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, True, nc=True),
     Control("a01", 7, 3, 1.05, -0.25, 9.5),
+    Control("a01", 7, 3, 1.05, -0.25, 9.5, step=12, rejected=4, misses=1, ages=(0.0, 0.25, 3.5)),
     Odometry(3.0, 1.5, -2.5, 3.1, 60),
     Sensed(2.0, (Body("a02", 1.0, 2.0, 0.1, 0.5, False), Body("b01", -1.0, 0.0, 3.0, 0.3, True))),
     Sensed(0.0, ()),
     Clock(10.0, 1000, 4.0, True),
+    Observation(4.5, 45, 1.5, -2.5, 3.1, BODIES, n_rx=7),
+    Observation(0.0, 0, 0.0, 0.0, 0.0, ()),
 ]
 
 # The State fields in wire order, as a raw msgpack array, to forge payloads.
-RAW_STATE = [WIRE_VERSION, 1, "a01", 5, 1, 0.5, 1.0, 2.0, 0.3, 0.2, 0.1, True, False]
-STATE_FIELDS = ["sender", "incarnation", "seq", "t", "x", "y", "theta", "u", "phi", "b", "mu"]
+RAW_STATE = [WIRE_VERSION, 1, "a01", 5, 1, 0.5, 1.0, 2.0, 0.3, 0.2, 0.1, True, False, False]
+STATE_FIELDS = ["sender", "incarnation", "seq", "t", "x", "y", "theta", "u", "phi", "b", "mu",
+                "nc"]
+# The same for Control (tag 2) and Observation (tag 6).
+RAW_CONTROL = [WIRE_VERSION, 2, "a01", 5, 1, 0.5, 0.25, -0.5, 3, 0, 0, [0.1, 0.2]]
+CONTROL_FIELDS = ["sender", "incarnation", "seq", "t", "u", "omega", "step", "rejected", "misses",
+                  "ages"]
+RAW_OBS = [WIRE_VERSION, 6, 0.5, 5, 1.0, 2.0, 0.3, [["a02", 1.0, 2.0, 0.0, 0.0, False]], 1]
+OBS_FIELDS = ["t", "step", "x", "y", "theta", "bodies", "n_rx"]
 
 
-def forge(**changes) -> bytes:
-    """A State payload with some fields replaced (by name) before packing."""
-    raw = list(RAW_STATE)
+def forge(_raw=RAW_STATE, _fields=STATE_FIELDS, **changes) -> bytes:
+    """A State payload (or another raw message) with some fields replaced by name."""
+    raw = list(_raw)
     for name, v in changes.items():
-        raw[2 + STATE_FIELDS.index(name)] = v
+        raw[2 + _fields.index(name)] = v
     return msgpack.packb(raw)
+
+
+def forge_control(**changes) -> bytes:
+    return forge(RAW_CONTROL, CONTROL_FIELDS, **changes)
+
+
+def forge_obs(**changes) -> bytes:
+    return forge(RAW_OBS, OBS_FIELDS, **changes)
 
 
 def reason(payload, expected=None) -> str:
@@ -99,6 +122,230 @@ def test_biggest_sensed_fits():
 
 def test_state_is_compact():
     assert len(encode(STATE)) < 100
+
+
+# ------------------------------------------------------------------ State.nc, Control, Observation
+
+
+def test_state_nc_round_trip():
+    for nc in (False, True):
+        m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, True, False, nc)
+        payload = encode(m)
+        raw = msgpack.unpackb(payload)
+        assert len(raw) == 2 + 12 and raw[-1] is nc
+        out = decode(payload, State)
+        assert out == m and out.nc is nc and type(out.nc) is bool
+    assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).nc is False
+    assert decode(forge(nc=True)).nc is True
+
+
+@pytest.mark.parametrize("bad", [0, 1, None, "true", 0.0, []])
+def test_state_nc_must_be_bool(bad):
+    assert reason(forge(nc=bad)) == "schema"
+
+
+def test_pre_change_arities_rejected():
+    # A State without nc, or a Control without step/rejected/misses/ages, is a schema error.
+    assert reason(msgpack.packb(RAW_STATE[:-1])) == "schema"
+    assert reason(msgpack.packb([1, 2, "a01", 5, 1, 0.5, 0.25, -0.5])) == "schema"
+    assert reason(msgpack.packb(RAW_CONTROL[:-1])) == "schema"
+    assert reason(msgpack.packb([*RAW_CONTROL, 0])) == "schema"
+    assert reason(msgpack.packb(RAW_OBS[:-1])) == "schema"
+    assert reason(msgpack.packb([*RAW_OBS, 0])) == "schema"
+
+
+def test_control_new_fields_round_trip():
+    m = Control("a01", 7, 3, 1.05, -0.25, 9.5, step=2**63 - 1, rejected=17, misses=2,
+                ages=(0.0, 0.5, MAX_TIME))
+    out = decode(encode(m), Control)
+    assert out == m
+    assert (out.step, out.rejected, out.misses) == (2**63 - 1, 17, 2)
+    assert type(out.ages) is tuple and all(type(a) is float for a in out.ages)
+    raw = msgpack.unpackb(encode(m))
+    assert len(raw) == 2 + 10 and raw[8:11] == [2**63 - 1, 17, 2]
+    d = Control("a01", 0, 0, 0.0, 0.0, 0.0)
+    assert (d.step, d.rejected, d.misses, d.ages) == (0, 0, 0, ())
+    assert decode(encode(d), Control) == d
+
+
+@pytest.mark.parametrize("n", [0, 1, MAX_AGES])
+def test_control_ages_lengths_round_trip(n):
+    assert MAX_AGES == 64
+    ages = tuple(0.125 * i + 0.5 for i in range(n))
+    m = Control("a01", 1, 2, 3.0, 0.5, -0.5, step=4, rejected=0, misses=0, ages=ages)
+    payload = encode(m)
+    assert len(payload) <= MAX_PAYLOAD
+    out = decode(payload, Control)
+    assert out == m and out.ages == ages and len(out.ages) == n
+    assert decode(forge_control(ages=list(ages)), Control).ages == ages
+
+
+def test_control_ages_ints_accepted_as_floats():
+    out = decode(forge_control(ages=[0, 3, 2**39]), Control)
+    assert out.ages == (0.0, 3.0, float(2**39)) and all(type(a) is float for a in out.ages)
+    out = decode(encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=(1, 2))), Control)
+    assert out.ages == (1.0, 2.0) and all(type(a) is float for a in out.ages)
+
+
+def test_control_ages_numpy_accepted_by_encode():
+    m = Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=(np.float64(0.5), np.float32(1.5), np.int64(2)))
+    assert decode(encode(m), Control).ages == (0.5, 1.5, 2.0)
+    m = Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=np.array([0.25, 4.0]))
+    assert decode(encode(m), Control).ages == (0.25, 4.0)
+
+
+def test_control_too_many_ages_schema():
+    ages = tuple(1.0 for _ in range(MAX_AGES + 1))
+    assert reason(forge_control(ages=list(ages))) == "schema"
+    assert reason(forge_control(ages=list(ages)), Control) == "schema"
+    with pytest.raises(WireError) as e:
+        encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=ages))
+    assert e.value.reason == "schema"
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "+inf", "-inf"])
+@pytest.mark.parametrize("where", [0, 1, MAX_AGES - 1])
+def test_control_ages_non_finite(bad, where):
+    ages = [0.5] * MAX_AGES
+    ages[where] = bad
+    assert reason(forge_control(ages=ages)) == "non_finite"
+    assert reason(forge_control(ages=[bad]), Control) == "non_finite"
+    with pytest.raises(WireError) as e:
+        encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=tuple(ages)))
+    assert e.value.reason == "non_finite"
+
+
+@pytest.mark.parametrize("bad", [-1e-300, -0.5, -1, -(2**40), MAX_TIME * 1.5, 10**13])
+def test_control_ages_out_of_range(bad):
+    assert reason(forge_control(ages=[0.5, bad])) == "range"
+    with pytest.raises(WireError) as e:
+        encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=(bad,)))
+    assert e.value.reason == "range"
+
+
+def test_control_ages_edges_accepted():
+    assert decode(forge_control(ages=[0.0, -0.0, MAX_TIME, 0])).ages == (0.0, 0.0, MAX_TIME, 0.0)
+
+
+@pytest.mark.parametrize("bad", [True, False, None, "1.0", [1.0], [], b"\x01"])
+def test_control_ages_element_wrong_type_schema(bad):
+    # A bin is refused by the unpacker itself (max_bin_len=0), like in any other field.
+    assert reason(forge_control(ages=[0.5, bad])) == ("undecodable" if bad == b"\x01" else "schema")
+    if bad != "1.0":  # encode float()s its float fields, so it takes "1.0" as 1.0
+        with pytest.raises(WireError) as e:
+            encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=(0.5, bad)))
+        assert e.value.reason == "schema"
+
+
+def test_control_ages_bool_schema_even_next_to_value_faults():
+    # The element schema check runs before the element value checks.
+    assert reason(forge_control(ages=[math.nan, True])) == "schema"
+    assert reason(forge_control(ages=[-1.0, False])) == "schema"
+
+
+@pytest.mark.parametrize("bad", [0.5, 0, None, "ages", True])
+def test_control_ages_not_an_array_schema(bad):
+    assert reason(forge_control(ages=bad)) == "schema"
+
+
+def test_control_ages_encode_refuses_non_iterables():
+    for bad in (None, 0.5, 3):
+        with pytest.raises(WireError) as e:
+            encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, ages=bad))
+        assert e.value.reason == "schema"
+
+
+@pytest.mark.parametrize("field", ["step", "rejected", "misses"])
+def test_control_counters_are_uints(field):
+    assert reason(forge_control(**{field: True})) == "schema"
+    assert reason(forge_control(**{field: 1.0})) == "schema"
+    assert reason(forge_control(**{field: None})) == "schema"
+    assert reason(forge_control(**{field: -1})) == "range"
+    assert reason(forge_control(**{field: 2**63})) == "range"
+    assert getattr(decode(forge_control(**{field: 2**63 - 1})), field) == 2**63 - 1
+    with pytest.raises(WireError) as e:
+        encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, **{field: -1}))
+    assert e.value.reason == "range"
+    with pytest.raises(WireError) as e:
+        encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, **{field: True}))
+    assert e.value.reason == "schema"
+
+
+def test_observation_round_trip():
+    m = Observation(12.5, 125, -3.0, 4.5, -0.75, BODIES, n_rx=3)
+    payload = encode(m)
+    raw = msgpack.unpackb(payload)
+    assert raw[:2] == [WIRE_VERSION, 6] and len(raw) == 2 + 7
+    out = decode(payload, Observation)
+    assert out == m == decode(payload)
+    assert type(out.bodies) is tuple and all(type(b) is Body for b in out.bodies)
+    assert out.bodies[1].id == "b01" and out.bodies[1].is_b is True and out.n_rx == 3
+    assert Observation(0.0, 0, 0.0, 0.0, 0.0, ()).n_rx == 0
+    # Plain tuples for bodies and ints for floats are accepted and normalised.
+    out = decode(encode(Observation(1, 2, 3, 4, 0, (("a02", 1, 2, 0, 0, False),))), Observation)
+    assert out.bodies[0] == Body("a02", 1.0, 2.0, 0.0, 0.0, False)
+    assert type(out.x) is float and type(out.bodies[0].x) is float
+    assert decode(forge_obs(), Observation).bodies == (Body("a02", 1.0, 2.0, 0.0, 0.0, False),)
+
+
+def test_observation_is_not_sensed_nor_odometry():
+    p = encode(Observation(0.0, 0, 0.0, 0.0, 0.0, ()))
+    assert reason(p, Sensed) == "schema"
+    assert reason(p, Odometry) == "schema"
+    assert reason(encode(Sensed(0.0, ())), Observation) == "schema"
+
+
+def test_observation_rejections():
+    assert reason(forge_obs(n_rx=-1)) == "range"
+    assert reason(forge_obs(n_rx=True)) == "schema"
+    assert reason(forge_obs(step=0.5)) == "schema"
+    assert reason(forge_obs(x=math.nan)) == "non_finite"
+    assert reason(forge_obs(theta=1e7)) == "range"
+    assert reason(forge_obs(bodies=7)) == "schema"
+    assert reason(forge_obs(bodies=[["a02", 1.0, 2.0, 0.0, 0.0]])) == "schema"
+    assert reason(forge_obs(bodies=[["A02", 1.0, 2.0, 0.0, 0.0, False]])) == "bad_id"
+    assert reason(forge_obs(bodies=[["a02", 1.0, math.inf, 0.0, 0.0, False]])) == "non_finite"
+    too_many = (Body("a", 0.0, 0.0, 0.0, 0.0, False),) * (wire.MAX_BODIES + 1)
+    with pytest.raises(WireError) as e:
+        encode(Observation(0.0, 0, 0.0, 0.0, 0.0, too_many))
+    assert e.value.reason == "schema"
+
+
+def test_biggest_observation_fits():
+    bodies = tuple(Body("x" * 32, 1e6, -1e6, math.pi, -1e3, True) for _ in range(wire.MAX_BODIES))
+    m = Observation(1e9, 2**63 - 1, -1e6, 1e6, -1e6, bodies, n_rx=2**63 - 1)
+    payload = encode(m)
+    assert MAX_PAYLOAD < len(payload) <= MAX_SENSED_PAYLOAD
+    assert decode(payload, Observation) == m == decode(payload)
+    # A receiver expecting an agent's message caps it at MAX_PAYLOAD, before unpacking.
+    assert reason(payload, State) == "too_large"
+    assert reason(payload, Control) == "too_large"
+    assert reason(b"\x00" * (MAX_SENSED_PAYLOAD + 1), Observation) == "too_large"
+
+
+def test_control_over_4096_bytes_too_large():
+    # No valid Control is that big, so forge one: padding inside ages (still well-formed
+    # msgpack, array depth 3). The size cap answers before any schema check.
+    pad = [[0.5] * 20 for _ in range(30)]
+    payload = forge_control(ages=pad)
+    assert MAX_PAYLOAD < len(payload) <= MAX_SENSED_PAYLOAD
+    assert reason(payload, Control) == "too_large"  # cap of the expected type, pre-unpack
+    assert reason(payload) == "too_large"  # cap of the tag, once unpacked
+    assert reason(forge_control(ages=pad[:10])) == "schema"  # under the cap: schema
+    # The same bytes under Observation's tag are within its cap: schema, not size.
+    assert reason(msgpack.packb([1, 6, 0.0, 0, 0.0, 0.0, 0.0, pad, 0])) == "schema"
+    # And a payload just over the cap is too_large whatever it starts with.
+    assert reason(encode(Control("a01", 0, 0, 0.0, 0.0, 0.0)) + b"\x00" * MAX_PAYLOAD,
+                  Control) == "too_large"
+    assert reason(b"\x00" * (MAX_PAYLOAD + 1), Control) == "too_large"
+
+
+def test_largest_valid_control_is_far_below_the_cap():
+    m = Control("x" * 32, 2**63 - 1, 2**63 - 1, -MAX_TIME, -1e3, 1e3, step=2**63 - 1,
+                rejected=2**63 - 1, misses=2**63 - 1, ages=(math.pi,) * MAX_AGES)
+    payload = encode(m)
+    assert len(payload) < MAX_PAYLOAD
+    assert decode(payload, Control) == m
 
 
 # ------------------------------------------------------------------ rejections
@@ -203,7 +450,7 @@ def test_non_finite(field, bad):
 def test_non_finite_elsewhere(bad):
     assert reason(msgpack.packb([1, 4, 0.0, [["a", 1.0, bad, 0.0, 0.0, False]]])) == "non_finite"
     assert reason(msgpack.packb([1, 5, 0.0, 1, bad, True])) == "non_finite"
-    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, bad])) == "non_finite"
+    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, bad, 0, 0, 0, []])) == "non_finite"
 
 
 @pytest.mark.parametrize("bad_id", ["", "A01", "a/b", "a*", "a$", "a b", "a01\n", "é", "a.b",
@@ -232,7 +479,7 @@ def test_range(field, value):
 
 
 def test_range_other_messages():
-    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, 1e3 + 1])) == "range"  # omega
+    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, 1e3 + 1, 0, 0, 0, []])) == "range"
     assert reason(msgpack.packb([1, 5, 0.0, -1, 1.0, True])) == "range"  # clock step
     assert reason(msgpack.packb([1, 5, 0.0, 1, -1.0, True])) == "range"  # clock speed
     assert reason(msgpack.packb([1, 3, 0.0, 0.0, 0.0, 0.0, -5])) == "range"  # odom step
@@ -298,8 +545,9 @@ def test_key_builders():
     assert wire.state_sub_key(F, 0, -3) == "fleet-1/@v1/cell/0/-3/state/*"
     assert wire.tx_key(F, 4, 5, "a01") == "fleet-1/@v1/tx/cell/4/5/state/a01"
     assert wire.tx_sub_key(F) == "fleet-1/@v1/tx/**"
-    assert wire.rx_key(F, "a02", "a01") == "fleet-1/@v1/rx/a02/state/a01"
-    assert wire.rx_sub_key(F, "a02") == "fleet-1/@v1/rx/a02/state/*"
+    assert wire.rx_key(F, "a02", -1, 3, "a01") == "fleet-1/@v1/rx/a02/cell/-1/3/state/a01"
+    assert wire.rx_sub_key(F, "a02", 0, -4) == "fleet-1/@v1/rx/a02/cell/0/-4/state/*"
+    assert wire.obs_key(F, "a01") == "fleet-1/@v1/agent/a01/obs"
     assert wire.control_key(F, "a01") == "fleet-1/@v1/agent/a01/control"
     assert wire.control_sub_key(F) == "fleet-1/@v1/agent/*/control"
     assert wire.odom_key(F, "a01") == "fleet-1/@v1/agent/a01/odom"
@@ -318,7 +566,7 @@ def test_keys_are_canonical_zenoh_and_subscriptions_match():
     pairs = [
         (wire.state_sub_key(F, -1, 2), wire.state_key(F, -1, 2, "a01")),
         (wire.tx_sub_key(F), wire.tx_key(F, -7, 0, "a01")),
-        (wire.rx_sub_key(F, "a02"), wire.rx_key(F, "a02", "a01")),
+        (wire.rx_sub_key(F, "a02", 3, -1), wire.rx_key(F, "a02", 3, -1, "a01")),
         (wire.alive_sub_key(F), wire.alive_key(F, "a01")),
         (wire.control_sub_key(F), wire.control_key(F, "a01")),
     ]
@@ -328,7 +576,7 @@ def test_keys_are_canonical_zenoh_and_subscriptions_match():
     # What must NOT match: the world's token is not an agent, rx of others is private,
     # and "@v1" is verbatim (fleet/** does not reach it).
     assert not K(wire.alive_sub_key(F)).intersects(K(wire.world_alive_key(F)))
-    assert not K(wire.rx_sub_key(F, "a02")).intersects(K(wire.rx_key(F, "a03", "a01")))
+    assert not K(wire.rx_sub_key(F, "a02", 0, 0)).intersects(K(wire.rx_key(F, "a03", 0, 0, "a01")))
     assert not K(f"{F}/**").intersects(K(wire.state_key(F, 0, 0, "a01")))
     assert not K(wire.tx_sub_key(F)).intersects(K(wire.state_key(F, 0, 0, "a01")))
 
@@ -344,7 +592,8 @@ def test_bad_fleet_raises(bad):
 @pytest.mark.parametrize("bad", ["", "A", "a/b", "*", "**", "a?", "a#", "x" * 33, 7, None])
 def test_bad_id_raises(bad):
     for build in (lambda i: wire.state_key(F, 0, 0, i), lambda i: wire.tx_key(F, 0, 0, i),
-                  lambda i: wire.rx_key(F, i, "a"), lambda i: wire.rx_key(F, "a", i),
+                  lambda i: wire.rx_key(F, i, 0, 0, "a"), lambda i: wire.rx_key(F, "a", 0, 0, i),
+                  lambda i: wire.rx_sub_key(F, i, 0, 0), lambda i: wire.obs_key(F, i),
                   lambda i: wire.control_key(F, i), lambda i: wire.odom_key(F, i),
                   lambda i: wire.sensed_key(F, i), lambda i: wire.alive_key(F, i)):
         with pytest.raises(ValueError):
@@ -356,13 +605,19 @@ def test_bad_id_raises(bad):
 def test_bad_cell_index_raises(bad):
     with pytest.raises((ValueError, TypeError)):
         wire.state_key(F, bad, 0, "a01")
+    for build in (lambda c: wire.rx_key(F, "a02", c, 0, "a01"),
+                  lambda c: wire.rx_key(F, "a02", 0, c, "a01"),
+                  lambda c: wire.rx_sub_key(F, "a02", c, 0),
+                  lambda c: wire.rx_sub_key(F, "a02", 0, c)):
+        with pytest.raises((ValueError, TypeError)):
+            build(bad)
 
 
 def test_parse_state_key_round_trip():
     for cx, cy in [(0, 0), (-1, 2), (123456, -987654)]:
         assert wire.parse_state_key(wire.state_key(F, cx, cy, "a-9_")) == (F, cx, cy, "a-9_")
     assert wire.parse_tx_key(wire.tx_key(F, -3, 4, "a01")) == (F, -3, 4, "a01")
-    assert wire.parse_rx_key(wire.rx_key(F, "r1", "s1")) == (F, "r1", "s1")
+    assert wire.parse_rx_key(wire.rx_key(F, "r1", -2, 5, "s1")) == (F, "r1", -2, 5, "s1")
     assert wire.parse_agent_key(wire.odom_key(F, "a01")) == (F, "a01", "odom")
     assert wire.parse_alive_key(wire.alive_key(F, "a01")) == (F, "a01")
 
@@ -390,11 +645,89 @@ def test_parse_state_key_non_str():
 def test_sender_of():
     assert wire.sender_of(wire.state_key(F, 0, 1, "s1")) == "s1"
     assert wire.sender_of(wire.tx_key(F, 0, 1, "s2")) == "s2"
-    assert wire.sender_of(wire.rx_key(F, "r", "s3")) == "s3"
+    assert wire.sender_of(wire.rx_key(F, "r", 0, 0, "s3")) == "s3"
     assert wire.sender_of(wire.control_key(F, "s4")) == "s4"
     for key in (wire.odom_key(F, "a"), wire.clock_key(F), wire.alive_key(F, "a"), "x", None):
         with pytest.raises(WireError):
             wire.sender_of(key)
+
+
+def test_rx_and_obs_keys():
+    key = wire.rx_key(F, "a02", 7, -8, "a01")
+    assert key == "fleet-1/@v1/rx/a02/cell/7/-8/state/a01"
+    assert wire.rx_sub_key(F, "a02", 7, -8) == "fleet-1/@v1/rx/a02/cell/7/-8/state/*"
+    assert (wire.rx_key(F, "r", np.int64(-1), np.int32(2), "s")
+            == "fleet-1/@v1/rx/r/cell/-1/2/state/s")
+    for cx, cy in [(0, 0), (-1, 2), (123456, -987654)]:
+        k = wire.rx_key(F, "r-1", cx, cy, "s_2")
+        assert wire.parse_rx_key(k) == (F, "r-1", cx, cy, "s_2")
+        parsed = wire.parse_rx_key(k)
+        assert all(type(c) is int for c in parsed[2:4])
+        assert wire.rx_key(*parsed) == k
+        assert wire.sender_of(k) == "s_2"
+    assert wire.obs_key(F, "a01") == "fleet-1/@v1/agent/a01/obs"
+    assert wire.parse_agent_key(wire.obs_key(F, "a01")) == (F, "a01", "obs")
+    assert wire.parse_agent_key(wire.sensed_key(F, "a01")) == (F, "a01", "sensed")
+    assert wire.parse_agent_key(wire.control_key(F, "a01")) == (F, "a01", "control")
+    # The world sends the Observation: its key names no sender.
+    with pytest.raises(WireError) as e:
+        wire.sender_of(wire.obs_key(F, "a01"))
+    assert e.value.reason == "bad_id"
+
+
+@pytest.mark.parametrize("key", [
+    "f/@v1/rx/a02/state/a01",  # the old, cell-less layout
+    "f/@v1/rx/a02/cell/0/0/state", "f/@v1/rx/a02/cell/0/0/state/a01/x",
+    "f/@v1/rx/a02/cell/0/0/state/*", "f/@v1/rx/*/cell/0/0/state/a01",
+    "f/@v1/rx/A02/cell/0/0/state/a01", "f/@v1/rx/a02/cell/0/0/state/A01",
+    "f/@v1/rx/a02/cell/-0/0/state/a01", "f/@v1/rx/a02/cell/0/01/state/a01",
+    "f/@v1/rx/a02/cell/+1/0/state/a01", "f/@v1/rx/a02/cell/x/0/state/a01",
+    "f/@v1/rx/a02/cell//0/state/a01", "f/@v1/rx/a02/cells/0/0/state/a01",
+    "f/@v1/rx/a02/cell/0/0/pose/a01", "f/@v1/tx/a02/cell/0/0/state/a01",
+    "f/@v2/rx/a02/cell/0/0/state/a01", "F/@v1/rx/a02/cell/0/0/state/a01",
+    "f/@v1/rx/a02/cell/0/0/state/" + "x" * 33,
+])
+def test_parse_rx_key_malformed(key):
+    with pytest.raises(WireError) as e:
+        wire.parse_rx_key(key)
+    assert e.value.reason == "bad_id"
+    with pytest.raises(WireError) as e:
+        wire.sender_of(key)
+    assert e.value.reason == "bad_id"
+
+
+@pytest.mark.parametrize("key", ["f/@v1/agent/a01/obss", "f/@v1/agent/a01/Obs",
+                                 "f/@v1/agent/A01/obs", "f/@v1/agent/a01/obs/x"])
+def test_parse_agent_key_malformed(key):
+    with pytest.raises(WireError) as e:
+        wire.parse_agent_key(key)
+    assert e.value.reason == "bad_id"
+
+
+def test_rx_and_obs_keys_canonical_zenoh_and_subscriptions_match():
+    zenoh = pytest.importorskip("zenoh")
+    K = zenoh.KeyExpr
+    mine = wire.rx_key(F, "a02", 3, -1, "a01")
+    my_sub = wire.rx_sub_key(F, "a02", 3, -1)
+    for k in (mine, my_sub, wire.obs_key(F, "a02")):
+        assert str(K.autocanonize(k)) == k
+    assert K(my_sub).includes(K(mine)) and K(my_sub).intersects(K(mine))
+    # Another receiver's delivery, even from my cell and sender, is not mine.
+    assert not K(my_sub).intersects(K(wire.rx_key(F, "a03", 3, -1, "a01")))
+    # A neighbouring cell's subscription does not match (nor does any other cell's).
+    for cx, cy in [(2, -1), (4, -1), (3, 0), (3, -2), (2, -2), (4, 0), (-3, 1), (30, -1)]:
+        assert not K(wire.rx_sub_key(F, "a02", cx, cy)).intersects(K(mine))
+    # Of the 9 subscriptions of my 3×3 block, exactly the sender's cell matches.
+    subs = [wire.rx_sub_key(F, "a02", cx, cy) for cx, cy in wire.cells_around(2, 0)]
+    assert [K(s).intersects(K(mine)) for s in subs].count(True) == 1
+    assert K(subs[wire.cells_around(2, 0).index((3, -1))]).includes(K(mine))
+    # rx traffic is neither tx traffic nor field-mode state; obs is neither control nor rx.
+    assert not K(wire.tx_sub_key(F)).intersects(K(mine))
+    assert not K(wire.state_sub_key(F, 3, -1)).intersects(K(mine))
+    assert not K(wire.control_sub_key(F)).intersects(K(wire.obs_key(F, "a02")))
+    assert not K(my_sub).intersects(K(wire.obs_key(F, "a02")))
+    assert not K(f"{F}/**").intersects(K(mine))
+    assert K(f"{F}/@v1/**").intersects(K(mine)) and K(f"{F}/@v1/**").intersects(K(my_sub))
 
 
 def test_cell_of():
@@ -505,7 +838,7 @@ def test_reject_counter():
 
 def test_gate_pipeline():
     g = Gate(State, rate=10.0, burst=3.0)
-    key = wire.rx_key(F, "r", "a01")
+    key = wire.rx_key(F, "r", 0, 0, "a01")
 
     def st(seq, sender="a01"):
         return encode(State(sender, 1, seq, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False))

@@ -17,11 +17,14 @@ from hypothesis import strategies as st
 
 from protocol import wire
 from protocol.wire import (
+    MAX_AGES,
     MAX_PAYLOAD,
+    MAX_SENSED_PAYLOAD,
     REJECT_REASONS,
     Body,
     Clock,
     Control,
+    Observation,
     Odometry,
     Sensed,
     State,
@@ -34,7 +37,7 @@ FAST = settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow])
 SLOW = settings(max_examples=10_000, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
-MESSAGE_TYPES = (State, Control, Odometry, Sensed, Clock)
+MESSAGE_TYPES = (State, Control, Odometry, Sensed, Clock, Observation)
 
 
 def check(payload, expected=None) -> None:
@@ -58,7 +61,9 @@ scalars = (st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1)
            | st.binary(max_size=8) | st.sampled_from(["a01", "b-1", "x_y", "", "A"]))
 # Values that sit right on a validation boundary.
 edge_values = st.sampled_from([math.nan, math.inf, -math.inf, 1e6, 1e6 + 1, -1e7, 1e3 + 0.5, -1,
-                               0, 2**63 - 1, 2**63, True, False, 1.0, "a" * 32, "a" * 33, "A"])
+                               0, 2**63 - 1, 2**63, True, False, 1.0, "a" * 32, "a" * 33, "A",
+                               -0.0, -1e-300, 1e12, math.nextafter(1e12, math.inf), [],
+                               [1.0] * MAX_AGES, [1.0] * (MAX_AGES + 1)])
 trees = st.recursive(
     scalars,
     lambda kids: st.lists(kids, max_size=8)
@@ -69,7 +74,7 @@ trees = st.recursive(
 
 def near_valid_array(draw) -> list:
     """A message-shaped array: right version and tag, fields from the scalar pool."""
-    tag = draw(st.integers(0, 6))
+    tag = draw(st.integers(0, 7))
     n = draw(st.integers(0, 13))
     fields = draw(st.lists(scalars | st.lists(st.lists(scalars, max_size=7), max_size=4),
                            min_size=n, max_size=n))
@@ -93,18 +98,33 @@ states = st.builds(
     phi=st.floats(-1e6, 1e6),
     b=st.booleans(),
     mu=st.booleans(),
+    nc=st.booleans(),
 )
 bodies = st.builds(Body, ids, st.floats(-1e6, 1e6), st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
                    st.floats(-1e3, 1e3), st.booleans())
+uints = st.integers(0, 2**63 - 1)
+# Ages: floats or ints in [0, 1e12], any count up to MAX_AGES (both ends drawn often).
+age_lists = st.one_of(
+    st.lists(st.floats(0, 1e12) | st.integers(0, 10**12), max_size=MAX_AGES),
+    st.lists(st.sampled_from([0.0, -0.0, 1e12, 0.04, 0]), min_size=MAX_AGES, max_size=MAX_AGES),
+).map(tuple)
+controls = st.builds(Control, ids, uints, uints, st.floats(-1e12, 1e12), st.floats(-1e3, 1e3),
+                     st.floats(-1e3, 1e3), step=uints, rejected=uints, misses=uints,
+                     ages=age_lists)
+observations = st.builds(Observation, st.floats(-1e12, 1e12), uints, st.floats(-1e6, 1e6),
+                         st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
+                         st.lists(bodies, max_size=20).map(tuple), n_rx=uints)
 messages = st.one_of(
     states,
-    st.builds(Control, ids, st.integers(0, 2**63 - 1), st.integers(0, 2**63 - 1),
-              st.floats(-1e12, 1e12), st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)),
+    st.builds(Control, ids, uints, uints, st.floats(-1e12, 1e12), st.floats(-1e3, 1e3),
+              st.floats(-1e3, 1e3)),
+    controls,
     st.builds(Odometry, st.floats(-1e12, 1e12), st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
               st.floats(-1e6, 1e6), st.integers(0, 2**63 - 1)),
     st.builds(Sensed, st.floats(-1e12, 1e12), st.lists(bodies, max_size=20).map(tuple)),
     st.builds(Clock, st.floats(-1e12, 1e12), st.integers(0, 2**63 - 1), st.floats(0, 1e6),
               st.booleans()),
+    observations,
 )
 
 
@@ -129,13 +149,17 @@ def mutated(draw) -> bytes:
 @st.composite
 def field_swapped(draw) -> list:
     """A valid message's array with one or two elements replaced by arbitrary values:
-    right arity, so it reaches the type, finiteness, id and range checks."""
+    right arity, so it reaches the type, finiteness, id and range checks, including
+    inside the nested arrays (a Sensed or Observation body, a Control's ages)."""
     raw = _to_lists(msgpack.unpackb(encode(draw(messages))))
     for _ in range(draw(st.integers(1, 2))):
-        target = raw
-        bodies = raw[3] if len(raw) == 4 and isinstance(raw[3], list) else None
-        if bodies and all(isinstance(b, list) for b in bodies) and draw(st.booleans()):
-            target = bodies[draw(st.integers(0, len(bodies) - 1))]  # inside a body
+        # Every array the message holds: itself, its bodies / ages arrays, each body.
+        targets = [raw]
+        for field in raw[2:]:
+            if isinstance(field, list):
+                targets.append(field)
+                targets.extend(b for b in field if isinstance(b, list))
+        target = draw(st.sampled_from([t for t in targets if t]))
         target[draw(st.integers(0, len(target) - 1))] = draw(edge_values | scalars | trees)
     return raw
 
@@ -222,3 +246,71 @@ def test_any_non_finite_field_rejected(msg, field, bad):
     with pytest.raises(WireError) as e:
         decode(msgpack.packb(raw))
     assert e.value.reason == "non_finite"
+
+
+@FAST
+@given(controls)
+def test_control_round_trip(msg):
+    payload = encode(msg)
+    assert len(payload) <= MAX_PAYLOAD
+    out = decode(payload, Control)
+    assert out == msg
+    assert type(out.ages) is tuple and len(out.ages) == len(msg.ages) <= MAX_AGES
+    assert all(type(a) is float for a in out.ages)
+
+
+@FAST
+@given(observations)
+def test_observation_round_trip(msg):
+    payload = encode(msg)
+    assert len(payload) <= MAX_SENSED_PAYLOAD
+    out = decode(payload, Observation)
+    assert out == msg and all(type(b) is Body for b in out.bodies)
+
+
+def _with_field(msg, field: str, value) -> bytes:
+    raw = list(msgpack.unpackb(encode(msg)))
+    raw[2 + list(type(msg).__dataclass_fields__).index(field)] = value
+    return msgpack.packb(raw)
+
+
+def _reason(payload) -> str:
+    with pytest.raises(WireError) as e:
+        decode(payload)
+    return e.value.reason
+
+
+@FAST
+@given(st.one_of(
+    st.tuples(controls, st.sampled_from(["t", "u", "omega"])),
+    st.tuples(observations, st.sampled_from(["t", "x", "y", "theta"])),
+), st.sampled_from([math.nan, math.inf, -math.inf]))
+def test_any_non_finite_field_of_control_or_observation_rejected(msg_field, bad):
+    msg, field = msg_field
+    assert _reason(_with_field(msg, field, bad)) == "non_finite"
+
+
+@FAST
+@given(controls, st.data())
+def test_any_bad_age_rejected(msg, data):
+    ages = list(msg.ages[: MAX_AGES - 1])  # room for the bad one
+    i = data.draw(st.integers(0, len(ages)))
+    bad, why = data.draw(st.sampled_from([
+        (math.nan, "non_finite"), (math.inf, "non_finite"), (-math.inf, "non_finite"),
+        (-1e-300, "range"), (-1.0, "range"), (-5, "range"), (1e12 * (1 + 2**-40), "range"),
+        (True, "schema"), (False, "schema"), (None, "schema"), ("0.5", "schema"),
+    ]))
+    ages.insert(i, bad)
+    assert len(ages) <= MAX_AGES
+    assert _reason(_with_field(msg, "ages", ages)) == why
+
+
+@FAST
+@given(controls, st.integers(1, 3 * MAX_AGES))
+def test_too_many_ages_rejected(msg, extra):
+    ages = [*msg.ages, *([0.5] * (MAX_AGES + extra - len(msg.ages)))]
+    assert len(ages) > MAX_AGES
+    # Up to 256 elements the unpacker accepts the array and the schema refuses it;
+    # beyond that msgpack's own max_array_len bound answers first.
+    expected = "schema" if len(ages) <= wire.MAX_BODIES else "undecodable"
+    assert _reason(_with_field(msg, "ages", ages)) == expected

@@ -1,0 +1,271 @@
+"""Cost of one agent's decision: ``decide()`` and ``build_neighbours()`` per call.
+
+Each neighbour count is timed over ``SETS`` independent random situations (one
+warm ``Memory`` each), cycled in one loop so that the figure averages over the
+branches of the speed law (bounds met, squeezes resolved by max-min, class-B
+and class-A terms) instead of timing one lucky geometry.
+
+The situations are built to exercise the whole path: every class-A neighbour
+sits inside its safe-speed band (effective distance in [d_m, d_ε], with 50 ms
+old information as in a simulation at control period 0.05 s), every class-B
+neighbour inside [d_m, d_c], all of them within d_c so that they enter the
+field (19) too, and the agent is well away from its goal and already in the
+conflict (held u_iε).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+
+from bench.timing import time_calls
+from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
+from protocol.fields import AgentBump
+from protocol.params import Params, Robust
+
+NAME = "decision"
+COUNTS = (0, 2, 4, 8, 16)
+TARGET_US = 20.0  # at 8 neighbours
+TARGET_N = 8
+SETS = 32
+AGE = 0.05  # s, age of class-A information (one control period of the default scenarios)
+
+
+def _situation(rng: np.random.Generator, n: int, params: Params):
+    """One agent at the origin and ``n`` neighbours inside the conflict band."""
+    theta = float(rng.uniform(-math.pi, math.pi))
+    a = float(rng.uniform(-math.pi, math.pi))
+    dist = float(rng.uniform(4.0, 8.0))
+    gx, gy = dist * math.cos(a), dist * math.sin(a)
+    goal = Goal.make(gx, gy, math.atan2(gy, gx))
+    n_b = n // 4
+    u_max = params.u_max
+    d_eps = params.d_eps
+    nbrs = []
+    for k in range(n):
+        is_b = k >= n - n_b
+        if is_b:
+            d = float(rng.uniform(params.d_m + 0.02, params.d_c - 0.02))
+            age = 0.0
+        else:
+            # effective distance d - u_max * age within [d_m, d_eps]
+            d = float(rng.uniform(params.d_m + 0.01, d_eps - 0.005)) + u_max * AGE
+            age = AGE
+        bearing = float(rng.uniform(-math.pi, math.pi))
+        x, y = d * math.cos(bearing), d * math.sin(bearing)
+        th = float(rng.uniform(-math.pi, math.pi))
+        if is_b:
+            speed = float(rng.uniform(0.1, 0.3))
+            nbrs.append(Neighbour(f"b{k:02d}", x, y, th, speed, age, True, False, False, speed))
+        else:
+            u = float(rng.uniform(0.0, params.k_u))
+            b = bool(rng.random() < 0.2)
+            nc = bool(rng.random() < 0.1)
+            nbrs.append(Neighbour(f"a{k:02d}", x, y, th, u, age, False, b, nc, u_max))
+    return theta, goal, nbrs
+
+
+def _sensing(nbrs: list[Neighbour], now: float):
+    """What the simulator hands ``build_neighbours`` for the same situation."""
+    sensed = [Sensed(nb.id, nb.x, nb.y, nb.theta, nb.u, nb.is_b, now) for nb in nbrs]
+    heard = {nb.id: Heard(now - AGE, nb.x, nb.y, nb.theta, nb.u, nb.b, nb.nc)
+             for nb in nbrs if not nb.is_b}
+    b_speed = {nb.id: nb.ubound for nb in nbrs if nb.is_b}
+    return sensed, heard, b_speed
+
+
+def _classify(theta, goal, nbrs, params, robust, bump):
+    """Warm a Memory on this situation; return it and whether the bounds were squeezed."""
+    mem = Memory()
+    for _ in range(3):  # warm: in the conflict, u_iε held, band state settled
+        decide(0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump)
+    before = mem.n_dropped
+    dec = decide(0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump)
+    return mem, mem.n_dropped > before, dec.case >= 2
+
+
+def measure(quick: bool = False) -> list[dict]:
+    params = Params()
+    robust = Robust()
+    bump = AgentBump(params.d_r, params.d_c)
+    repeat = 3 if quick else 7
+    min_time = 0.05 if quick else 0.2
+    now = 10.0
+    rows = []
+    for n in COUNTS:
+        rng = np.random.default_rng(1000 + n)
+        mix, met, sq, builds = [], [], [], []
+        n_sq = n_bounded = 0
+        tries = 0
+        while (len(mix) < SETS or (n and len(met) < SETS) or (n and len(sq) < SETS)) \
+                and tries < 20 * SETS:
+            tries += 1
+            theta, goal, nbrs = _situation(rng, n, params)
+            mem, squeezed, bounded = _classify(theta, goal, nbrs, params, robust, bump)
+            args = (0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump)
+            if len(mix) < SETS:
+                mix.append(args)
+                n_sq += squeezed
+                n_bounded += bounded
+                sensed, heard, b_speed = _sensing(nbrs, now)
+                bmem = Memory()
+                bargs = (now, 0.0, 0.0, params, robust, heard, sensed, b_speed, "self", bmem)
+                assert len(build_neighbours(*bargs)) == n
+                builds.append(bargs)
+            # separate copies, so that the groups do not share a Memory
+            mem2, _, _ = _classify(theta, goal, nbrs, params, robust, bump)
+            args2 = (*args[:7], mem2, (), bump)
+            if squeezed and len(sq) < SETS:
+                sq.append(args2)
+            elif not squeezed and len(met) < SETS:
+                met.append(args2)
+
+        def timed(calls, repeat=repeat, min_time=min_time):
+            if not calls:
+                return None
+
+            def loop(calls=calls):
+                for a in calls:
+                    decide(*a)
+            return time_calls(loop, inner=len(calls), repeat=repeat, min_time=min_time)
+
+        def run_build(builds=builds):
+            for a in builds:
+                build_neighbours(*a)
+
+        td = timed(mix)
+        tm = timed(met) if n else None
+        ts = timed(sq) if n else None
+        tb = time_calls(run_build, inner=len(builds), repeat=repeat, min_time=min_time)
+        rows.append({"n": n, "decide_us": td.median * 1e6, "decide_best_us": td.best * 1e6,
+                     "met_us": tm.median * 1e6 if tm else None,
+                     "squeezed_us": ts.median * 1e6 if ts else None,
+                     "build_us": tb.median * 1e6,
+                     "bounded": n_bounded / len(mix), "squeezed": n_sq / len(mix),
+                     "n_met": len(met), "n_squeezed": len(sq)})
+        print(f"  decide n={n:2d}: {td.median * 1e6:6.2f} µs  build_neighbours "
+              f"{tb.median * 1e6:6.2f} µs", file=sys.stderr)
+    return rows
+
+
+def _us(v):
+    return "—" if v is None else f"{v:.2f}"
+
+
+def _few(k: int, n: int) -> str:
+    return f" ({k} found)" if n and 0 < k < SETS else ""
+
+
+def section(rows: list[dict], quick: bool) -> str:
+    lines = [
+        "| neighbours | `decide()` µs/call, random mix (median) | best | bounds met | squeezed "
+        "| squeezed share of the mix | `build_neighbours()` µs/call | build + decide |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['n']} | {r['decide_us']:.2f} | {r['decide_best_us']:.2f} | "
+            f"{_us(r['met_us'])}{_few(r['n_met'], r['n'])} | "
+            f"{_us(r['squeezed_us'])}{_few(r['n_squeezed'], r['n'])} | "
+            f"{r['squeezed'] * 100:.0f} % | {r['build_us']:.2f} | "
+            f"{r['decide_us'] + r['build_us']:.2f} |")
+    at = next(r for r in rows if r["n"] == TARGET_N)
+    ok = at["decide_us"] <= TARGET_US
+    verdict = "**met**" if ok else "**not met**"
+    out = [
+        f"Target: `decide()` ≤ {TARGET_US:g} µs at {TARGET_N} neighbours — {verdict} "
+        f"({at['decide_us']:.2f} µs on the random mix; {_us(at['met_us'])} µs where the bounds "
+        f"can all be met, {_us(at['squeezed_us'])} µs where they are squeezed).",
+        "",
+        *lines,
+        "",
+        f"Median of {3 if quick else 7} repeats (timeit-style, loop count chosen so one repeat "
+        f"runs ≥ {0.05 if quick else 0.2:g} s); \"best\" is the fastest repeat. Each row cycles "
+        f"through {SETS} random situations, each with its own warm `Memory`; the \"random "
+        "mix\" is the first situations drawn, \"bounds met\" and \"squeezed\" are "
+        f"{SETS} situations of each kind drawn from the same generator, timed separately. "
+        "Default `Params()`/`Robust()`, no obstacles, `AgentBump` passed as the simulator "
+        "does. A quarter of the neighbours (rounded down) are class-B; class-A information is "
+        "50 ms old, class-A neighbours have `b` set with probability 0.2 and `nc` 0.1. Every "
+        "neighbour is inside its band, so every one of them contributes a bound to the speed "
+        "law and a term to the field: all situations end in a bounded case (23a)–(23d). "
+        "\"Squeezed\": the bounds could not all be met and `_max_min` ran (quadratic in the "
+        "number of bounds); with neighbours on random bearings all around the agent this is "
+        "most situations from 4 neighbours on. `build_neighbours()` is timed in world mode (a "
+        "sensed body list plus the last message heard from each class-A neighbour), as "
+        "`zfleet sim` and the agent process call it. Figures include the benchmark's own loop "
+        "and call overhead (≈ 0.1 µs).",
+        "",
+        "Note that 8 or 16 neighbours all inside [d_m, d_ε] is a stress case rather than a "
+        "likely one: with the default R_c = 1.25 m and d_m = 0.8 m, at most about seven "
+        "class-A bodies fit around an agent at mutual distances ≥ d_m.",
+    ]
+    return "\n".join(out)
+
+
+def in_sim_profile(quick: bool = False) -> dict:
+    """What ``zfleet sim`` actually asks of ``decide()`` on the reference scenario:
+    how many neighbours per call, and how often the speed law is bounded or squeezed.
+    """
+    import collections
+
+    import world.sim as ws
+    from bench.scenarios import reference
+
+    counts: collections.Counter[int] = collections.Counter()
+    squeezed = 0
+    orig = ws.decide
+
+    def counting(x, y, th, goal, nbrs, params, robust, memory, obstacles=(), bump=None):
+        nonlocal squeezed
+        before = memory.n_dropped
+        dec = orig(x, y, th, goal, nbrs, params, robust, memory, obstacles, bump)
+        counts[len(nbrs)] += 1
+        squeezed += memory.n_dropped > before
+        return dec
+
+    sc = reference(duration=30.0 if quick else 150.0)
+    ws.decide = counting
+    try:
+        res = ws.simulate(sc)
+    finally:
+        ws.decide = orig
+    return {"scenario": sc, "counts": dict(counts), "squeezed": squeezed,
+            "cases": res.summary["cases"], "total": sum(counts.values())}
+
+
+def profile_section(prof: dict) -> str:
+    sc = prof["scenario"]
+    tot = prof["total"]
+    counts = prof["counts"]
+    cases = prof["cases"]
+    bounded = sum(cases[c] for c in ("a", "b", "c", "d"))
+    mean = sum(k * v for k, v in counts.items()) / tot
+    head = "| neighbours | " + " | ".join(str(k) for k in sorted(counts)) + " |"
+    sep = "|---|" + "---:|" * len(counts)
+    row = "| share of calls | " + " | ".join(
+        f"{counts[k] / tot * 100:.2f} %" for k in sorted(counts)) + " |"
+    n_a = len(sc.class_a)
+    return "\n".join([
+        f"For scale, what the simulator actually asks of `decide()` on the reference scenario "
+        f"of the next section ({n_a} agents, {sc.sim.duration:g} s, control period "
+        f"{sc.sim.control_period * 1000:g} ms, {tot} calls):",
+        "",
+        head,
+        sep,
+        row,
+        "",
+        f"Mean {mean:.2f} neighbours per call, at most {max(counts)}. The speed law ended in a "
+        f"bounded case (23a)–(23d) in {bounded} calls ({bounded / tot * 100:.3f} %), squeezed "
+        f"in {prof['squeezed']}; the rest were free ({cases['free']}) or in a conflict with "
+        f"every neighbour outside its band ({cases['conflict']}).",
+    ])
+
+
+def run(quick: bool = False) -> str:
+    rows = measure(quick)
+    print("  neighbour profile of the reference scenario ...", file=sys.stderr)
+    prof = in_sim_profile(quick)
+    return section(rows, quick) + "\n\n" + profile_section(prof)

@@ -1,0 +1,402 @@
+"""BASELINE ONLY — not used by the product.
+
+A plain numpy re-implementation of ``zfleet sim`` for one kind of scenario,
+written the way a typical numpy user would write it: a per-agent Python loop,
+positions and headings as ``np.array`` 2-vectors, ``np.linalg.norm``,
+``np.dot``, ``np.arctan2`` per neighbour, and numpy all-pairs distances of the
+whole fleet at every integration step. ``python -m bench`` times it against
+``world.sim.simulate`` on the same scenario (the acceptance check asks ours to
+be at least twice as fast), and checks that the two give similar results.
+
+It does the same math as ``protocol.decision.decide`` + ``field_and_rate``:
+the speed law (23)–(25) applied as bounds (priority levels, max-min
+compromise when squeezed, held u_iε, hysteresis band, arrival latch and
+re-approach), the field (19)–(21) with the dipole (8) and class-B nodes
+weighted by k_b, φ̇ analytic, steering (26) with saturation; and the same
+knowledge model as the simulator with a perfect channel: poses sensed within
+R_c, speed and flags from the message each class-A neighbour sent the period
+before (age one control period, distances inflated by u_max × age), the
+stale-information rules of ``build_neighbours``. Kinematics are the exact
+unicycle arcs of ``world.kinematics``, vectorised, controls held for a control
+period (Jacobi: everybody decides from the same snapshot).
+
+Not covered (it raises instead): static obstacles, faults, and a channel with
+delay, jitter, loss or a range other than R_c.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.scenario import Scenario
+
+TINY = 1e-12
+
+
+@dataclass
+class NbInfo:
+    """A neighbour as the decision sees it."""
+
+    id: int
+    r: np.ndarray  # position (2,)
+    theta: float
+    u: float
+    age: float
+    is_b: bool
+    b: bool
+    nc: bool
+    ubound: float
+
+
+@dataclass
+class GoalNp:
+    r: np.ndarray  # position (2,)
+    p: np.ndarray  # unit vector of the goal heading (2,)
+
+
+@dataclass
+class MemNp:
+    u_eps: float | None = None
+    in_conflict: bool = False
+    arrived: bool = False
+    aim: GoalNp | None = None
+    band: set = field(default_factory=set)
+    heard: dict = field(default_factory=dict)  # sender -> (t, u, b, nc)
+    seen: dict = field(default_factory=dict)  # sensed but not heard: since when
+
+
+def make_goal(x: float, y: float, theta: float) -> GoalNp:
+    return GoalNp(np.array([x, y]), np.array([np.cos(theta), np.sin(theta)]))
+
+
+def wrap(a):
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def bump_coefficients(d_r: float, d_c: float) -> np.ndarray:
+    """(21) as a cubic in d (highest power first), 1 at d_r and 0 at d_c."""
+    D = (d_r - d_c) ** 3
+    return np.array([-2.0 / D, 3.0 * (d_r + d_c) / D, -6.0 * d_r * d_c / D,
+                     d_c * d_c * (3.0 * d_r - d_c) / D])
+
+
+def field_np(r, v, goal, nbrs, geo, p, coef, dcoef):
+    """F*_i of (19) at r, its direction φ and φ̇ along ṙ = v."""
+    delta = r - goal.r
+    pg = goal.p
+    pr = np.dot(pg, delta)
+    rr = np.dot(delta, delta)
+    F = 2.0 * pr * delta - pg * rr
+    n = np.linalg.norm(F)
+    if n > TINY:
+        Fd = 2.0 * (np.dot(pg, v) * delta + pr * v) - 2.0 * pg * np.dot(delta, v)
+        G = F / n
+        Gd = (Fd - G * np.dot(G, Fd)) / n
+    else:
+        G = np.zeros(2)
+        Gd = np.zeros(2)
+    if not nbrs:
+        if n <= TINY:
+            return np.zeros(2), 0.0, 0.0
+        return G, np.arctan2(G[1], G[0]), G[0] * Gd[1] - G[1] * Gd[0]
+    prod = 1.0
+    prod_dot_sum = 0.0
+    saturated = False
+    rep = np.zeros(2)
+    rep_d = np.zeros(2)
+    for nb, (r_ki, d, _de) in zip(nbrs, geo, strict=True):
+        if d > p.d_c or d < TINY:
+            continue
+        nvec = r_ki / d
+        w = v - nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)])
+        ddot = np.dot(nvec, w)
+        if d < p.d_r:
+            s = 1.0
+            sdot = 0.0
+            saturated = True
+        else:
+            s = np.polyval(coef, d)
+            sdot = np.polyval(dcoef, d) * ddot
+            prod *= 1.0 - s
+            if s < 1.0:
+                prod_dot_sum += sdot / (1.0 - s)
+        if nb.is_b:
+            s *= p.k_b
+            sdot *= p.k_b
+        rep = rep + s * nvec
+        rep_d = rep_d + sdot * nvec + s * (w - nvec * ddot) / d
+    if saturated:
+        prod = 0.0
+        pdot = 0.0
+    else:
+        pdot = -prod * prod_dot_sum
+    Fs = prod * G + rep
+    n2 = np.dot(Fs, Fs)
+    if n2 <= TINY:
+        return Fs, 0.0, 0.0
+    Fsd = pdot * G + prod * Gd + rep_d
+    return Fs, np.arctan2(Fs[1], Fs[0]), (Fs[0] * Fsd[1] - Fs[1] * Fsd[0]) / n2
+
+
+def max_min(bounds, low, high):
+    """argmax over [low, high] of min_k w_k · slack_k(u) (same rule as the product)."""
+    cands = [low, high]
+    for up_a, va, _la, wa in bounds:
+        if not up_a:
+            continue
+        for up_b, vb, _lb, wb in bounds:
+            if not up_b:
+                u = (wa * va + wb * vb) / (wa + wb)
+                if low < u < high:
+                    cands.append(u)
+    best_u = low
+    best = -np.inf
+    for u in cands:
+        worst = min(w * ((v - u) if up else (u - v)) for up, v, _l, w in bounds)
+        if worst > best:
+            best = worst
+            best_u = u
+    return best_u
+
+
+def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
+    """One control step: returns (u, ω, b, nc)."""
+    u_max = p.u_max
+    d_m, d_c = p.d_m, p.d_c
+    d_eps = p.d_r - p.epsilon
+    eta = np.array([np.cos(theta), np.sin(theta)])
+    delta = r - goal.r
+    dist_g = np.linalg.norm(delta)
+    if mem.arrived:
+        if dist_g > 2.0 * p.goal_radius:
+            mem.arrived = False
+            mem.in_conflict = False
+            mem.u_eps = None
+            if np.dot(goal.p, delta) > 0.0:
+                mem.aim = make_goal(goal.r[0], goal.r[1], np.arctan2(-delta[1], -delta[0]))
+    elif dist_g <= p.goal_radius:
+        mem.arrived = True
+    if mem.aim is not None:
+        goal = mem.aim
+    u_c = 0.0 if mem.arrived else p.k_u * np.tanh(dist_g)
+
+    if not nbrs:
+        mem.in_conflict = False
+        mem.u_eps = None
+        mem.band = set()
+        if u_c == 0.0:
+            return 0.0, 0.0, False, False
+        F, phi, phi_dot = field_np(r, u_c * eta, goal, [], [], p, coef, dcoef)
+        if np.dot(F, F) > TINY:
+            omega = np.clip(-p.k_omega * wrap(theta - phi) + phi_dot, -p.omega_max, p.omega_max)
+        else:
+            omega = 0.0
+        return u_c, omega, False, False
+
+    geo = []
+    d_min = np.inf
+    n_b = 0
+    mu = False
+    for nb in nbrs:
+        r_ki = r - nb.r
+        d = np.linalg.norm(r_ki)
+        de = d - rb.margin - (nb.ubound * nb.age if rb.inflate else 0.0)
+        d_min = min(d_min, de)
+        if nb.is_b:
+            n_b += 1
+        elif nb.b:
+            mu = True
+        geo.append((r_ki, d, de))
+    b_flag = n_b > 0
+
+    if mem.in_conflict:
+        if d_min > d_c + p.hysteresis:
+            mem.in_conflict = False
+            mem.u_eps = None
+    elif d_min <= d_c:
+        mem.in_conflict = True
+        mem.u_eps = u_c
+    u_eps = mem.u_eps if mem.u_eps is not None else u_c
+
+    bounds = []
+    new_band = set()
+    for nb, (r_ki, d, de) in zip(nbrs, geo, strict=True):
+        jk = np.dot(r_ki, eta)
+        if nb.is_b:
+            if de > d_c or abs(jk) < TINY:
+                continue
+            u_s = nb.ubound * d_c / jk  # (25)
+            w = max((de - d_m) / (d_c - d_m), 0.0)
+            v = u_c * w + u_s * (1.0 - w)
+            lev = 0
+        else:
+            limit = d_eps + p.hysteresis if (p.hysteresis > 0.0 and nb.id in mem.band) else d_eps
+            if de > limit:
+                continue
+            new_band.add(nb.id)
+            if abs(jk) < TINY:
+                continue
+            lev = 1 if nb.nc else 2
+            share = 1.0 if nb.nc else p.epsilon_i
+            eta_k = np.array([np.cos(nb.theta), np.sin(nb.theta)])
+            u_s = share * nb.u * np.dot(r_ki, eta_k) / jk  # (24)
+            w = np.clip((de - d_m) / (d_eps - d_m), 0.0, 1.0)
+            v = (u_eps if jk < 0.0 else -u_max) * w + u_s * (1.0 - w)
+        v = np.clip(v, -u_max, u_max)
+        wgt = (abs(jk) / d if d > TINY else 1.0) / (max(de - d_m, 0.0) + 0.05)
+        bounds.append((jk < 0.0, v, lev, wgt))
+    if p.hysteresis > 0.0:
+        mem.band = new_band
+
+    if b_flag:
+        case = "d" if mu else "b"
+    elif mu:
+        case = "c"
+    else:
+        case = "a"
+    nominal = u_eps if mem.in_conflict else u_c
+    nc = case == "b"
+    if bounds:
+        uppers = [v for up, v, _l, _w in bounds if up]
+        lowers = [v for up, v, _l, _w in bounds if not up]
+        high = min([u_max, *uppers])
+        low = max([-u_max, *lowers])
+        if low > high:
+            low = high = max_min(bounds, -u_max, u_max)
+            for up, v, lev, _w in bounds:
+                if lev > 0 and ((low > v + 1e-9) if up else (low < v - 1e-9)):
+                    nc = True
+        u = np.clip(nominal, low, high)
+        if case == "a" and u < 0.0:
+            u = 0.0
+    else:
+        u = nominal
+    u = np.clip(u, -u_max, u_max)
+
+    F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef)
+    if u == 0.0 and mem.arrived and not mem.in_conflict:
+        omega = 0.0
+    elif np.dot(F, F) > TINY:
+        omega = -p.k_omega * wrap(theta - phi) + phi_dot
+    else:
+        omega = 0.0
+    omega = np.clip(omega, -p.omega_max, p.omega_max)
+    return u, omega, b_flag, nc
+
+
+def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
+    """Run ``sc`` to its duration; returns wall time, steps and the safety figures."""
+    if sc.obstacles or sc.faults:
+        raise ValueError("the numpy baseline covers scenarios without obstacles and faults")
+    ch = sc.channel
+    if ch.delay or ch.jitter or ch.loss or ch.burst is not None or \
+            (ch.range is not None and ch.range != sc.params.R_c):
+        raise ValueError("the numpy baseline covers a perfect channel only")
+    wall0 = time.perf_counter()
+    p = sc.params
+    rb = sc.robust
+    agents = sc.agents
+    n = len(agents)
+    is_a = np.array([a.cls == "A" for a in agents])
+    a_idx = np.nonzero(is_a)[0]
+    pos = np.array([a.start[:2] for a in agents], dtype=float)
+    th = np.array([a.start[2] for a in agents], dtype=float)
+    ctrl = np.zeros((n, 2))
+    for k, a in enumerate(agents):
+        if a.cls == "B":
+            ctrl[k] = (a.speed, a.turn_rate)
+    goals = {k: make_goal(*agents[k].goal) for k in a_idx}
+    mems = {k: MemNp() for k in a_idx}
+    coef = bump_coefficients(p.d_r, p.d_c)
+    dcoef = np.polyder(coef)
+    dt = sc.sim.dt
+    cp = sc.sim.control_period
+    n_sub = max(1, round(cp / dt))
+    n_steps = max(1, round(sc.sim.duration / cp))
+    aa = np.triu(is_a[:, None] & is_a[None, :], 1)
+    ab = np.triu(is_a[:, None] ^ is_a[None, :], 1)
+    min_aa = np.inf
+    min_ab = np.inf
+
+    def all_pairs(pos):
+        diff = pos[:, None, :] - pos[None, :, :]
+        return np.linalg.norm(diff, axis=-1)
+
+    D = all_pairs(pos)
+    if aa.any():
+        min_aa = min(min_aa, D[aa].min())
+    if ab.any():
+        min_ab = min(min_ab, D[ab].min())
+    inbox = []
+    steps = 0
+    t = 0.0
+    for step in range(n_steps):
+        now = step * cp
+        for rcv, snd, msg in inbox:
+            mems[rcv].heard[snd] = msg
+        inbox = []
+        decided = []
+        for i in a_idx:
+            mem = mems[i]
+            near = np.nonzero(D[i] <= p.R_c)[0]
+            near = near[near != i]
+            nbrs = []
+            seen_now = {}
+            for j in near:
+                if not is_a[j]:
+                    nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], 0.0, True, False,
+                                       False, agents[j].speed))
+                    continue
+                h = mem.heard.get(j)
+                age_h = now - h[0] if h is not None else np.inf
+                if h is not None and age_h <= rb.stale_timeout:
+                    nbrs.append(NbInfo(j, pos[j].copy(), th[j], h[1], max(age_h, 0.0), False,
+                                       h[2], h[3], p.u_max))
+                    continue
+                since = mem.seen.get(j, now)
+                seen_now[j] = since
+                silent = now - since
+                if silent > rb.stale_timeout:
+                    nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], 0.0, True, False,
+                                       False, p.u_max))
+                else:
+                    nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], silent, False,
+                                       False, False, p.u_max))
+            mem.seen = seen_now
+            u, omega, b, nc = decide_np(pos[i], th[i], goals[i], nbrs, p, rb, mem, coef, dcoef)
+            decided.append((i, u, omega, b, nc, near))
+        steps += len(decided)
+        for i, u, omega, b, nc, near in decided:
+            ctrl[i, 0] = np.clip(u, -p.u_max, p.u_max)
+            ctrl[i, 1] = np.clip(omega, -p.omega_max, p.omega_max)
+            for j in near:
+                if is_a[j]:
+                    inbox.append((j, i, (now, u, b, nc)))
+        for _ in range(n_sub):
+            u = ctrl[:, 0]
+            dth = ctrl[:, 1] * dt
+            half = 0.5 * dth
+            small = np.abs(dth) < 1e-9
+            factor = np.where(small, 1.0, np.sin(half) / np.where(small, 1.0, half))
+            mid = th + half
+            pos = pos + (u * dt * factor)[:, None] * np.stack([np.cos(mid), np.sin(mid)], axis=1)
+            th = wrap(th + dth)
+            t += dt
+            if trace is not None:
+                trace.append((t, pos.copy(), th.copy()))
+            D = all_pairs(pos)
+            if aa.any():
+                min_aa = min(min_aa, D[aa].min())
+            if ab.any():
+                min_ab = min(min_ab, D[ab].min())
+    goal_xy = np.array([agents[k].goal[:2] for k in a_idx])
+    final = np.linalg.norm(pos[a_idx] - goal_xy, axis=1)
+    converged = int((final <= sc.sim.goal_tolerance).sum())
+    return {"wall_time": time.perf_counter() - wall0, "control_steps": steps,
+            "min_distance": {"AA": float(min_aa) if math.isfinite(min_aa) else None,
+                             "AB": float(min_ab) if math.isfinite(min_ab) else None},
+            "converged": converged, "n_a": len(a_idx)}

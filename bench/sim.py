@@ -1,0 +1,262 @@
+"""Wall time of ``world.sim.simulate``: the reference scenario, fleet sizes, and
+the plain numpy baseline (``bench.numpy_baseline``) on the same scenario.
+
+Every run happens in a fresh interpreter (``bench.worker``), one after the
+other, so that peak RSS belongs to that run alone and runs do not compete for
+the two cores.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from bench.scenarios import REFERENCE
+
+NAME = "sim"
+TARGET_S = 3.0  # reference scenario
+TARGET_RATIO = 2.0  # baseline wall / ours
+SCALING = (20, 100, 500)
+SCALING_SPEC = {"seed": 3, "duration": 20.0, "control_period": 0.05}
+BASELINE_SPEC = {"seed": 3, "n": 30, "duration": 30.0, "control_period": 0.01}
+
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _worker(spec: dict) -> dict:
+    print(f"  {spec.get('impl', 'sim'):5s} n={spec['n']} n_b={spec.get('n_b', 0)} "
+          f"{spec['duration']:g} s cp={spec['control_period']:g} x{spec.get('repeat', 1)} ...",
+          file=sys.stderr, flush=True)
+    proc = subprocess.run([sys.executable, "-m", "bench.worker", json.dumps(spec)],
+                          cwd=_ROOT, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench.worker failed for {spec}:\n{proc.stderr}")
+    res = json.loads(proc.stdout)
+    res["wall"] = statistics.median(res["walls"])
+    return res
+
+
+def _runs(r: dict) -> str:
+    k = len(r["walls"])
+    return f"{k} run" + ("s" if k != 1 else "")
+
+
+def _mib(kib: int) -> str:
+    return f"{kib / 1024:.0f}"
+
+
+def _dist(v: float | None) -> str:
+    return "—" if v is None else f"{v:.3f}"
+
+
+def agreement(n_sets: int = 200) -> dict:
+    """Largest difference between ``decide`` and the baseline's ``decide_np`` on the
+    random in-band situations of the decision benchmark, five calls each with a
+    memory carried between calls."""
+    from bench.decision import _situation
+    from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
+    from protocol.decision import Memory, decide
+    from protocol.fields import AgentBump
+    from protocol.params import Params, Robust
+
+    p, rb = Params(), Robust()
+    bump = AgentBump(p.d_r, p.d_c)
+    coef = bump_coefficients(p.d_r, p.d_c)
+    dcoef = np.polyder(coef)
+    rng = np.random.default_rng(7)
+    du = dw = 0.0
+    calls = 0
+    for k in range(n_sets):
+        n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
+        theta, goal, nbrs = _situation(rng, n, p)
+        nps = [NbInfo(nb.id, np.array([nb.x, nb.y]), nb.theta, nb.u, nb.age, nb.is_b, nb.b,
+                      nb.nc, nb.ubound) for nb in nbrs]
+        g = make_goal(goal.x, goal.y, goal.theta)
+        m1, m2 = Memory(), MemNp()
+        for _ in range(5):
+            d = decide(0.0, 0.0, theta, goal, nbrs, p, rb, m1, (), bump)
+            u, w, _b, _nc = decide_np(np.zeros(2), theta, g, nps, p, rb, m2, coef, dcoef)
+            du = max(du, abs(d.u - u))
+            dw = max(dw, abs(d.omega - w))
+            calls += 1
+    return {"calls": calls, "du": du, "domega": dw}
+
+
+def divergence(horizon: float = 10.0) -> dict:
+    """When whole runs of ``simulate`` and the baseline part, on the baseline scenario
+    cut to ``horizon`` seconds, comparing poses every 50 ms: the last sample where
+    they agree to 1e-12 m (rounding) and the first where they differ by 1 mm."""
+    from bench.numpy_baseline import simulate_numpy
+    from bench.scenarios import build
+    from world.sim import simulate
+
+    sc = build(dict(BASELINE_SPEC, duration=horizon))[0]
+    traj = simulate(sc).world.recorder.finish()
+    trace: list = []
+    simulate_numpy(sc, trace)
+    t_np = np.array([x[0] for x in trace])
+    pos_np = np.array([x[1] for x in trace])
+    idx = np.searchsorted(t_np, traj.t[1:] - 1e-9)
+    err = np.abs(traj.poses[1:, :, :2] - pos_np[idx]).max(axis=(1, 2))
+    t = traj.t[1:]
+
+    def first(mask):
+        k = np.nonzero(mask)[0]
+        return int(k[0]) if k.size else None
+
+    k_part = first(err > 1e-12)
+    k_mm = first(err > 1e-3)
+    return {"horizon": horizon,
+            "agree_until": float(t[k_part - 1]) if k_part else (None if k_part == 0 else horizon),
+            "agree_err": float(err[:k_part].max()) if k_part else float(err.max()),
+            "mm_at": float(t[k_mm]) if k_mm is not None else None}
+
+
+def measure(quick: bool = False) -> dict:
+    rep_ref = 1 if quick else 3
+    ref_spec = dict(REFERENCE, duration=30.0 if quick else REFERENCE["duration"],
+                    repeat=rep_ref)
+    ref = _worker(ref_spec)
+    scaling = []
+    for n in SCALING:
+        spec = dict(SCALING_SPEC, n=n, repeat=(3 if n <= 100 else 1) if quick else
+                    (5 if n <= 100 else 3))
+        scaling.append(_worker(spec))
+    base = []
+    for n_b in (0, 4):
+        spec = dict(BASELINE_SPEC, n_b=n_b, duration=10.0 if quick else 30.0)
+        ours = _worker(dict(spec, impl="sim", repeat=1 if quick else 3))
+        theirs = _worker(dict(spec, impl="numpy", repeat=1 if quick else 2))
+        base.append((spec, ours, theirs))
+    print("  decide vs decide_np agreement ...", file=sys.stderr)
+    agree = agreement()
+    print("  simulate vs baseline divergence ...", file=sys.stderr)
+    return {"ref": ref, "scaling": scaling, "baseline": base, "agreement": agree,
+            "divergence": divergence()}
+
+
+def section(m: dict, quick: bool) -> str:
+    ref = m["ref"]
+    ok = ref["wall"] <= TARGET_S
+    lines = []
+    if quick:
+        lines += [f"*Quick run: reference scenario shortened to {ref['duration']:g} s; the "
+                  f"{TARGET_S:g} s target applies to the full 150 s.*", ""]
+    lines += [
+        "### Reference scenario",
+        "",
+        f"`random_crossing({REFERENCE['seed']}, n={ref['n_a']}, "
+        f"duration={ref['duration']:g}, control_period={ref['control_period']:g})`, "
+        f"dt = 10 ms, perfect channel. Target: ≤ {TARGET_S:g} s — "
+        + ((("**met**" if ok else "**not met**") + f" ({ref['wall']:.2f} s).") if not quick
+           else "not checked by a quick run."),
+        "",
+        "| agents | simulated | control period | wall (median of "
+        f"{len(ref['walls'])}) | agent-steps | agent-steps/s | µs per agent-step | peak RSS MiB "
+        "| min A–A distance m | converged |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        f"| {ref['n_a']} | {ref['duration']:g} s | {ref['control_period'] * 1000:g} ms | "
+        f"{ref['wall']:.2f} s | {ref['control_steps']} | "
+        f"{ref['control_steps'] / ref['wall']:,.0f} | "
+        f"{ref['wall'] / ref['control_steps'] * 1e6:.1f} | {_mib(ref['rss_peak_kib'])} | "
+        f"{_dist(ref['min_distance']['AA'])} | "
+        f"{ref['converged']}/{ref['n_a']} |",
+        "",
+        "### Fleet size",
+        "",
+        f"`random_crossing(seed={SCALING_SPEC['seed']}, n=N, duration="
+        f"{SCALING_SPEC['duration']:g}, control_period={SCALING_SPEC['control_period']:g})` "
+        "(the square grows with √N, so the density is the same for every N). An agent-step is "
+        "one `decide()` call, with the sensing, `build_neighbours`, message and kinematics "
+        "work around it.",
+        "",
+        "| agents | generator (s to build) | wall (median) | agent-steps | agent-steps/s | "
+        "µs per agent-step | RSS before sim MiB | peak RSS after sim MiB | min A–A distance m | "
+        "converged in 20 s |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in m["scaling"]:
+        lines.append(
+            f"| {r['n_a']} | `{r['generator']}` ({r['gen_s']:.2f}) | {r['wall']:.2f} s "
+            f"(of {len(r['walls'])}) | {r['control_steps']} | "
+            f"{r['control_steps'] / r['wall']:,.0f} | "
+            f"{r['wall'] / r['control_steps'] * 1e6:.1f} | {_mib(r['rss_before_kib'])} | "
+            f"{_mib(r['rss_peak_kib'])} | {_dist(r['min_distance']['AA'])} | "
+            f"{r['converged']}/{r['n_a']} |")
+    lines += [
+        "",
+        "Peak RSS is `resource.getrusage(RUSAGE_SELF).ru_maxrss` of a fresh process that built "
+        "the scenario and ran the simulation (all repeats); \"before\" is the same after the "
+        "imports and the scenario build, so the difference is what the simulation itself adds "
+        "(trajectory and safety record included).",
+        "",
+        "### Against a plain numpy implementation",
+        "",
+        "`bench/numpy_baseline.py` (a baseline only, not used by the product) is the same "
+        "simulator as a typical numpy user would write it: a per-agent loop over "
+        "`np.array` 2-vectors with `np.linalg.norm`, `np.dot` and `np.arctan2` per "
+        "neighbour, and all-pairs distances of the fleet with numpy at every dt. It does the "
+        "same math as `decide()` + `field_and_rate()` (speed law as bounds with priorities and "
+        "the max-min compromise, field with class-B nodes weighted by k_b, analytic φ̇) and "
+        "the same knowledge model (sensing within R_c, one-period-old messages, stale "
+        "rules). It does less than `zfleet sim` around it: no trajectory recorder, link "
+        "model, message heap or age statistics. Acceptance: ours at least "
+        f"{TARGET_RATIO:g}× faster.",
+        "",
+        "| scenario | `simulate()` wall | numpy baseline wall | ratio | min A–A m (ours / "
+        "baseline) | min A–B m (ours / baseline) | converged (ours / baseline) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    ratios = []
+    for spec, ours, theirs in m["baseline"]:
+        ratio = theirs["wall"] / ours["wall"]
+        ratios.append(ratio)
+        name = (f"`random_crossing({spec['seed']}, n={spec['n']}, n_b={spec['n_b']}, "
+                f"duration={spec['duration']:g}, control_period={spec['control_period']:g})`")
+        lines.append(
+            f"| {name} | {ours['wall']:.2f} s | {theirs['wall']:.2f} s | **{ratio:.1f}×** | "
+            f"{_dist(ours['min_distance']['AA'])} / {_dist(theirs['min_distance']['AA'])} | "
+            f"{_dist(ours['min_distance']['AB'])} / {_dist(theirs['min_distance']['AB'])} | "
+            f"{ours['converged']} / {theirs['converged']} of {ours['n_a']} |")
+    ag = m["agreement"]
+    verdict = "**met**" if min(ratios) >= TARGET_RATIO else "**not met**"
+    lines += [
+        "",
+        f"Ratio target (≥ {TARGET_RATIO:g}×): {verdict} (smallest ratio {min(ratios):.1f}×). "
+        f"Walls are medians of {_runs(m['baseline'][0][1])} (ours) and "
+        f"{_runs(m['baseline'][0][2])} (baseline), each in a fresh process.",
+        "",
+        f"Same math: on {ag['calls']} `decide()` calls over random in-band situations "
+        "(0–8 neighbours, memory carried over five calls each) the baseline's controls agree "
+        f"with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
+        f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
+    ]
+    return "\n".join(lines)
+
+
+def _divergence_text(dv: dict) -> str:
+    until = dv["agree_until"]
+    if until is None:
+        return "Whole runs differ from the first pose sample on."
+    text = (f"Whole runs of the first scenario agree to {dv['agree_err']:.0e} m in every "
+            f"pose (sampled every 50 ms) up to t = {until:.2f} s")
+    if dv["mm_at"] is None:
+        return text + f" and stay within 1 mm over the {dv['horizon']:g} s compared."
+    return text + (f"; by t = {dv['mm_at']:.2f} s they differ by more than 1 mm. Close "
+                   "encounters amplify rounding differences (`np.linalg.norm` vs `math.sqrt`, "
+                   "wrapping by `arctan2(sin, cos)` vs `fmod`) by orders of magnitude per "
+                   "control period (where an agent's field F* nearly cancels against a "
+                   "neighbour's repulsion, φ is ill-conditioned and the heading law swings "
+                   "between ±ω_max), so the two runs then follow different, equally valid "
+                   "trajectories: compare minimum distances and convergence as statistics, "
+                   "not digits.")
+
+
+def run(quick: bool = False) -> str:
+    return section(measure(quick), quick)
+

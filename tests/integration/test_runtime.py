@@ -1,0 +1,69 @@
+"""The world and agents in one event loop over real Zenoh sessions: lock-step
+reproduces the simulator exactly, and bad control messages are counted."""
+
+from __future__ import annotations
+
+import asyncio
+
+import zenoh
+
+from agent.process import Agent
+from protocol import wire
+from protocol.scenario import load_scenario
+from tests.integration.conftest import zconf
+from world.process import WorldProcess
+from world.sim import simulate
+
+OVERRIDES = ["sim.duration=12"]
+
+
+async def _run(sc, endpoint, lockstep=True, speed=1.0, extra=None):
+    world = WorldProcess(sc, lockstep=lockstep, speed=speed, start_timeout=20)
+    stop = asyncio.Event()
+    agents = [Agent(sc, a.id, world_timeout=20, speed=speed) for a in sc.class_a]
+    wtask = asyncio.create_task(world.run(zconf(listen=endpoint), stop=stop))
+    atasks = [asyncio.create_task(a.run(zconf(connect=endpoint), stop=stop)) for a in agents]
+    if extra is not None:
+        await extra(endpoint)
+    async with asyncio.timeout(120):
+        summary = await wtask
+        codes = await asyncio.gather(*atasks)
+    return summary, world, agents, codes
+
+
+async def test_lockstep_equals_sim(endpoint):
+    sc = load_scenario("circle", OVERRIDES)
+    summary, _, agents, codes = await _run(sc, endpoint)
+    ref = simulate(sc).summary
+    assert codes == [0] * len(agents)  # every agent left when the world did
+    assert summary["mode"] == "run" and ref["mode"] == "sim"
+    for key in ("min_distance", "collisions", "violations", "converged", "per_agent"):
+        assert summary[key] == ref[key], key
+    assert summary["messages"]["sent"] == ref["messages"]["sent"] > 0
+    assert summary["messages"]["delivered"] == ref["messages"]["delivered"] > 0
+    assert summary["runtime"]["deadline_misses"] == 0
+    assert summary["runtime"]["control_steps"] == ref["runtime"]["control_steps"]
+
+
+async def test_world_counts_malformed_controls(endpoint):
+    sc = load_scenario("circle", ["sim.duration=3"])
+
+    async def rogue(ep):
+        await asyncio.sleep(1.0)
+        s = zenoh.open(zconf(connect=ep))
+        # Its own key: on a real agent's key, that agent's next control would
+        # overwrite the rogue payload in the world's latest-value slot first.
+        key = wire.control_key(sc.net.fleet, "zz9")
+        for payload in (b"\xff\x00garbage", b"\x00" * 5000,
+                        wire.encode(wire.Control("a02", 1, 1, 0.0, 0.1, 0.0))):  # id mismatch
+            s.put(key, payload)
+            await asyncio.sleep(0.2)
+        s.close()
+
+    summary, *_ = await _run(sc, endpoint, extra=rogue, lockstep=False)
+    by = summary["rejected_by_reason"]
+    assert by.get("undecodable", 0) >= 1
+    assert by.get("too_large", 0) >= 1
+    assert by.get("id_mismatch", 0) >= 1
+    assert summary["messages"]["rejected"] >= 3
+    assert summary["collisions"] == 0
