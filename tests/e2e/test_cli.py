@@ -1,0 +1,47 @@
+"""zfleet sim and zfleet validate from the command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+from tests.e2e.conftest import ENV, ZFLEET
+
+
+def run(*args, **kw):
+    return subprocess.run([ZFLEET, *args], capture_output=True, text=True, env=ENV,
+                          timeout=300, **kw)
+
+
+def test_sim_writes_summary_trajectories_and_plots(tmp_path):
+    out = tmp_path / "out"
+    r = run("sim", "circle", "--set", "sim.duration=15", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "sim" and s["scenario"] == "circle" and s["duration"] == 15.0
+    for f in ("trajectory.npz", "trajectory.csv", "trajectories.png", "min_distance.png"):
+        assert (out / f).stat().st_size > 0, f
+    assert (out / "trajectories.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "collisions 0" in r.stdout
+
+
+def test_validate_good_and_bad(tmp_path):
+    assert run("validate", "paper-20-classB").returncode == 0
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[params]\nd_c = 0.5\n[sim]\ndurattion = 3\n'
+                   '[[agents]]\nid = "a1"\nclass = "A"\nstart = [0, 0, 0]\ngoal = [1, nan]\n')
+    r = run("validate", str(bad))
+    assert r.returncode == 2
+    assert "sim.durattion" in r.stderr and "duration" in r.stderr  # typo named, with a hint
+    assert "params" in r.stderr
+    assert "agents[0].goal" in r.stderr
+
+
+def test_bad_input_exits_2_naming_the_field(tmp_path):
+    r = run("sim", "circle", "--set", "channel.loss=1.5", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "channel.loss" in r.stderr
+    r = run("sim", "no-such-scenario")
+    assert r.returncode == 2 and "no-such-scenario" in r.stderr
+    r = run("sim", "circle", "--set", "sim.nope=1")
+    assert r.returncode == 2 and "sim.nope" in r.stderr
+    assert not (tmp_path / "o").exists()  # nothing written for a refused run

@@ -1,0 +1,115 @@
+"""zfleet run: one OS process per class-A agent, safe, converging, reproducible
+in lock-step, and leaving nothing running whatever happens to it."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+
+import pytest
+
+from tests.e2e.conftest import ENV, ZFLEET, alive, children_of, wait_gone
+
+
+def _start(*args):
+    return subprocess.Popen([ZFLEET, "run", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ENV)
+
+
+def _fleet_pids(launcher: subprocess.Popen, n_agents: int, timeout: float = 30.0):
+    """Wait until the launcher has its world and every agent process."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        kids = children_of(launcher.pid)
+        agents = {p: c for p, c in kids.items() if " -m agent " in c}
+        worlds = {p: c for p, c in kids.items() if " -m world " in c}
+        if len(agents) == n_agents and len(worlds) == 1:
+            return agents, worlds
+        time.sleep(0.05)
+    raise AssertionError(f"fleet did not start: {children_of(launcher.pid)}")
+
+
+def test_run_has_one_process_per_agent_is_safe_and_leaves_nothing(small_scenario, tmp_path):
+    out = tmp_path / "out"
+    p = _start(str(small_scenario), "--speed", "5", "--out", str(out))
+    agents, worlds = _fleet_pids(p, 4)
+    ids = sorted(c.split("--id ")[1].split()[0] for c in agents.values())
+    assert ids == ["a01", "a02", "a03", "a04"]
+    stdout, stderr = p.communicate(timeout=120)
+    assert p.returncode == 0, stderr
+    assert wait_gone([*agents, *worlds]) == []
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "run"
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 4
+    assert s["messages"]["sent"] > 0 and s["messages"]["delivered"] > 0
+    assert sorted(s["processes"]["agents"]) == ids
+    assert {pid for v in s["processes"]["agents"].values() for pid in v} == set(agents)
+    assert (out / "trajectories.png").exists() and (out / "logs" / "a01.log").exists()
+
+
+def test_lockstep_twice_identical_and_equal_to_sim(small_scenario, tmp_path):
+    summaries = []
+    for k in range(2):
+        out = tmp_path / f"ls{k}"
+        r = subprocess.run([ZFLEET, "run", str(small_scenario), "--lockstep", "--no-plots",
+                            "--out", str(out)], capture_output=True, text=True, env=ENV,
+                           timeout=180)
+        assert r.returncode == 0, r.stderr
+        summaries.append(json.loads((out / "summary.json").read_text()))
+    r = subprocess.run([ZFLEET, "sim", str(small_scenario), "--no-plots", "--out",
+                        str(tmp_path / "sim")], capture_output=True, text=True, env=ENV,
+                       timeout=180)
+    assert r.returncode == 0, r.stderr
+    sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    a, b = summaries
+    for key in ("min_distance", "collisions", "violations", "converged", "time_to_converge",
+                "per_agent", "messages"):
+        assert a[key] == b[key], key
+    # Lock-step delivers at exact simulated times with the simulator's channel and
+    # decision function: the tolerance we document is 0.05 m on the smallest
+    # distance; in practice they agree exactly.
+    assert abs(a["min_distance"]["AA"] - sim["min_distance"]["AA"]) <= 0.05
+    assert a["per_agent"] == sim["per_agent"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_stopping_the_launcher_stops_every_child(small_scenario, tmp_path, sig):
+    p = _start(str(small_scenario), "--set", "sim.duration=300", "--out", str(tmp_path / "o"))
+    agents, worlds = _fleet_pids(p, 4)
+    time.sleep(1.0)
+    p.send_signal(sig)
+    p.communicate(timeout=30)
+    assert p.returncode in (130, 143)
+    assert wait_gone([*agents, *worlds]) == []
+
+
+def test_sigkilled_launcher_takes_its_fleet_with_it(small_scenario, tmp_path):
+    p = _start(str(small_scenario), "--set", "sim.duration=300", "--out", str(tmp_path / "o"))
+    agents, worlds = _fleet_pids(p, 4)
+    p.kill()
+    p.communicate(timeout=30)
+    assert wait_gone([*agents, *worlds]) == []
+
+
+def test_agent_without_world_fails_loudly(small_scenario):
+    r = subprocess.run([ZFLEET, "agent", str(small_scenario), "--id", "a01", "--connect",
+                        "tcp/127.0.0.1:9", "--world-timeout", "1"], capture_output=True,
+                       text=True, env=ENV, timeout=60)
+    assert r.returncode == 1
+    assert "no world process found" in r.stderr
+
+
+def test_agent_with_unknown_id_is_bad_input(small_scenario):
+    r = subprocess.run([ZFLEET, "agent", str(small_scenario), "--id", "zz"],
+                       capture_output=True, text=True, env=ENV, timeout=60)
+    assert r.returncode == 2 and "zz" in r.stderr and "a01" in r.stderr
+
+
+def test_alive_helper_sees_zombies_as_gone():
+    p = subprocess.Popen(["sleep", "0.1"])
+    time.sleep(0.3)
+    assert not alive(p.pid)  # exited, not yet reaped: a zombie counts as gone
+    p.wait()
