@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= runs/default
 
-.PHONY: install run sim test test-fast lint bench faults certs clean
+.PHONY: install run sim test test-fast lint bench faults certs netns-deps clean
 
 install: $(STAMP)
 
@@ -23,7 +23,7 @@ run: install
 sim: install
 	$(VENV)/bin/zfleet sim --out runs/sim
 
-test: install
+test: install netns-deps
 	$(PY) -m pytest -q
 
 test-fast: install
@@ -34,6 +34,22 @@ lint: install
 
 bench: install
 	$(PY) -m bench
+
+# The fault-injection sweep: a table and a heat-map in docs/reliability.md.
+faults: install
+	$(PY) -m bench.faults
+
+# Certificates for the secure profile's tests (a throw-away CA, never committed).
+certs: install
+	$(PY) -m deploy.secure.certs --out deploy/certs
+
+# The multi-host tests build network namespaces and impair links with nftables.
+netns-deps:
+	@command -v nft >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    (apt-get update -qq && apt-get install -y -qq nftables iproute2 >/dev/null) \
+	      || echo "netns-deps: could not install nftables; netns tests will say why they skip"; \
+	  else echo "netns-deps: not root or no apt-get; netns tests will say why they skip"; fi; }
 
 clean:
 	rm -rf runs .pytest_cache

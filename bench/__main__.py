@@ -127,7 +127,9 @@ def render(text: str | None, sections: dict[str, str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m bench",
+        description="Run the benchmarks and rewrite their sections of docs/benchmarks.md.")
     ap.add_argument("--only", action="append", choices=sorted(BENCHES), metavar="NAME",
                     help=f"run only this benchmark ({', '.join(BENCHES)}); repeatable")
     ap.add_argument("--quick", action="store_true",

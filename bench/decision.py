@@ -190,7 +190,9 @@ def section(rows: list[dict], quick: bool) -> str:
         "does. A quarter of the neighbours (rounded down) are class-B; class-A information is "
         "50 ms old, class-A neighbours have `b` set with probability 0.2 and `nc` 0.1. Every "
         "neighbour is inside its band, so every one of them contributes a bound to the speed "
-        "law and a term to the field: all situations end in a bounded case (23a)–(23d). "
+        "law and a term to the field (of the random mixes with neighbours, "
+        f"{min(r['bounded'] for r in rows if r['n']) * 100:.0f} % or more end in a bounded "
+        "case (23a)–(23d)). "
         "\"Squeezed\": the bounds could not all be met and `_max_min` ran (quadratic in the "
         "number of bounds); with neighbours on random bearings all around the agent this is "
         "most situations from 4 neighbours on. `build_neighbours()` is timed in world mode (a "
@@ -258,7 +260,7 @@ def profile_section(prof: dict) -> str:
         row,
         "",
         f"Mean {mean:.2f} neighbours per call, at most {max(counts)}. The speed law ended in a "
-        f"bounded case (23a)–(23d) in {bounded} calls ({bounded / tot * 100:.3f} %), squeezed "
+        f"bounded case (23a)–(23d) in {bounded} calls ({bounded / tot * 100:.2g} %), squeezed "
         f"in {prof['squeezed']}; the rest were free ({cases['free']}) or in a conflict with "
         f"every neighbour outside its band ({cases['conflict']}).",
     ])

@@ -289,7 +289,11 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
 
 
 def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
-    """Run ``sc`` to its duration; returns wall time, steps and the safety figures."""
+    """Run ``sc`` to its duration; returns wall time, steps and the safety figures.
+
+    ``trace``, if given, receives ``(t, positions (N, 2), headings (N,))`` after
+    every integration step (used to compare whole runs with ``simulate``).
+    """
     if sc.obstacles or sc.faults:
         raise ValueError("the numpy baseline covers scenarios without obstacles and faults")
     ch = sc.channel

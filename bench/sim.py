@@ -156,12 +156,12 @@ def section(m: dict, quick: bool) -> str:
         + ((("**met**" if ok else "**not met**") + f" ({ref['wall']:.2f} s).") if not quick
            else "not checked by a quick run."),
         "",
-        "| agents | simulated | control period | wall (median of "
-        f"{len(ref['walls'])}) | agent-steps | agent-steps/s | µs per agent-step | peak RSS MiB "
-        "| min A–A distance m | converged |",
+        "| agents | simulated | control period | wall, median of "
+        f"{len(ref['walls'])} (best) | agent-steps | agent-steps/s | µs per agent-step | "
+        "peak RSS MiB | min A–A distance m | converged |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         f"| {ref['n_a']} | {ref['duration']:g} s | {ref['control_period'] * 1000:g} ms | "
-        f"{ref['wall']:.2f} s | {ref['control_steps']} | "
+        f"{ref['wall']:.2f} s ({min(ref['walls']):.2f} s) | {ref['control_steps']} | "
         f"{ref['control_steps'] / ref['wall']:,.0f} | "
         f"{ref['wall'] / ref['control_steps'] * 1e6:.1f} | {_mib(ref['rss_peak_kib'])} | "
         f"{_dist(ref['min_distance']['AA'])} | "
@@ -175,7 +175,7 @@ def section(m: dict, quick: bool) -> str:
         "one `decide()` call, with the sensing, `build_neighbours`, message and kinematics "
         "work around it.",
         "",
-        "| agents | generator (s to build) | wall (median) | agent-steps | agent-steps/s | "
+        "| agents | generator (s to build) | wall, median (best) | agent-steps | agent-steps/s | "
         "µs per agent-step | RSS before sim MiB | peak RSS after sim MiB | min A–A distance m | "
         "converged in 20 s |",
         "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
@@ -183,7 +183,7 @@ def section(m: dict, quick: bool) -> str:
     for r in m["scaling"]:
         lines.append(
             f"| {r['n_a']} | `{r['generator']}` ({r['gen_s']:.2f}) | {r['wall']:.2f} s "
-            f"(of {len(r['walls'])}) | {r['control_steps']} | "
+            f"({min(r['walls']):.2f} s, {_runs(r)}) | {r['control_steps']} | "
             f"{r['control_steps'] / r['wall']:,.0f} | "
             f"{r['wall'] / r['control_steps'] * 1e6:.1f} | {_mib(r['rss_before_kib'])} | "
             f"{_mib(r['rss_peak_kib'])} | {_dist(r['min_distance']['AA'])} | "
@@ -193,7 +193,10 @@ def section(m: dict, quick: bool) -> str:
         "Peak RSS is `resource.getrusage(RUSAGE_SELF).ru_maxrss` of a fresh process that built "
         "the scenario and ran the simulation (all repeats); \"before\" is the same after the "
         "imports and the scenario build, so the difference is what the simulation itself adds "
-        "(trajectory and safety record included).",
+        "(trajectory and safety record included). Agent-steps/s and µs per agent-step use the "
+        "median wall; they include the per-dt work (kinematics, safety sweep, recorder) that "
+        "does not grow with the number of decisions, which is why small fleets at a 50 ms "
+        "control period (5 integration steps per decision round) pay more per agent-step.",
         "",
         "### Against a plain numpy implementation",
         "",

@@ -51,6 +51,7 @@ _FREE, _CONFLICT, _A, _B, _C, _D = range(6)
 
 
 
+
 class Goal(NamedTuple):
     """An agent's goal pose, with the unit vector p_g of (8) precomputed."""
 
@@ -78,6 +79,7 @@ class Neighbour(NamedTuple):
     b: bool  # its reported flag b_k (class-A only)
     nc: bool  # it announced it is not cooperating (in case (23b), or squeezed)
     ubound: float  # m/s, bound on its speed: u_o for class-B, u_max for class-A
+    infl: float = 0.0  # m, how much nearer it may really be (stale information)
 
 
 class Sensed(NamedTuple):
@@ -159,6 +161,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
     """
     rc2 = params.R_c * params.R_c
     timeout = robust.stale_timeout
+    trust_age = robust.trust_age
+    comm_share = robust.comm_inflation
     u_max = params.u_max
     out: list[Neighbour] = []
     if sensed is not None:
@@ -175,7 +179,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
             if s.is_b:
                 ub = u_max if b_speed is None else b_speed.get(s.id, u_max)
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
-                                     ub))
+                                     ub, ub * age_s))
                 continue
             # Silence is counted from the later of its last message and the
             # moment it came into view (continuously sensed since).
@@ -188,17 +192,38 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
             silent = now - (last if last > in_view else in_view)
             if silent > timeout:
                 # Silent but sensed: to everyone else it is exactly a class-B agent.
+                # Its speed bound: what it is seen doing plus a margin, not u_max:
+                # a dead robot stands still, and a cut-off live one still senses
+                # us and avoids us on its own (docs/reliability.md).
+                ub = min(u_max, abs(s.speed) + robust.silent_margin)
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
-                                     u_max))
+                                     ub, ub * age_s))
             elif h is not None and now - h.t <= timeout:
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, h.u, max(now - h.t, age_s, 0.0),
-                                     False, h.b, h.nc, u_max))
+                # The pose is sensed now; what is old is its speed and flags. Hedge
+                # the speed by inflating distances by a share of u_max × age, and
+                # past trust_age stop counting on its cooperation (share 1).
+                age_h = now - h.t
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, h.u, max(age_h, age_s), False,
+                                     h.b, h.nc or age_h > trust_age, u_max,
+                                     u_max * max(age_s, comm_share * age_h)))
             else:
                 # Just came into view and not heard yet: its sensed speed stands in.
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, max(silent, age_s),
-                                     False, False, False, u_max))
+                age = max(silent, age_s)
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age, False, False, False,
+                                     u_max, u_max * age))
         if seen is not None:
             memory.seen = seen_now
+        if robust.infer_nc:
+            # A class-A neighbour with a class-B within its own R_c is in case
+            # (23b) or (23d), whether or not its flag has reached us yet.
+            bs = [(n.x, n.y) for n in out if n.is_b]
+            if bs:
+                for k, n in enumerate(out):
+                    if not n.is_b and not n.nc:
+                        for bx, by in bs:
+                            if (n.x - bx) ** 2 + (n.y - by) ** 2 <= rc2:
+                                out[k] = n._replace(nc=True)
+                                break
         return out
     predict = robust.predict
     for nid, h in heard.items():
@@ -217,7 +242,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
         dy = hy - y
         if dx * dx + dy * dy > rc2:
             continue
-        out.append(Neighbour(nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max))
+        out.append(Neighbour(nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max,
+                             u_max * age))
     return out
 
 
@@ -300,9 +326,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         rx = x - nb.x
         ry = y - nb.y
         d = math.sqrt(rx * rx + ry * ry)
-        # Stale information: the neighbour may have moved ubound × age since
-        # (u_max for class-A, u_o for class-B).
-        de = d - margin - (nb.ubound * nb.age if inflate else 0.0)
+        # Stale information: it may be this much nearer than it looks
+        # (build_neighbours: bound × age of what is old about it).
+        de = d - margin - (nb.infl if inflate else 0.0)
         if de < d_min:
             d_min = de
         if nb.is_b:
@@ -347,6 +373,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 memory.n_sat_safe += 1
                 continue
             u_s = nb.ubound * d_c / jk  # (25): u_is|o = u_o d_c / (r_ioᵀ η_i)
+            if u_s > u_max or u_s < -u_max:
+                # Saturate before blending: moving almost tangentially (J → 0),
+                # (25) blows up and would cancel u_ic in the blend, parking the
+                # agent beside the class-B instead of letting it slide past.
+                u_s = u_max if u_s > 0.0 else -u_max
+                memory.n_sat_safe += 1
             w = (de - d_m) / (d_c - d_m)
             if w < 0.0:
                 w = 0.0

@@ -80,18 +80,27 @@ class Robust:
     # s, a sensed class-A neighbour silent this long is treated as class-B
     stale_timeout: float = 0.5
     inflate: bool = True  # shrink distances by (speed bound) × age of the information
+    # 1, world mode: the pose is sensed fresh and only the message is old; the
+    # distance is shrunk by this share of u_max × the message's age
+    comm_inflation: float = 0.5
+    # s, a neighbour whose last message is older than this is not counted on to
+    # cooperate: we take full responsibility for the pair (share 1, not ε_i)
+    trust_age: float = 0.3
+    infer_nc: bool = True  # a class-A with a class-B within its R_c is assumed busy with it
+    # m/s, a silent class-A is bounded by its sensed speed plus this (≤ u_max)
+    silent_margin: float = 0.2
     predict: bool = True  # dead-reckon neighbours forward by the age of their information
     margin: float = 0.0  # m, extra margin added to d_m inside the decision function
     brake_on_miss: bool = True  # an agent that misses its own control deadline commands u = 0
 
     def problems(self) -> list[tuple[str, str]]:
         out: list[tuple[str, str]] = []
-        for name in ("stale_timeout", "margin"):
+        for name in ("stale_timeout", "margin", "comm_inflation", "trust_age", "silent_margin"):
             v = getattr(self, name)
             if (not isinstance(v, (int, float)) or isinstance(v, bool)
                     or not math.isfinite(v) or v < 0):
                 out.append((name, f"must be a finite number >= 0, got {v!r}"))
-        for name in ("inflate", "predict", "brake_on_miss"):
+        for name in ("inflate", "predict", "brake_on_miss", "infer_nc"):
             if not isinstance(getattr(self, name), bool):
                 out.append((name, f"must be true or false, got {getattr(self, name)!r}"))
         return out

@@ -261,3 +261,9 @@ def add_commands(sub: Any) -> None:
     p = sub.add_parser("world", help="the world process alone")
     add_world_args(p)
     p.set_defaults(func=run_world)
+
+    try:
+        from world import compose
+    except ImportError:  # pragma: no cover - during bring-up only
+        return
+    compose.add_command(sub)

@@ -193,7 +193,10 @@ class WorldProcess:
             for ev in self.faults.due(t):
                 self._apply_fault(ev)
                 self.faults.mark(ev, t)
-            self._deliver(t)
+            if self.lockstep:
+                await self._deliver_lockstep(t)
+            else:
+                self._deliver(t)
             self._observe(k, t, obs_pubs)
             if self.lockstep:
                 await self._collect_lockstep(k, t, stop, obs_pubs)
@@ -227,19 +230,38 @@ class WorldProcess:
                 pass
         log.info("world: all %d agents present", len(self.a_ids))
 
+    async def _deliver_lockstep(self, t: float) -> None:
+        """Lock-step delivery: a receiver's subscription to a cell it has just
+        moved next to may still be on its way to us, and a put before it
+        arrives is lost. Wait (briefly) until each publisher has a match."""
+        due = self.line.pop_due(t + 1e-9)
+        if not due:
+            return
+        deadline = time.monotonic() + 1.0
+        for rid, key, payload in due:
+            pub = self._rx_publisher(key)
+            while not pub.matching_status.matching and time.monotonic() < deadline:
+                await asyncio.sleep(0.0005)
+            pub.put(payload)
+            self.n_rx[rid] += 1
+            self.delivered += 1
+
+    def _rx_publisher(self, key: str) -> Any:
+        pub = self._rx_pubs.get(key)
+        if pub is None:
+            import zenoh
+
+            if len(self._rx_pubs) > 4096:  # bounded: drop the oldest publisher
+                self._rx_pubs.pop(next(iter(self._rx_pubs))).undeclare()
+            pub = self._session.declare_publisher(key, congestion_control=self._cc,
+                                                  priority=zenoh.Priority.REAL_TIME,
+                                                  express=True)
+            self._rx_pubs[key] = pub
+        return pub
+
     def _deliver(self, t: float) -> None:
         for rid, key, payload in self.line.pop_due(t + 1e-9):
-            pub = self._rx_pubs.get(key)
-            if pub is None:
-                import zenoh
-
-                if len(self._rx_pubs) > 4096:  # bounded: drop the oldest publisher
-                    self._rx_pubs.pop(next(iter(self._rx_pubs))).undeclare()
-                pub = self._session.declare_publisher(key, congestion_control=self._cc,
-                                                      priority=zenoh.Priority.REAL_TIME,
-                                                      express=True)
-                self._rx_pubs[key] = pub
-            pub.put(payload)
+            self._rx_publisher(key).put(payload)
             self.n_rx[rid] += 1
             self.delivered += 1
 

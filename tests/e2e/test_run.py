@@ -37,7 +37,7 @@ def test_run_has_one_process_per_agent_is_safe_and_leaves_nothing(small_scenario
     agents, worlds = _fleet_pids(p, 4)
     ids = sorted(c.split("--id ")[1].split()[0] for c in agents.values())
     assert ids == ["a01", "a02", "a03", "a04"]
-    stdout, stderr = p.communicate(timeout=120)
+    _, stderr = p.communicate(timeout=120)
     assert p.returncode == 0, stderr
     assert wait_gone([*agents, *worlds]) == []
     s = json.loads((out / "summary.json").read_text())

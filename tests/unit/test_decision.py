@@ -31,7 +31,7 @@ UC = 0.5 * math.tanh(10.0)
 
 
 def nb_a(x, y, theta, u, b=False, nc=False, age=0.0, nid="k"):
-    return Neighbour(nid, x, y, theta, u, age, False, b, nc, P.u_max)
+    return Neighbour(nid, x, y, theta, u, age, False, b, nc, P.u_max, P.u_max * age)
 
 
 def nb_b(x, y, theta, u=0.3, ubound=0.3, nid="o"):
@@ -243,8 +243,26 @@ def sensed(nid, x, y, is_b=False, t=10.0, speed=0.4):
 
 def test_fresh_class_a_neighbour_uses_its_message():
     heard = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, True, False)}
-    (n,) = build_neighbours(10.0, 0.0, 0.0, P, Robust(), heard, [sensed("k", 1.0, 0.0)])
+    rb = Robust()
+    (n,) = build_neighbours(10.0, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0)])
     assert not n.is_b and n.u == 0.33 and n.b and n.age == pytest.approx(0.05)
+    # the pose is sensed now: only a share of u_max × age inflates the distance
+    assert n.infl == pytest.approx(rb.comm_inflation * P.u_max * 0.05)
+    assert not n.nc  # fresh enough to count on its cooperation
+    heard = {"k": Heard(9.6, 1.0, 0.0, 0.0, 0.33, False, False)}
+    (n,) = build_neighbours(10.0, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0)])
+    assert n.nc  # older than trust_age: we take full responsibility
+
+
+def test_class_a_near_a_class_b_is_assumed_busy_with_it():
+    heard = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, False, False)}
+    out = build_neighbours(10.0, 0.0, 0.0, P, Robust(), heard,
+                           [sensed("k", 1.0, 0.0), sensed("o", 0.5, 0.9, is_b=True)])
+    k = next(n for n in out if n.id == "k")
+    assert k.nc and not k.b  # its b flag has not reached us, but its class-B is in view
+    out = build_neighbours(10.0, 0.0, 0.0, P, Robust(infer_nc=False), heard,
+                           [sensed("k", 1.0, 0.0), sensed("o", 0.5, 0.9, is_b=True)])
+    assert not next(n for n in out if n.id == "k").nc
 
 
 def test_silent_sensed_class_a_becomes_class_b_after_timeout():
@@ -256,7 +274,7 @@ def test_silent_sensed_class_a_becomes_class_b_after_timeout():
     assert not n.is_b and n.u == 0.4
     (n,) = build_neighbours(10.6, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0, t=10.6)],
                             memory=m)
-    assert n.is_b and n.ubound == P.u_max
+    assert n.is_b and n.ubound == pytest.approx(0.4 + Robust().silent_margin)  # seen speed + margin
 
 
 def test_class_b_uses_its_known_speed_bound_and_range_limit():

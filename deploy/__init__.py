@@ -1,0 +1,1 @@
+"""Deployment: compose files, Zenoh configs, images, and a tiny Python router."""

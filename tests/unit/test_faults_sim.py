@@ -1,0 +1,65 @@
+"""Faults in zfleet sim (modelled): kill, pause/resume, restart, partition,
+degrade; each is applied, listed in summary.json, and the fleet stays safe."""
+
+from __future__ import annotations
+
+import pytest
+
+from protocol.scenario import load_scenario
+from world.sim import simulate
+
+
+def test_killed_agent_mid_crossing_is_avoided_by_the_others():
+    s = simulate(load_scenario("crossing", ['faults=[{at = 14.0, kind = "kill", '
+                                            'targets = ["w1"]}]'])).summary
+    assert [f["kind"] for f in s["faults"]] == ["kill"]
+    assert s["collisions"] == 0 and s["violations"] == 0
+    others = {k: v for k, v in s["per_agent"].items() if k != "w1"}
+    assert all(v["final_distance_to_goal"] <= 0.1 for v in others.values()), others
+    assert s["per_agent"]["w1"]["final_distance_to_goal"] > 0.1  # it stayed where it died
+    # silent but sensed: the others treated it as class-B
+    assert s["cases"]["b"] + s["cases"]["d"] > 0
+
+
+def test_pause_then_resume_rejoins_and_the_fleet_stays_safe():
+    s = simulate(load_scenario("crossing", [
+        'faults=[{at = 12.0, kind = "pause", targets = ["e1"], duration = 4.0}]'])).summary
+    kinds = [(f["kind"], f["at"]) for f in s["faults"]]
+    assert kinds == [("pause", 12.0), ("resume", 16.0)]
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == s["agents"]["A"]
+
+
+def test_restart_with_the_same_id_rejoins():
+    s = simulate(load_scenario("circle", [
+        'faults=[{at = 10.0, kind = "restart", targets = ["a03"]}]'])).summary
+    assert [f["kind"] for f in s["faults"]] == ["restart"]
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == s["agents"]["A"]
+
+
+def test_partition_and_degrade_are_applied_and_undone():
+    s = simulate(load_scenario("circle", [
+        'faults=[{at = 8.0, kind = "partition", targets = ["a01", "a02"], duration = 6.0},'
+        ' {at = 5.0, kind = "degrade", targets = ["a05"], duration = 10.0,'
+        ' channel = {delay = 0.3, loss = 0.5}}]'])).summary
+    kinds = [(f["kind"], f["at"]) for f in s["faults"]]
+    assert kinds == [("degrade", 5.0), ("partition", 8.0), ("heal", 14.0), ("restore", 15.0)]
+    assert s["messages"]["dropped"] > 0
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == s["agents"]["A"]
+
+
+@pytest.mark.parametrize("channel", [
+    ["channel.delay=0.2", "channel.jitter=0.05", "channel.loss=0.3"],
+    ["channel.delay=0.3", "channel.jitter=0.1", "channel.loss=0.5",
+     "channel.burst={p_good_bad=0.05,p_bad_good=0.3,loss_bad=0.9}"],
+])
+@pytest.mark.parametrize("name", ["circle", "crossing", "paper-20"])
+def test_stale_information_stays_safe(name, channel):
+    s = simulate(load_scenario(name, channel)).summary
+    assert s["collisions"] == 0
+    if "channel.loss=0.3" in channel:
+        assert s["violations"] == 0
+    assert s["converged"] >= 0.9 * s["agents"]["A"]
+    assert s["messages"]["age_p99"] > 0.2  # the information really was old
