@@ -97,6 +97,9 @@ class Agent:
         if wire.parse_rx_key(key)[1] != self.id:
             self.gate.rejects.count(wire.ID_MISMATCH)
             return
+        if msg.t < self.now - self.robust.stale_timeout:
+            self.gate.rejects.count(wire.STALE)  # too old to use: it would count as silence
+            return
         self.heard[msg.sender] = Heard(msg.t, msg.x, msg.y, msg.theta, msg.u, msg.b, msg.nc)
 
     def on_obs(self, key: str, payload: bytes) -> None:

@@ -96,9 +96,10 @@ ID_MISMATCH = "id_mismatch"
 REPLAY = "replay"
 OLD_INCARNATION = "old_incarnation"
 FLOOD = "flood"
+STALE = "stale"  # well-formed but about a moment already past (a resumed process's backlog)
 
 DECODE_REASONS = (UNDECODABLE, TOO_LARGE, VERSION, SCHEMA, NON_FINITE, BAD_ID, RANGE)
-REJECT_REASONS = (*DECODE_REASONS, ID_MISMATCH, REPLAY, OLD_INCARNATION, FLOOD)
+REJECT_REASONS = (*DECODE_REASONS, ID_MISMATCH, REPLAY, OLD_INCARNATION, FLOOD, STALE)
 
 _ID_RE = re.compile(rf"[a-z0-9_-]{{1,{MAX_ID_LEN}}}")
 _FLEET_RE = re.compile(rf"[a-z0-9_-]{{1,{MAX_FLEET_LEN}}}")

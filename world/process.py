@@ -86,6 +86,7 @@ class WorldProcess:
         self.absent: dict[str, int] = {}  # consecutive lock-step misses per agent
         self.faults = FaultClock([f for f in scenario.faults if f.kind not in PROCESS_FAULTS])
         self.now = 0.0
+        self.step = 0
         self._wake: asyncio.Event | None = None
         self._rx_pubs: dict[str, Any] = {}
 
@@ -93,6 +94,11 @@ class WorldProcess:
     def on_control(self, key: str, payload: bytes) -> None:
         msg = self.ctrl_gate.admit(key, payload, self.now)
         if msg is None:
+            return
+        if msg.step < self.step - 1:
+            # An answer to a period long gone (a paused process catching up):
+            # it must not drive the robot now.
+            self.ctrl_gate.rejects.count(wire.STALE)
             return
         self.controls[msg.sender] = msg
         inc = (msg.sender, msg.incarnation)
@@ -104,6 +110,9 @@ class WorldProcess:
         for key, payload in batch:
             msg = self.tx_gate.admit(key, payload, self.now)
             if msg is None:
+                continue
+            if msg.t < self.now - self.sc.robust.stale_timeout:
+                self.tx_gate.rejects.count(wire.STALE)  # not worth relaying any more
                 continue
             self.sent += 1
             self.tx.append((key, payload, msg))
@@ -190,6 +199,7 @@ class WorldProcess:
                 break
             t = k * self.period
             self.now = t
+            self.step = k
             for ev in self.faults.due(t):
                 self._apply_fault(ev)
                 self.faults.mark(ev, t)

@@ -55,7 +55,7 @@ async def _settle(agent: Agent, n: int | None = None, timeout: float = 2.0) -> N
             break
     await asyncio.sleep(0.02)
     agent._rx_bridge.flush()
-    agent.now += 1.0  # simulated time moves on: the per-sender rate limit refills
+    agent.now += 0.05  # a control period passes: the per-sender rate limit refills
 
 
 async def test_agent_receives_only_from_its_3x3_block(pair):
@@ -109,19 +109,37 @@ async def test_every_rejection_rule_is_counted_at_the_subscriber(pair):
         for p in payloads:
             world.put(key, p)
             await _settle(agent)  # one at a time: the bridge keeps only the newest per key
+    good = wire.encode(_state("s1", seq=5, t=agent.now))
     world.put(key, good)
     await _settle(agent)
     world.put(key, good)  # the same message again
     await _settle(agent)
-    world.put(key, wire.encode(_state("s1", seq=6, inc=3)))  # an older incarnation
+    world.put(key, wire.encode(_state("s1", seq=6, inc=3, t=agent.now)))  # older incarnation
     await _settle(agent)
     r = agent.gate.rejects.as_dict()
     for reason, payloads in bad.items():
         assert r[reason] == len(payloads), (reason, r)
     assert r["replay"] == 1 and r["old_incarnation"] == 1
-    assert agent.heard["s1"].t == 0.0  # the good one got through, nothing crashed
+    assert "s1" in agent.heard  # the good one got through, nothing crashed
     # a flood from one key: more than the rate limit allows within one period
     fkey = wire.rx_key(FLEET, "a01", 0, 0, "s9")
     for i in range(40):
         agent.on_rx(fkey, wire.encode(_state("s9", seq=i + 1)))
     assert agent.gate.rejects.as_dict()["flood"] > 0
+
+
+async def test_stale_states_are_rejected_not_used(pair):
+    """What a resumed (SIGSTOPped) process may still flush: states about a moment
+    long past. They are counted as stale and never reach the agent's picture."""
+    agent, world = pair
+    agent._move_to_cell(0.1, 0.1)
+    await asyncio.sleep(0.3)
+    agent.now = 20.0
+    key = wire.rx_key(FLEET, "a01", 0, 0, "s7")
+    world.put(key, wire.encode(_state("s7", seq=1, t=19.0)))  # 1 s old > stale_timeout
+    await _settle(agent, 1)
+    assert agent.gate.rejects.as_dict()["stale"] == 1 and "s7" not in agent.heard
+    agent.now = 20.0
+    world.put(key, wire.encode(_state("s7", seq=2, t=19.9)))
+    await _settle(agent, 2)
+    assert agent.heard["s7"].t == 19.9

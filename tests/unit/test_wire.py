@@ -528,7 +528,7 @@ def test_encode_refuses_what_receivers_reject():
 def test_reject_reasons_and_wire_error():
     assert REJECT_REASONS == ("undecodable", "too_large", "version", "schema", "non_finite",
                               "bad_id", "range", "id_mismatch", "replay", "old_incarnation",
-                              "flood")
+                              "flood", "stale")
     e = WireError("replay", "seq 3 <= 5")
     assert isinstance(e, ValueError) and str(e) == "replay: seq 3 <= 5"
     e2 = pickle.loads(pickle.dumps(e))

@@ -1,0 +1,50 @@
+"""Faults with real signals in zfleet run: kill, pause/resume and restart."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from tests.e2e.conftest import ENV, ZFLEET, alive
+
+
+def _run(scenario, tmp_path, *sets, speed="4"):
+    out = tmp_path / "out"
+    args = [ZFLEET, "run", str(scenario), "--speed", speed, "--no-plots", "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    r = subprocess.run(args, capture_output=True, text=True, env=ENV, timeout=240)
+    assert r.returncode == 0, r.stderr
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_killed_agent_is_avoided_by_the_others(small_scenario, tmp_path):
+    s = _run(small_scenario, tmp_path, 'faults=[{at = 4.0, kind = "kill", targets = ["a01"]}]')
+    (kill,) = [f for f in s["faults"] if f["kind"] == "kill"]
+    assert kill["targets"] == ["a01"] and kill["by"] == "launcher"
+    (pid,) = s["processes"]["agents"]["a01"]
+    assert not alive(pid)
+    assert s["collisions"] == 0 and s["violations"] == 0
+    others = {k: v for k, v in s["per_agent"].items() if k != "a01"}
+    assert all(v["final_distance_to_goal"] <= 0.1 for v in others.values()), others
+    assert s["runtime"]["deadline_misses"] > 0  # the world saw a01 fall silent
+
+
+def test_pause_then_resume_rejoins(small_scenario, tmp_path):
+    s = _run(small_scenario, tmp_path,
+             'faults=[{at = 3.0, kind = "pause", targets = ["a02"], duration = 3.0}]')
+    kinds = [f["kind"] for f in s["faults"]]
+    assert kinds == ["pause", "resume"]
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 4  # a02 too: it picked up where the world is now
+    assert s["runtime"]["deadline_misses"] > 0
+
+
+@pytest.mark.slow
+def test_restart_with_the_same_id_rejoins(small_scenario, tmp_path):
+    s = _run(small_scenario, tmp_path, 'faults=[{at = 5.0, kind = "restart", targets = ["a03"]}]')
+    assert len(s["processes"]["agents"]["a03"]) == 2  # a new process, a new incarnation
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 4
