@@ -65,6 +65,8 @@ class WorldProcess:
         self.period = scenario.sim.control_period
         self.n_sub = max(1, round(self.period / scenario.sim.dt))
         self.n_steps = max(1, round(scenario.sim.duration / self.period))
+        # periods a robot keeps its last command when the next is late (0.2 s)
+        self.hold_periods = max(1, round(0.2 / self.period))
         self.link = LinkModel(LinkConfig.from_channel(scenario.channel, p.R_c), scenario.sim.seed)
         self.line = DelayLine()
         self.a_ids = [self.core.ids[k] for k in self.core.a_idx.tolist()]
@@ -347,9 +349,11 @@ class WorldProcess:
                 continue
             if aid in self.alive:
                 self.misses += 1
-            if (not self.lockstep and aid in self.alive and c is not None
-                    and c.step == k - 1):
-                core.set_control(i, c.u, c.omega)  # one period late: hold it once
+            if (aid in self.alive and c is not None and 0 < k - c.step <= self.hold_periods):
+                # Late: keep doing what it last said it would do, which is also
+                # what its neighbours were told. Braking unannounced would betray
+                # them (one backing away from a class-B would stop in its path).
+                core.set_control(i, c.u, c.omega)
             else:
                 core.set_control(i, 0.0, 0.0)  # silent, dead or frozen: the robot brakes
 
