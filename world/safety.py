@@ -16,6 +16,8 @@ from collections.abc import Sequence
 import numpy as np
 
 _ALL_PAIRS_MAX = 48
+# Cell offsets that, with the cell itself, cover every neighbouring cell once.
+_FORWARD = ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1))
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
@@ -29,46 +31,59 @@ def close_pairs(xs: np.ndarray, ys: np.ndarray, cutoff: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All pairs (i < j) closer than ``cutoff``: indices I, J and distances D.
 
-    Sweep over agents sorted by x: only neighbours in sort order whose x-gap is
-    below the cutoff can be close, so the cost grows with local density, not
-    with N². This is the grid-free equivalent of a cell list, and vectorised.
+    Small fleets compare every pair at once (fewest numpy calls). Larger ones
+    use a cell list: square cells of side ``cutoff``, so a close pair is in
+    the same cell or in one of the 4 "forward" neighbouring cells; the cost
+    grows with local density, not with N². Vectorised with sort/searchsorted.
     """
     n = xs.shape[0]
     if n < 2:
         e = np.empty(0, dtype=np.intp)
         return e, e, np.empty(0)
     if n <= _ALL_PAIRS_MAX:
-        # Small fleets: every pair at once is fewer numpy calls than the sweep.
         I, J = _triu(n)
         dx = xs[I] - xs[J]
         dy = ys[I] - ys[J]
         d = np.sqrt(dx * dx + dy * dy)
         keep = np.nonzero(d < cutoff)[0]
         return I[keep], J[keep], d[keep]
-    order = np.argsort(xs, kind="stable")
-    sx = xs[order]
-    sy = ys[order]
-    Is, Js, Ds = [], [], []
-    for k in range(1, n):
-        gap = sx[k:] - sx[:-k]
-        cand = gap < cutoff
-        if not cand.any():
-            break
-        idx = np.nonzero(cand)[0]
-        dx = gap[idx]
-        dy = sy[idx + k] - sy[idx]
-        d = np.sqrt(dx * dx + dy * dy)
-        keep = d < cutoff
-        if keep.any():
-            a = order[idx[keep]]
-            b = order[idx[keep] + k]
-            Is.append(np.minimum(a, b))
-            Js.append(np.maximum(a, b))
-            Ds.append(d[keep])
+    cx = np.floor(xs / cutoff).astype(np.int64)
+    cy = np.floor(ys / cutoff).astype(np.int64)
+    cx -= cx.min()
+    cy -= cy.min()
+    m = int(cy.max()) + 3  # room for the dy = ±1 neighbours without wrapping
+    key = cx * m + (cy + 1)
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    Is, Js = [], []
+    for ddx, ddy in _FORWARD:
+        target = skey + (ddx * m + ddy)
+        lo = np.searchsorted(skey, target, side="left")
+        hi = np.searchsorted(skey, target, side="right")
+        if ddx == 0 and ddy == 0:
+            lo = np.maximum(lo, np.arange(n) + 1)  # same cell: each pair once
+        counts = hi - lo
+        counts[counts < 0] = 0
+        total = int(counts.sum())
+        if total == 0:
+            continue
+        a = np.repeat(np.arange(n), counts)
+        starts = np.repeat(lo - (np.cumsum(counts) - counts), counts)
+        b = np.arange(total) + starts
+        Is.append(order[a])
+        Js.append(order[b])
     if not Is:
         e = np.empty(0, dtype=np.intp)
         return e, e, np.empty(0)
-    return np.concatenate(Is), np.concatenate(Js), np.concatenate(Ds)
+    ia = np.concatenate(Is)
+    jb = np.concatenate(Js)
+    dx = xs[ia] - xs[jb]
+    dy = ys[ia] - ys[jb]
+    d = np.sqrt(dx * dx + dy * dy)
+    keep = d < cutoff
+    ia = ia[keep]
+    jb = jb[keep]
+    return np.minimum(ia, jb), np.maximum(ia, jb), d[keep]
 
 
 class SafetyRecord:

@@ -1,0 +1,60 @@
+"""The safety record and its neighbour search, against brute force."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from world.safety import SafetyRecord, close_pairs
+
+
+def brute(xs, ys, cutoff):
+    out = {}
+    for i in range(len(xs)):
+        for j in range(i + 1, len(xs)):
+            d = float(np.hypot(xs[i] - xs[j], ys[i] - ys[j]))
+            if d < cutoff:
+                out[(i, j)] = d
+    return out
+
+
+@pytest.mark.parametrize("n", [2, 10, 48, 49, 200, 600])
+@pytest.mark.parametrize("layout", ["uniform", "line", "cluster"])
+def test_close_pairs_matches_brute_force(n, layout):
+    rng = np.random.default_rng(n)
+    if layout == "uniform":
+        xy = rng.uniform(-20, 20, (n, 2))
+    elif layout == "line":  # every agent in one column: the worst case for an x-sweep
+        xy = np.c_[rng.normal(0, 0.01, n), np.linspace(-30, 30, n)]
+    else:
+        xy = rng.normal(0, 2.0, (n, 2))
+    I, J, D = close_pairs(xy[:, 0], xy[:, 1], 1.6)
+    got = {(int(i), int(j)): float(d) for i, j, d in zip(I, J, D, strict=True)}
+    assert set(got) == set(brute(xy[:, 0], xy[:, 1], 1.6))
+    for k, d in brute(xy[:, 0], xy[:, 1], 1.6).items():
+        assert got[k] == pytest.approx(d)
+    assert (I < J).all()
+
+
+def test_safety_record_counts_distinct_pairs_and_ignores_b_b():
+    rec = SafetyRecord(["a", "b", "o1", "o2"], ["A", "A", "B", "B"], rho=0.4, d_m=0.8)
+    poses = np.array([[0, 0, 0], [0.7, 0, 0], [5, 0, 0], [5.1, 0, 0]], dtype=float)
+    rec.update(0.0, poses)
+    rec.update(0.01, poses)
+    s = rec.summary()
+    assert s["violations"] == 1 and s["collisions"] == 1  # a–b once; o1–o2 not counted
+    assert s["min_distance"]["AA"] == pytest.approx(0.7)
+    poses[2] = [0.0, 0.85, 0.0]
+    rec.update(0.02, poses)
+    s = rec.summary()
+    assert s["min_distance"]["AB"] == pytest.approx(0.85) and s["violations"] == 1
+    assert rec.first_violation == 0.0
+
+
+def test_obstacle_clearance_and_contact():
+    rec = SafetyRecord(["a"], ["A"], rho=0.1, d_m=0.2, obstacles=[(1.0, 0.0, 0.3)])
+    rec.update(0.0, np.array([[0.5, 0.0, 0.0]]))
+    assert rec.summary()["min_distance"]["obstacle"] == pytest.approx(0.1)
+    rec.update(0.1, np.array([[0.65, 0.0, 0.0]]))
+    s = rec.summary()
+    assert s["min_distance"]["obstacle"] == pytest.approx(-0.05) and s["collisions"] == 1
