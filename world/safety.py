@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-_ALL_PAIRS_MAX = 48
+_ALL_PAIRS_MAX = 160  # measured crossover with the cell list on this machine
 # Cell offsets that, with the cell itself, cover every neighbouring cell once.
 _FORWARD = ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1))
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}

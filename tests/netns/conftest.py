@@ -63,6 +63,10 @@ ZENOH_TUNING = [
 ]
 
 ENV = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+# Zenoh's own log in the captured outputs: e.g. ZFLEET_NETNS_RUST_LOG=info to see
+# transports open, close and re-dial. Default: errors only.
+if os.environ.get("ZFLEET_NETNS_RUST_LOG"):
+    ENV["RUST_LOG"] = os.environ["ZFLEET_NETNS_RUST_LOG"]
 
 
 def pytest_collection_modifyitems(items):
@@ -184,6 +188,8 @@ class Proc:
     argv: list[str]
     log: Path
     popen: subprocess.Popen
+    t_start: float = field(default_factory=time.monotonic)
+    t_exit: float | None = None  # set by Fleet's watcher
 
     @property
     def pid(self) -> int:

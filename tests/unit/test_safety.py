@@ -18,7 +18,7 @@ def brute(xs, ys, cutoff):
     return out
 
 
-@pytest.mark.parametrize("n", [2, 10, 48, 49, 200, 600])
+@pytest.mark.parametrize("n", [2, 10, 160, 161, 400, 900])
 @pytest.mark.parametrize("layout", ["uniform", "line", "cluster"])
 def test_close_pairs_matches_brute_force(n, layout):
     rng = np.random.default_rng(n)
