@@ -25,12 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import decision, sim
+from bench import decision, runtime, sim
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "benchmarks.md"
 
-BENCHES = {decision.NAME: (decision, "Decision function"), sim.NAME: (sim, "Simulator")}
+BENCHES = {decision.NAME: (decision, "Decision function"), sim.NAME: (sim, "Simulator"),
+           runtime.NAME: (runtime, "Runtime (agent processes over Zenoh)")}
 
 INTRO = """\
 # Benchmarks
@@ -55,14 +56,6 @@ Targets:
 All figures are wall-clock times of single-threaded CPython code; expect ±10 %
 between runs on a shared machine.
 """
-
-RUNTIME = """\
-## Runtime (agent processes over Zenoh)
-
-Not measured yet. This section is outside the generated markers: `python -m
-bench` leaves it alone.
-"""
-
 
 def machine() -> str:
     try:
@@ -112,7 +105,6 @@ def render(text: str | None, sections: dict[str, str]) -> str:
         for name, (_mod, title) in BENCHES.items():
             body = sections.get(name, "*Not run yet: `python -m bench --only " + name + "`.*")
             parts.append(f"## {title}\n\n{_block(name, body)}\n")
-        parts.append(RUNTIME)
         return "\n".join(parts).rstrip("\n") + "\n"
     for name, body in sections.items():
         start, end = _markers(name)

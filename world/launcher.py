@@ -95,7 +95,11 @@ class Fleet:
         self.world = self._spawn(argv, None)  # its progress and errors go to our terminal
 
     def start_agent(self, agent_id: str) -> None:
-        argv = [sys.executable, "-m", "agent", *self._common(), "--id", agent_id,
+        prof = os.environ.get("ZFLEET_PROFILE_DIR")
+        # Profiling on request: where an agent process's time goes (bench/runtime.py).
+        py = [sys.executable] + (["-m", "cProfile", "-o", str(Path(prof) / f"{agent_id}.prof")]
+                                 if prof else [])
+        argv = [*py, "-m", "agent", *self._common(), "--id", agent_id,
                 "--connect", self.endpoint, "--speed", repr(self.speed),
                 "--world-timeout", "60"]
         p = self._spawn(argv, f"{agent_id}.log")
