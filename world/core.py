@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from protocol.classify import KINDS, classify_pair
 from protocol.scenario import Scenario
 from world.kinematics import unicycle_step
 from world.record import TrajectoryRecorder, save_trajectory, save_trajectory_csv
@@ -74,6 +75,9 @@ class WorldCore:
         self._stall_window = 10.0
         self._stall_mark = (0.0, self.poses[self.a_idx, :2].copy())
         self.stalled: list[str] = []
+        # Definitions 4–7 over close pairs at every recorded instant (telemetry).
+        self.encounters = dict.fromkeys(KINDS, 0)
+        self.d_c = p.d_c
 
     # -- controls ---------------------------------------------------------------
     def set_control(self, k: int, u: float, omega: float) -> None:
@@ -109,11 +113,25 @@ class WorldCore:
             if self.tick % self.record_every == 0:
                 self.recorder.add_pose(self.t, self.poses)
                 self.safety.observe_far(self.poses)
+                self._classify()
         self.arrivals.update(self.t, self.poses[self.a_idx, :2])
         t0, xy0 = self._stall_mark
         if self.t - t0 >= self._stall_window:
             self._check_stall(xy0)
             self._stall_mark = (self.t, self.poses[self.a_idx, :2].copy())
+
+    def _classify(self) -> None:
+        I, J, D = self._pairs
+        if not D.size:
+            return
+        pose = self.poses
+        u = self.controls[:, 0]
+        is_a = self.is_a
+        for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
+            if d <= self.d_c and (is_a[i] or is_a[j]):
+                kind = classify_pair(pose[i, 0], pose[i, 1], pose[i, 2], u[i],
+                                     pose[j, 0], pose[j, 1], pose[j, 2], u[j])
+                self.encounters[kind] += 1
 
     def _check_stall(self, xy0: np.ndarray) -> None:
         xy = self.poses[self.a_idx, :2]
@@ -149,7 +167,8 @@ class WorldCore:
         final = np.hypot(self.poses[a, 0] - self.goals[a, 0], self.poses[a, 1] - self.goals[a, 1])
         per_agent = per_agent_table([self.ids[k] for k in a], final,
                                     self.safety.per_agent_min[a], self.path[a])
-        ex = {"stalled": list(self.stalled), "seed": sc.sim.seed}
+        ex = {"stalled": list(self.stalled), "seed": sc.sim.seed,
+              "encounters": dict(self.encounters)}
         if self.safety.first_violation is not None:
             ex["first_violation"] = round(self.safety.first_violation, 6)
         if self.safety.first_collision is not None:
