@@ -4,6 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= runs/default
+ARGS   ?=
 
 .PHONY: install run sim test test-fast lint bench faults certs netns-deps clean
 
@@ -17,7 +18,7 @@ $(STAMP): pyproject.toml
 
 # The default scenario, for real: one world process and one OS process per class-A agent.
 run: install
-	$(VENV)/bin/zfleet run --out $(OUT)
+	$(VENV)/bin/zfleet run --out $(OUT) $(ARGS)
 
 # The same scenario in one process (fast, deterministic).
 sim: install
