@@ -316,8 +316,14 @@ def run_agent(args: argparse.Namespace) -> int:
     except (AgentError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    import zenoh
+
     try:
         return asyncio.run(agent.run(conf))
+    except zenoh.ZError as e:  # e.g. a client that cannot reach its router
+        print(f"error: zenoh: {e} (connect: {', '.join(args.connect) or 'from the config'})",
+              file=sys.stderr)
+        return 1
     except BaseExceptionGroup as eg:  # from the TaskGroup
         errors = [e for e in eg.exceptions if isinstance(e, AgentError)]
         if not errors or len(errors) != len(eg.exceptions):

@@ -22,6 +22,7 @@ import asyncio
 import json
 import logging
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -422,8 +423,9 @@ class WorldProcess:
 def add_world_args(p: argparse.ArgumentParser) -> None:
     from agent.net import add_zenoh_args
 
-    p.add_argument("scenario", nargs="?", default=None,
-                   help="scenario file or bundled name (default: the bundled default)")
+    p.add_argument("scenario", nargs="?", default=os.environ.get("ZFLEET_SCENARIO"),
+                   help="scenario file or bundled name (default: $ZFLEET_SCENARIO, else "
+                        "the bundled default)")
     p.add_argument("--out", type=Path, default=None, help="output folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario override; repeatable")
@@ -445,8 +447,8 @@ def run_world(args: argparse.Namespace) -> int:
 
     try:
         sc = load_scenario(args.scenario, args.overrides)
-        if not args.listen and not args.connect:
-            args.listen = ["tcp/127.0.0.1:7447"]
+        if not args.listen and not args.connect and not args.config:
+            args.listen = ["tcp/127.0.0.1:7447"]  # a one-host default; say otherwise with -l/-e/-c
         conf = config_from_args(args)
         progress = ProgressLine()
         w = WorldProcess(sc, speed=args.speed, lockstep=args.lockstep,
@@ -461,8 +463,15 @@ def run_world(args: argparse.Namespace) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = args.out or default_out(sc.name, "run")
+    import zenoh
+
     try:
         summary = asyncio.run(w.run(conf, out=out, plots=not args.no_plots))
+    except zenoh.ZError as e:
+        progress.close()
+        print(f"error: zenoh: {e} (endpoints: {w.endpoints or 'from the config file'})",
+              file=sys.stderr)
+        return 1
     except BaseExceptionGroup as eg:  # from the TaskGroup
         progress.close()
         errors = [e for e in eg.exceptions if isinstance(e, WorldError)]
