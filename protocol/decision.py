@@ -52,6 +52,7 @@ _FREE, _CONFLICT, _A, _B, _C, _D = range(6)
 
 
 
+
 class Goal(NamedTuple):
     """An agent's goal pose, with the unit vector p_g of (8) precomputed."""
 
@@ -465,6 +466,14 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         phi = theta  # parked at the goal: keep the heading the approach gave
         omega = 0.0
     elif fx * fx + fy * fy > TINY:
+        fade = params.phi_dot_fade
+        if fade > 0.0:
+            # Where the blend (19) nearly cancels, its direction swings with every
+            # centimetre; following φ̇ there made pairs spin in place (a livelock
+            # measured in random crossings). Fade the feed-forward with ‖F*‖.
+            nf = math.sqrt(fx * fx + fy * fy)
+            if nf < fade:
+                phi_dot *= nf / fade
         omega = -params.k_omega * wrap(theta - phi) + phi_dot
     else:
         # At the goal or where the blend cancels, the direction is undefined: hold.

@@ -28,8 +28,11 @@ class Params:
     hysteresis: float = 0.0  # m, Remark 9 band on the d_c and d_ε switches (0 = off)
     # 1, weight of a class-B neighbour's repelling node (20) in the field (19);
     # 1 is the paper. A class-B will not turn away, so the agent's heading must
-    # turn away from it first: with 4, escapes are cleaner (docs/protocol.md).
-    k_b: float = 4.0
+    # turn away from it first: 2 measured best on crowds crossed by class-B traffic.
+    k_b: float = 2.0
+    # 1, below this field strength ‖F*‖ the feed-forward φ̇ of (26) fades in
+    # proportion (0 = the paper's (26) as is)
+    phi_dot_fade: float = 0.5
     # m, arrival latch: within this of the goal the nominal speed is 0. The goal
     # of the dipole field (8) is unstable along its own axis ahead of it, so an
     # agent left with u = k_u tanh(‖δ‖) > 0 creeps away from it exponentially.
@@ -55,6 +58,8 @@ class Params:
                 out.append((name, f"must be > 0, got {getattr(self, name)}"))
         if self.rho_eps < 0:
             out.append(("rho_eps", f"must be >= 0, got {self.rho_eps}"))
+        if self.phi_dot_fade < 0:
+            out.append(("phi_dot_fade", f"must be >= 0, got {self.phi_dot_fade}"))
         if self.goal_radius < 0:
             out.append(("goal_radius", f"must be >= 0, got {self.goal_radius}"))
         if self.hysteresis < 0:
