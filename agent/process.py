@@ -42,7 +42,8 @@ class Agent:
     """State and logic of one agent process; ``run`` drives it over Zenoh."""
 
     def __init__(self, scenario: Scenario, agent_id: str, *, world_timeout: float = 30.0,
-                 incarnation: int | None = None, speed: float = 1.0) -> None:
+                 incarnation: int | None = None, speed: float = 1.0,
+                 lockstep: bool = False) -> None:
         spec = next((a for a in scenario.agents if a.id == agent_id), None)
         if spec is None:
             known = ", ".join(a.id for a in scenario.class_a)
@@ -67,6 +68,7 @@ class Agent:
         self.b_speed = {b.id: float(b.speed) for b in scenario.class_b}
         self.world_timeout = world_timeout
         self.speed = speed  # the world's time factor: lateness is judged in simulated time
+        self.lockstep = lockstep  # the world waits for us: there is no deadline to miss
         self.incarnation = incarnation if incarnation is not None else time.time_ns()
         self.seq = 0
         self.heard: dict[str, Heard] = {}
@@ -253,7 +255,8 @@ class Agent:
                 continue  # a duplicate or an old one
             await self._await_deliveries(obs.n_rx)
             self._move_to_cell(obs.x, obs.y)
-            late = (time.monotonic() - received) * self.speed > self.period
+            late = (not self.lockstep
+                    and (time.monotonic() - received) * self.speed > self.period)
             state, ctrl = self.step(obs, late)
             self._tx_pub.put(wire.encode(state))
             ctrl_pub.put(wire.encode(ctrl))
@@ -294,6 +297,8 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
                    help="seconds to wait for the world process before giving up")
     p.add_argument("--speed", type=float, default=1.0,
                    help="the world's time factor (to judge lateness in simulated time)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="the world runs lock-stepped: no control deadline to miss")
     add_zenoh_args(p)
 
 
@@ -307,7 +312,8 @@ def run_agent(args: argparse.Namespace) -> int:
         sc = load_scenario(args.scenario, args.overrides)
         if not math.isfinite(args.speed) or args.speed <= 0:
             raise ValueError("--speed: must be > 0")
-        agent = Agent(sc, args.id, world_timeout=args.world_timeout, speed=args.speed)
+        agent = Agent(sc, args.id, world_timeout=args.world_timeout, speed=args.speed,
+                      lockstep=args.lockstep)
         conf = config_from_args(args)
     except ScenarioError as e:
         for path, msg in e.problems:

@@ -101,7 +101,7 @@ class Fleet:
                                  if prof else [])
         argv = [*py, "-m", "agent", *self._common(), "--id", agent_id,
                 "--connect", self.endpoint, "--speed", repr(self.speed),
-                "--world-timeout", "60"]
+                "--world-timeout", "60"] + (["--lockstep"] if self.lockstep else [])
         p = self._spawn(argv, f"{agent_id}.log")
         self.agents[agent_id] = p
         self.history.setdefault(agent_id, []).append(p.pid)

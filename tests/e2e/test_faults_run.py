@@ -20,16 +20,20 @@ def _run(scenario, tmp_path, *sets, speed="4"):
     return json.loads((out / "summary.json").read_text())
 
 
-def test_killed_agent_is_avoided_by_the_others(small_scenario, tmp_path):
-    s = _run(small_scenario, tmp_path, 'faults=[{at = 4.0, kind = "kill", targets = ["a01"]}]')
+def test_killed_agent_is_avoided_by_the_others(tmp_path):
+    # The bundled four-way crossing: w1 dies in the middle of it, w2 follows it
+    # in the same lane and the cross traffic passes; a class-B would not avoid
+    # the body, so this scenario has none.
+    s = _run("crossing", tmp_path, "sim.duration=80",
+             'faults=[{at = 14.0, kind = "kill", targets = ["w1"]}]', speed="5")
     (kill,) = [f for f in s["faults"] if f["kind"] == "kill"]
-    assert kill["targets"] == ["a01"] and kill["by"] == "launcher"
-    (pid,) = s["processes"]["agents"]["a01"]
+    assert kill["targets"] == ["w1"] and kill["by"] == "launcher"
+    (pid,) = s["processes"]["agents"]["w1"]
     assert not alive(pid)
     assert s["collisions"] == 0 and s["violations"] == 0
-    others = {k: v for k, v in s["per_agent"].items() if k != "a01"}
+    others = {k: v for k, v in s["per_agent"].items() if k != "w1"}
     assert all(v["final_distance_to_goal"] <= 0.1 for v in others.values()), others
-    assert s["runtime"]["deadline_misses"] > 0  # the world saw a01 fall silent
+    assert s["runtime"]["deadline_misses"] > 0  # the world saw w1 fall silent
 
 
 def test_pause_then_resume_rejoins(small_scenario, tmp_path):

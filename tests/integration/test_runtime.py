@@ -20,7 +20,8 @@ OVERRIDES = ["sim.duration=12"]
 async def _run(sc, endpoint, lockstep=True, speed=1.0, extra=None):
     world = WorldProcess(sc, lockstep=lockstep, speed=speed, start_timeout=20)
     stop = asyncio.Event()
-    agents = [Agent(sc, a.id, world_timeout=20, speed=speed) for a in sc.class_a]
+    agents = [Agent(sc, a.id, world_timeout=20, speed=speed, lockstep=lockstep)
+              for a in sc.class_a]
     wtask = asyncio.create_task(world.run(zconf(listen=endpoint), stop=stop))
     atasks = [asyncio.create_task(a.run(zconf(connect=endpoint), stop=stop)) for a in agents]
     if extra is not None:
