@@ -179,17 +179,40 @@ class Agent:
         install_signal_handlers(loop, stop)
         self._obs_event = asyncio.Event()
         world_seen = asyncio.Event()
-        world_gone = asyncio.Event()
+        world_done = asyncio.Event()  # the run is over: the world said so, or it is lost for good
+        self._world_lost_at: float | None = None
 
         def on_world(key: str, alive: bool) -> None:
-            (world_seen if alive else world_gone).set()
+            # A DELETE is also what a client sees when *it* loses the router, or the
+            # world's lease expires across a partition: Zenoh re-dials, the token comes
+            # back. Only the world's end-of-run clock, or a long absence, ends the run.
+            if alive:
+                world_seen.set()
+                if self._world_lost_at is not None:
+                    log.warning("agent %s: world back after %.1f s", self.id,
+                                time.monotonic() - self._world_lost_at)
+                self._world_lost_at = None
+            elif self._world_lost_at is None:
+                log.warning("agent %s: world presence lost; waiting up to %g s for it",
+                            self.id, self.world_timeout)
+                self._world_lost_at = time.monotonic()
+
+        def on_clock(key: str, payload: bytes) -> None:
+            try:
+                clk = wire.decode(payload, wire.Clock)
+            except wire.WireError:
+                self.obs_rejected += 1
+                return
+            if not clk.running:
+                world_done.set()
 
         with zenoh.open(conf) as session:
             self._session = session
             self._rx_bridge = LatestBridge(loop, self.on_rx)
             obs_bridge = LatestBridge(loop, self.on_obs, max_keys=1)
             world_bridge = EventBridge(loop, on_world)
-            bridges = (self._rx_bridge, obs_bridge, world_bridge)
+            clock_bridge = LatestBridge(loop, on_clock, max_keys=1)
+            bridges = (self._rx_bridge, obs_bridge, world_bridge, clock_bridge)
             ctrl_pub = session.declare_publisher(
                 wire.control_key(self.fleet, self.id),
                 congestion_control=zenoh.CongestionControl.DROP,
@@ -198,18 +221,22 @@ class Agent:
                                                  obs_bridge.callback)
             world_sub = session.liveliness().declare_subscriber(
                 wire.world_alive_key(self.fleet), world_bridge.callback, history=True)
+            clock_sub = session.declare_subscriber(wire.clock_key(self.fleet),
+                                                   clock_bridge.callback)
             self._move_to_cell(self._start[0], self._start[1])
             # Presence last: once the world sees us, our subscriptions are in place.
             token = session.liveliness().declare_token(wire.alive_key(self.fleet, self.id))
             try:
                 async with asyncio.TaskGroup() as tg:
-                    tg.create_task(self._control_loop(stop, world_seen, world_gone, ctrl_pub),
+                    tg.create_task(self._control_loop(stop, world_seen, world_done, ctrl_pub),
                                    name=f"agent[{self.id}].control")
+                    tg.create_task(self._watch_world(stop, world_done),
+                                   name=f"agent[{self.id}].watch-world")
                 return 0
             finally:
                 for b in bridges:
                     b.closed = True
-                for s in (*self._subs.values(), obs_sub, world_sub):
+                for s in (*self._subs.values(), obs_sub, world_sub, clock_sub):
                     s.undeclare()
                 self._subs.clear()
                 if self._tx_pub is not None:
@@ -218,26 +245,40 @@ class Agent:
                 token.undeclare()
                 self._session = None
 
+    async def _watch_world(self, stop: asyncio.Event, world_done: asyncio.Event) -> None:
+        """End the run when the world is over; fail when it has been lost too long."""
+        while not stop.is_set() and not world_done.is_set():
+            lost = self._world_lost_at
+            if lost is not None and time.monotonic() - lost > self.world_timeout:
+                world_done.set()
+                raise AgentError(f"agent {self.id}: the world process has been gone for "
+                                 f"more than {self.world_timeout:g} s (--world-timeout)")
+            try:
+                async with asyncio.timeout(0.25):
+                    await _first(stop, world_done)
+            except TimeoutError:
+                pass
+
     async def _control_loop(self, stop: asyncio.Event, world_seen: asyncio.Event,
-                            world_gone: asyncio.Event, ctrl_pub: Any) -> None:
+                            world_done: asyncio.Event, ctrl_pub: Any) -> None:
         try:
             async with asyncio.timeout(self.world_timeout):
-                await _first(world_seen, stop)
+                await _first(world_seen, stop, world_done)
         except TimeoutError:
             raise AgentError(f"agent {self.id}: no world process found within "
                              f"{self.world_timeout:g} s (check the --connect endpoints; "
                              "multicast scouting is off)") from None
-        if stop.is_set():
+        if stop.is_set() or world_done.is_set():
             return
         log.info("agent %s: world found, running", self.id)
         assert self._obs_event is not None
         idle = max(10.0, 50 * self.period)
-        while not stop.is_set() and not world_gone.is_set():
+        while not stop.is_set() and not world_done.is_set():
             self._obs_event.clear()
             if self._obs is None:
                 try:
                     async with asyncio.timeout(idle):
-                        await _first(self._obs_event, stop, world_gone)
+                        await _first(self._obs_event, stop, world_done)
                 except TimeoutError:
                     log.warning("agent %s: no observation for %.0f s", self.id, idle)
                     continue

@@ -181,8 +181,10 @@ class WorldProcess:
                 if out is not None:
                     self.core.write_outputs(out, summary, plots=plots)
                 session.put(wire.summary_key(self.fleet), json.dumps(summary).encode())
-                clock_pub.put(wire.encode(wire.Clock(self.core.t, self.core.tick, self.speed,
-                                                     False)))
+                # The end of the run, which agents exit on: never dropped for congestion.
+                session.put(wire.clock_key(self.fleet),
+                            wire.encode(wire.Clock(self.core.t, self.core.tick, self.speed, False)),
+                            congestion_control=zenoh.CongestionControl.BLOCK)
                 return summary
             finally:
                 for b in bridges:
