@@ -1,99 +1,182 @@
-"""The fleet across network namespaces: router, world and every agent on its own
-"host", real TCP over veth links and a bridge, impaired with nftables."""
+"""The fleet across network namespaces: the router, the world and every agent on
+its own "host", real TCP over veth links and a bridge, impaired with nftables.
+
+Each test runs the 4-agent crossing (plus one class-B) for 60 simulated
+seconds at --speed 3 (20 s of wall clock; the 20 % loss test in real time),
+real-time pacing, and checks the world's summary.json. A diagnosed failure of
+the runtime is raised as a named KnownRuntimeIssue so that its message says
+what went wrong; docs/multihost.md has the measurements.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 import time
 
 import pytest
-
-from tests.netns.conftest import (
+from netns_harness import (
     AGENTS,
+    LEASE_MS,
     ROUTER_IP,
-    WORLD_IP,
     ZENOH_TUNING,
-    check_summary,
+    check_run,
     figures,
+    first_breach,
 )
 
 pytestmark = pytest.mark.netns
 
-
-def _report(record_property, name: str, s: dict, **extra) -> dict:
-    fig = {**figures(s), **extra}
+def _report(name: str, s: dict, record_property, **extra) -> dict:
+    """Print and record the figures (and append them to $ZFLEET_NETNS_FIGURES)."""
+    fig = {"test": name, **figures(s), **extra}
     record_property("figures", json.dumps(fig))
-    print(f"\n[netns] {name}: {json.dumps(fig)}")
+    print(f"\n[netns] {json.dumps(fig)}")
+    if os.environ.get("ZFLEET_NETNS_FIGURES"):
+        with open(os.environ["ZFLEET_NETNS_FIGURES"], "a") as fh:
+            fh.write(json.dumps(fig) + "\n")
     return fig
 
 
-def _traffic(fleet) -> dict[str, dict[str, int]]:
-    return {n: fleet.fab.link_stats(n) for n in ("r", "w", *AGENTS)}
+def _traffic(fab) -> dict[str, dict[str, int]]:
+    return {n: fab.link_stats(n) for n in ("r", "w", *AGENTS)}
 
 
 def test_zenoh_tuning_is_accepted():
-    """Every --cfg the harness passes is a key zenoh.Config knows."""
+    """Every --cfg the harness passes is a key zenoh.Config accepts, with its value."""
     import zenoh
 
     conf = zenoh.Config()
     for item in ZENOH_TUNING:
         key, _, value = item.partition(":")
         conf.insert_json5(key, value)
-    assert json.loads(conf.get_json("connect/retry"))["period_init_ms"] == 200
-    assert json.loads(conf.get_json("transport/link/tx/lease")) == 2000
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == LEASE_MS
+    retry = json.loads(conf.get_json("connect/retry"))
+    assert (retry["period_init_ms"], retry["period_max_ms"]) == (200, 1000)
+    assert json.loads(conf.get_json("connect/exit_on_failure")) is False
 
 
 def test_baseline_over_namespaces(fleet, record_property):
-    """No impairment: the run is safe and converges with every process on its own
-    host, and the packets really crossed the veth links."""
+    """No impairment: safe and converging with every process on its own host, and
+    every host's link really carried the traffic (kernel counters on each eth0)."""
     fab = fleet.fab
     fleet.start_router()
     for name in ("w", *AGENTS):
         fab.reachable(name, ROUTER_IP)
-    before = _traffic(fleet)
+    before = _traffic(fab)
     fleet.start(router=False)
     fleet.wait_running()
     fleet.assert_in_namespaces()
     s = fleet.wait_done()
-    after = _traffic(fleet)
-    check_summary(s)
-    for n in ("r", "w", *AGENTS):
-        assert after[n]["rx_packets"] - before[n]["rx_packets"] > 100, (n, after[n])
-        assert after[n]["tx_packets"] - before[n]["tx_packets"] > 100, (n, after[n])
-    # The router relays everything: it carries at least what the world sent.
-    w_tx = after["w"]["tx_bytes"] - before["w"]["tx_bytes"]
-    assert after["r"]["rx_bytes"] - before["r"]["rx_bytes"] >= w_tx
-    _report(record_property, "baseline", s,
-            world_tx_kB=round(w_tx / 1e3, 1),
-            agent_rx_kB=round((after["a01"]["rx_bytes"] - before["a01"]["rx_bytes"]) / 1e3, 1))
-    assert WORLD_IP  # the world is at .2, the router at .1 (see conftest)
-    time.sleep(0)
+    after = _traffic(fab)
+    check_run(fleet, s)
+    delta = {n: {k: after[n][k] - before[n][k] for k in after[n]} for n in after}
+    for n, d in delta.items():
+        assert d["rx_packets"] > 500 and d["tx_packets"] > 500, (n, d)
+    # Everything goes through the router: it receives what the world and agents send.
+    sent = sum(delta[n]["tx_bytes"] for n in ("w", *AGENTS))
+    assert delta["r"]["rx_bytes"] == pytest.approx(sent, rel=0.05)
+    _report("baseline", s, record_property,
+            router_rx_kB=round(delta["r"]["rx_bytes"] / 1e3),
+            world_tx_kB=round(delta["w"]["tx_bytes"] / 1e3),
+            agent_rx_kB=round(delta["a01"]["rx_bytes"] / 1e3))
 
 
-def test_random_loss_on_every_agent_link(fleet, record_property):
-    """20 % random loss on every agent's link, both directions, the whole run."""
+@pytest.mark.parametrize("percent", [
+    pytest.param(5, id="5pct"),
+    pytest.param(20, id="20pct"),
+])
+def test_random_loss_on_every_agent_link(fleet, record_property, percent):
+    """``percent`` % random loss on every agent's link, both directions, for the
+    whole run (from before the agents connect). TCP turns it into retransmission
+    delay: stale information and late controls, which the protocol must absorb.
+
+    In real time (--speed 1): at --speed 3 a 50 ms control period is 17 ms of wall
+    clock, shorter than TCP's retransmission backoff under 20 % loss, and the world
+    brakes robots whose controls stall (measured: 20-35 % of periods missed, and
+    class-B b01 then drives into a stopped robot); in real time 15 % are missed,
+    each held over by the world, and the run is safe."""
     fab = fleet.fab
+    if percent >= 20:
+        fleet.speed = 1.0
     fleet.start_router()
     for aid in AGENTS:
-        fab.add_loss(aid, 20)
+        fab.add_loss(aid, percent)
     fleet.start(router=False)
-    fleet.wait_running()
+    fleet.wait_running(timeout=60)
     fleet.assert_in_namespaces()
-    s = fleet.wait_done()
-    c = {aid: fab.counters(aid, "zf_loss") for aid in AGENTS}
-    print(c)
-    print(fleet.logs(15))
-    check_summary(s)
-    _report(record_property, "loss20", s)
+    s = fleet.wait_done(timeout=150)
+    seen = dropped = 0
+    for aid in AGENTS:
+        for chain, (n, d) in fab.counters(aid, "zf_loss").items():  # [seen, dropped]
+            assert n > 300, (aid, chain, n)
+            assert abs(d / n - percent / 100) < 0.08, (aid, chain, n, d)
+            seen, dropped = seen + n, dropped + d
+    _report(f"loss{percent}", s, record_property, packets_seen=seen,
+            packets_dropped=dropped, measured_loss=round(dropped / seen, 3),
+            left_early=fleet.left_early(), violation_pairs=s.get("violation_pairs"),
+            first_breach=first_breach(fleet.out))
+    check_run(fleet, s)
 
 
-def test_router_restart(fleet, record_property):
+@pytest.mark.parametrize(("at", "down"), [
+    pytest.param(3.0, 1.0, id="1s-below-lease"),
+    pytest.param(8.0, 4.0, id="4s-above-lease"),
+])
+def test_partition_one_agent_then_heal(fleet, record_property, at, down):
+    """Drop everything in and out of a01 for ``down`` wall seconds (3 × that in
+    simulated time), ``at`` seconds into the run, then heal.
+
+    Below the 2 s lease TCP bridges the gap: same connection, nothing re-declared,
+    a01 is braked for the outage and carries on. Above it, both ends expire the
+    session; Zenoh re-dials after the heal and the agent, which rides out a lost
+    world for --world-timeout, carries on."""
+    fab = fleet.fab
     fleet.start()
     fleet.wait_running()
     fleet.assert_in_namespaces()
-    time.sleep(3.0)
-    outage = fleet.restart_router(1.0)
+    a01_ip = fab.hosts["a01"].ip
+    port_before = fab.router_peers()[a01_ip]
+    fleet.sleep_until(at)
+    fleet.mark("partitioned")
+    fab.partition("a01")
+    time.sleep(down)
+    blocked = fab.counters("a01", "zf_part")
+    fab.heal("a01")
+    fleet.mark("healed")
+    assert blocked["in"][0] > 0 and blocked["out"][0] > 0, blocked
+    extra = {"partition_s": down, "dropped_in": blocked["in"][0],
+             "dropped_out": blocked["out"][0]}
+    if down * 1000 < LEASE_MS:
+        time.sleep(1.0)
+        assert fab.router_peers().get(a01_ip) == port_before, "a01's connection was replaced"
+        extra["same_connection"] = True
+    else:
+        extra["reconnect_s"] = fleet.wait_reconnected(
+            ["a01"], fleet.events["healed"], timeout=15, old={a01_ip: port_before})["a01"]
     s = fleet.wait_done()
-    print(fleet.logs(30))
-    check_summary(s)
-    _report(record_property, "router_restart", s, outage=outage)
+    _report(f"partition{down:g}s", s, record_property, left_early=fleet.left_early(), **extra)
+    check_run(fleet, s)
+
+
+def test_router_restart_mid_run(fleet, record_property):
+    """Kill the router (SIGKILL) 3 s into the run, start a new one a second later:
+    every client must re-dial it and the run must complete safely."""
+    fab = fleet.fab
+    fleet.start()
+    fleet.wait_running()
+    fleet.assert_in_namespaces()
+    old = fab.router_peers()
+    fleet.sleep_until(3.0)
+    outage = fleet.restart_router(down=1.0)
+    # The world re-dials the new router (a new TCP connection from 10.77.0.2) ...
+    world_back = fleet.wait_reconnected(["w"], fleet.events["router_killed"], timeout=10,
+                                        old=old)["w"]
+    # ... and so must every agent (raises AgentLeftRun if one has quit instead).
+    agents_back = fleet.wait_reconnected(AGENTS, fleet.events["router_killed"], timeout=10,
+                                         old=old)
+    assert fleet.router is not None and fleet.router.pid in fab.pids_in("r")
+    s = fleet.wait_done()
+    _report("router_restart", s, record_property, router_outage_s=round(outage, 2),
+            world_reconnect_s=world_back, agents_reconnect_s=agents_back)
+    check_run(fleet, s)
