@@ -26,7 +26,7 @@ end), and the age of information at use (p99, worst run).
 
 ``sim.seed`` only drives the link model, so on a bundled scenario a cell with a
 deterministic channel (no loss, no jitter, no burst) is run once, not once per
-seed. The random crowd (``tests/support/gen.random_crossing(seed, n=12,
+seed. The random crowd (150 s of ``tests/support/gen.random_crossing(seed, n=12,
 n_b=4)``: 12 class-A agents crossing a square, 4 class-B driving through it) is
 a different crowd for every seed.
 
@@ -44,12 +44,19 @@ import multiprocessing as mp
 import re
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+# Imported here, in the parent, so that every forked worker runs the same code
+# even if the files change on disk while the sweep runs.
+from protocol.params import Params
+from protocol.scenario import ScenarioError, apply_overrides, load_scenario, parse_scenario
+from world.sim import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "reliability.md"
@@ -60,6 +67,7 @@ END = "<!-- /faults:sweep -->"
 
 BUNDLED = ("circle", "crossing", "paper-20-classB")
 RANDOM = "random-12A4B"  # tests/support/gen.random_crossing(seed, n=12, n_b=4)
+RANDOM_DURATION = 150.0  # s, as in the check of docs/protocol.md §8
 DELAYS = (0.0, 0.1, 0.2, 0.3)  # s; jitter = delay / 3
 LOSSES = (0.0, 0.1, 0.3, 0.5)
 # Gilbert–Elliott (p_good_bad, p_bad_good, loss_bad, loss_good): notes §2.2, sets A–D.
@@ -142,12 +150,10 @@ def quick_cells() -> list[Cell]:
 
 def build_scenario(scenario: str, instance: int, overrides: Sequence[str]) -> Any:
     """A bundled scenario by name, or the random crowd number ``instance``."""
-    from protocol.scenario import apply_overrides, load_scenario, parse_scenario
-
     if scenario == RANDOM:
         from tests.support.gen import random_crossing
 
-        base = random_crossing(instance, n=12, n_b=4, duration=120.0)
+        base = random_crossing(instance, n=12, n_b=4, duration=RANDOM_DURATION)
         return parse_scenario(apply_overrides(base.to_dict(), overrides), base.source)
     return load_scenario(scenario, overrides)
 
@@ -182,6 +188,13 @@ def pick_fault(world: Any, d_c: float, min_t: float = 1.0) -> tuple[str, float] 
     return best[2], round(best[1], 2)
 
 
+def _dead_b(pairs: Iterable[str], killed: str | None, class_b: Iterable[str]) -> int:
+    if killed is None:
+        return 0
+    hits = {f"{killed}-{b}" for b in class_b} | {f"{b}-{killed}" for b in class_b}
+    return sum(1 for p in pairs if p in hits)
+
+
 def fault_override(kind: str, target: str, at: float, duration: float | None) -> str:
     dur = "" if duration is None else f", duration = {duration!r}"
     return f'faults=[{{at = {at!r}, kind = "{kind}", targets = ["{target}"]{dur}}}]'
@@ -200,14 +213,13 @@ class Job:
 
 def run_job(job: Job) -> dict[str, Any]:
     """Simulate one (scenario, seed, cell); returns plain, picklable figures."""
-    from world.sim import simulate
-
     sc = build_scenario(job.scenario, job.instance, job.overrides)
     t0 = time.perf_counter()
     res = simulate(sc)
     s = res.summary
     tol = sc.sim.goal_tolerance
     can_arrive = [k for k in s["per_agent"] if k != job.killed]
+    class_b = {a.id for a in sc.class_b}
     arrived = sum(1 for k in can_arrive if s["per_agent"][k]["final_distance_to_goal"] <= tol)
     out = {
         "scenario": job.scenario, "instance": job.instance, "seed": job.seed, "cell": job.cell,
@@ -216,6 +228,9 @@ def run_job(job: Job) -> dict[str, Any]:
         "arrived": arrived, "can_arrive": len(can_arrive),
         "age_p99": s["messages"]["age_p99"], "stalled": len(s.get("stalled", [])),
         "violation_pairs": s.get("violation_pairs", []),
+        # a class-B (which avoids no one) driving into the robot we killed: no
+        # protocol can prevent that, so it is counted apart as well
+        "dead_b": _dead_b(s.get("violation_pairs", []), job.killed, class_b),
         "first_violation": s.get("first_violation"),
         "faults": [f["kind"] for f in s.get("faults", [])],
         "wall": time.perf_counter() - t0,
@@ -269,6 +284,8 @@ def run_sweep(scenarios: Sequence[str], cells: Sequence[Cell], seeds: Sequence[i
               progress: Callable[[str], None] | None = None) -> Sweep:
     """Every scenario × cell × seed (deterministic bundled cells once)."""
     t0 = time.perf_counter()
+    if RANDOM in scenarios:
+        import tests.support.gen  # noqa: F401  (in the parent, before forking)
     sw = Sweep(list(scenarios), list(cells), list(seeds), duration=duration)
     extra = () if duration is None else (f"sim.duration={duration!r}",)
     ideal = grid_cell(0.0, 0.0)
@@ -325,7 +342,6 @@ def run_sweep(scenarios: Sequence[str], cells: Sequence[Cell], seeds: Sequence[i
 
 def random_instances(n: int, start: int = 0) -> list[int]:
     """The first ``n`` seeds ≥ ``start`` whose random crowd is a valid scenario."""
-    from protocol.scenario import ScenarioError
     from tests.support.gen import random_crossing
 
     out: list[int] = []
@@ -356,6 +372,7 @@ class CellStats:
     arrived_min: float  # %
     age_p99: float  # s, worst run
     stalled: int
+    dead_b: int = 0  # violation pairs: a class-B drove into the killed robot
 
     @property
     def min_d(self) -> float | None:
@@ -380,15 +397,18 @@ def stats(runs: Sequence[dict[str, Any]]) -> CellStats | None:
         viol_runs=sum(1 for r in runs if r["violations"]),
         arrived_mean=float(np.mean(pct)), arrived_min=float(min(pct)),
         age_p99=max(r["age_p99"] or 0.0 for r in runs),
-        stalled=sum(r["stalled"] for r in runs))
+        stalled=sum(r["stalled"] for r in runs), dead_b=sum(r.get("dead_b", 0) for r in runs))
 
 
 def _f(v: float | None, nd: int = 3) -> str:
     return "—" if v is None else f"{v:.{nd}f}"
 
 
-def _count(n: int, runs_with: int, runs: int) -> str:
-    return "0" if n == 0 else f"**{n}** in {runs_with}/{runs}"
+def _count(n: int, runs_with: int, runs: int, dead_b: int = 0) -> str:
+    if n == 0:
+        return "0"
+    note = f" ({dead_b} of them: a class-B into the killed robot)" if dead_b else ""
+    return f"**{n}** in {runs_with}/{runs}{note}"
 
 
 def table(sw: Sweep, scenario: str, d_m: float) -> str:
@@ -405,8 +425,8 @@ def table(sw: Sweep, scenario: str, d_m: float) -> str:
             return f"**{s}**" if v is not None and v < d_m else s
 
         rows.append(f"| {c.label} | {st.runs} | {dist(st.aa)} | {dist(st.ab)} "
-                    f"| {_count(st.collisions, st.coll_runs, st.runs)} "
-                    f"| {_count(st.violations, st.viol_runs, st.runs)} "
+                    f"| {_count(st.collisions, st.coll_runs, st.runs, st.dead_b)} "
+                    f"| {_count(st.violations, st.viol_runs, st.runs, st.dead_b)} "
                     f"| {st.arrived_mean:.1f} ({st.arrived_min:.0f}) | {st.age_p99:.2f} |")
     return "\n".join(rows)
 
@@ -430,20 +450,37 @@ def headline(sw: Sweep, scenario: str) -> dict[str, Any]:
         "violations": sum(v.violations for v in per.values()),
         "viol_cells": sorted(k for k, v in per.items() if v.violations),
         "viol_runs": sum(v.viol_runs for v in per.values()),
+        "dead_b": sum(v.dead_b for v in per.values()),
+        # runs with a violation other than a class-B driving into the killed robot
+        "viol_runs_protocol": sum(1 for r in runs if r["violations"] > r.get("dead_b", 0)),
         "viol_mild": sum(per[k].violations for k in mild),
         "arrived_mean": float(np.mean([r["arrived"] / r["can_arrive"] * 100 for r in runs]))
         if runs else None,
         "arrived_worst_cell": worst_arr[1], "arrived_worst": worst_arr[0],
         "under_90": sorted(k for k, v in per.items() if v.arrived_min < 90.0),
+        "viol_by_instance": dict(Counter(r["instance"] for r in runs if r["violations"]))
+        if scenario == RANDOM else {},
     }
+
+
+def _cells(keys: Sequence[str], n_cells: int) -> str:
+    if len(keys) <= 5:
+        return "cells " + ", ".join(keys)
+    return f"{len(keys)} of {n_cells} cells"
 
 
 def summary_line(h: dict[str, Any]) -> str:
     viol = ("0 violations" if not h["violations"] else
             f"{h['violations']} violation pairs in {h['viol_runs']} runs "
-            f"(cells {', '.join(h['viol_cells'])})")
+            f"({_cells(h['viol_cells'], h['cells'])})")
+    if h.get("dead_b"):
+        viol += (f", {h['dead_b']} of them a class-B driving into the killed robot "
+                 f"({h['viol_runs_protocol']} runs with any other violation)")
+    if h.get("viol_by_instance"):
+        viol += "; violating runs by crowd: " + ", ".join(
+            f"#{k}: {v}" for k, v in sorted(h["viol_by_instance"].items(), key=lambda kv: -kv[1]))
     coll = ("0 collisions" if not h["collisions"] else
-            f"{h['collisions']} collision pairs (cells {', '.join(h['coll_cells'])})")
+            f"{h['collisions']} collision pairs ({_cells(h['coll_cells'], h['cells'])})")
     return (f"{h['scenario']}: {h['cells']} cells, {h['runs']} runs; min distance "
             f"{_f(h['min_d'])} m ({h['min_d_cell']}); {coll}; {viol}; class-A arrived "
             f"{h['arrived_mean']:.1f} % (worst cell {h['arrived_worst_cell']}: "
@@ -524,8 +561,6 @@ def heatmaps(sw: Sweep, img_dir: Path, d_m: float, d_r: float) -> dict[str, Path
 def section(sw: Sweep, img_dir: Path, rel_img: str, *, quick: bool,
             info: str = "") -> tuple[str, list[dict[str, Any]]]:
     """The Markdown between the markers, and the headline figures per scenario."""
-    from protocol.params import Params
-
     p = Params()
     pics = heatmaps(sw, img_dir, p.d_m, p.d_r)
     heads = [headline(sw, s) for s in sw.scenarios]
@@ -582,6 +617,33 @@ def render(text: str | None, body: str) -> str:
     return text.rstrip("\n") + f"\n\n## Measured: the fault sweep\n\n{block}\n"
 
 
+def save_json(path: Path, sw: Sweep, info: str, quick: bool) -> None:
+    """Every run's figures, and what is needed to re-render the section."""
+    path.write_text(json.dumps({
+        "info": info, "quick": quick, "scenarios": sw.scenarios, "seeds": sw.seeds,
+        "cells": [c.key for c in sw.cells], "wall": sw.wall, "duration": sw.duration,
+        "picks": {f"{s}:{i}": v for (s, i), v in sw.picks.items()}, "runs": sw.runs,
+    }, indent=1))
+
+
+def load_json(path: Path) -> tuple[Sweep, str, bool]:
+    d = json.loads(path.read_text())
+    keys = d["cells"]
+    by_key = {c.key: c for c in default_cells()}
+    sw = Sweep(d["scenarios"], [by_key[k] for k in keys], d["seeds"], list(d["runs"]),
+               wall=d["wall"], duration=d["duration"])
+    for k, v in d["picks"].items():
+        scen, inst = k.rsplit(":", 1)
+        sw.picks[(scen, int(inst))] = None if v is None else (v[0], v[1])
+    for r in sw.runs:  # files written before "dead_b" existed
+        if "dead_b" not in r and r["cell"].startswith("kill"):
+            pick = sw.picks.get((r["scenario"], r["instance"]))
+            sc = build_scenario(r["scenario"], r["instance"], ())
+            r["dead_b"] = _dead_b(r["violation_pairs"], pick[0] if pick else None,
+                                  [a.id for a in sc.class_b])
+    return sw, d.get("info", ""), bool(d.get("quick", False))
+
+
 def _machine() -> str:
     try:
         from bench.__main__ import machine
@@ -609,6 +671,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--output", type=Path, default=DOC)
     ap.add_argument("--img-dir", type=Path, default=IMG)
     ap.add_argument("--json", type=Path, default=None, help="write every run's figures here")
+    ap.add_argument("--from-json", type=Path, default=None, metavar="PATH",
+                    help="do not simulate: re-render the section from a --json file")
+    ap.add_argument("--note", default="", help="a sentence added to the section's header "
+                    "(e.g. which code was measured when not the working tree)")
     args = ap.parse_args(argv)
 
     n_seeds = args.seeds or (2 if args.quick else 8)
@@ -617,11 +683,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.random if args.random is not None else not args.quick:
         scenarios.append(RANDOM)
     cells = quick_cells() if args.quick else default_cells()
-    info = _machine()
-    print(f"[faults] {len(scenarios)} scenarios × {len(cells)} cells × {n_seeds} seeds, "
-          f"{args.workers} workers", file=sys.stderr, flush=True)
-    sw = run_sweep(scenarios, cells, seeds, workers=args.workers, duration=args.duration,
-                   progress=lambda m: print(f"[faults] {m}", file=sys.stderr, flush=True))
+    if args.from_json is not None:
+        sw, info, quick = load_json(args.from_json)
+        args.quick = quick
+    else:
+        info = " ".join(x for x in (_machine(), args.note.strip()) if x)
+        print(f"[faults] {len(scenarios)} scenarios × {len(cells)} cells × {n_seeds} seeds, "
+              f"{args.workers} workers", file=sys.stderr, flush=True)
+        sw = run_sweep(scenarios, cells, seeds, workers=args.workers, duration=args.duration,
+                       progress=lambda m: print(f"[faults] {m}", file=sys.stderr, flush=True))
     try:
         rel = str(args.img_dir.resolve().relative_to(args.output.resolve().parent))
     except ValueError:
@@ -635,9 +705,8 @@ def main(argv: list[str] | None = None) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(render(old, body))
         print(f"[faults] wrote {out} and {args.img_dir}/faults_*.png", file=sys.stderr)
-    if args.json is not None:
-        args.json.write_text(json.dumps({"runs": sw.runs, "picks": {
-            f"{s}:{i}": v for (s, i), v in sw.picks.items()}}, indent=1))
+    if args.json is not None and args.from_json is None:
+        save_json(args.json, sw, info, args.quick)
     for h in heads:
         print(summary_line(h))
     print(f"[faults] done in {sw.wall:.0f} s ({len(sw.runs)} runs)", file=sys.stderr)

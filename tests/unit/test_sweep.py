@@ -1,0 +1,82 @@
+"""The fault sweep (bench/faults.py): its machinery on a tiny grid, and, marked
+slow, the acceptance-style properties on a moderate one."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from bench import faults
+from bench.faults import default_cells, grid_cell, run_sweep, section, stats
+
+
+def test_tiny_sweep_produces_a_table_and_heat_maps(tmp_path):
+    cells = [grid_cell(0.0, 0.0), grid_cell(0.1, 0.1)]
+    sw = run_sweep(["circle"], cells, [1], workers=1, duration=75.0)
+    assert len(sw.runs) == 2
+    assert sw.picks[("circle", 0)] is not None  # the fault-free run found an encounter
+    ideal = stats(sw.cell_runs("circle", "d0-l0"))
+    lossy = stats(sw.cell_runs("circle", "d0.1-l0.1"))
+    for st in (ideal, lossy):
+        assert st.runs == 1
+        assert 0.8 <= st.aa < 5.0  # safe, and the agents did meet
+        assert st.ab is None  # no class-B in circle
+        assert st.collisions == 0 and st.violations == 0
+        assert st.arrived_mean == st.arrived_min == 100.0  # 8 of 8 in 75 s (about 60 s at 0.1 s / 10 %)
+    # Ideal: mostly one control period (Jacobi); a body re-entering R_c is first
+    # matched with its last message from before it left, at most stale_timeout old.
+    assert 0.05 <= ideal.age_p99 <= 0.5
+    assert lossy.age_p99 >= 0.15 and lossy.age_p99 > ideal.age_p99  # delay + one period
+
+    body, heads = section(sw, tmp_path / "img", "img", quick=True)
+    rows = [line for line in body.splitlines() if line.startswith("| 0")]
+    assert [r.split("|")[1].strip() for r in rows] == ["0 s / 0 %", "0.1 s / 10 %"]
+    assert "### circle" in body and "![min_distance](img/faults_min_distance.png)" in body
+    for name in ("min_distance", "arrivals", "violations"):
+        png = tmp_path / "img" / f"faults_{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    (h,) = heads
+    assert h["scenario"] == "circle" and h["runs"] == 2 and h["collisions"] == 0
+    assert 0.8 <= h["min_d"] < 5.0
+
+    # Regeneration rewrites only the marked block.
+    doc = f"# Title\n\nhand-written\n\n{faults.START}\nold\n{faults.END}\n\nmore prose\n"
+    new = faults.render(doc, body)
+    assert new.startswith("# Title\n\nhand-written\n\n") and new.endswith("\n\nmore prose\n")
+    assert "\nold\n" not in new and body.strip() in new
+    assert faults.render(new, body) == new
+    assert re.search(re.escape(faults.START) + ".*" + re.escape(faults.END), new, re.S)
+
+
+def test_fault_cell_targets_an_agent_in_conflict(tmp_path):
+    kill = next(c for c in default_cells() if c.key == "kill-ideal")
+    sw = run_sweep(["crossing"], [grid_cell(0.0, 0.0), kill], [1], workers=1, duration=40.0)
+    target, at = sw.picks[("crossing", 0)]
+    assert target in {"w1", "w2", "e1", "e2", "s1", "s2", "n1", "n2"} and 1.0 <= at < 40.0
+    (run,) = sw.cell_runs("crossing", "kill-ideal")
+    assert run["faults"] == ["kill"] and run["can_arrive"] == 7  # the dead one cannot
+    assert run["collisions"] == 0
+
+
+@pytest.mark.slow
+def test_acceptance_properties_on_circle_and_crossing():
+    """No collision anywhere; no violation up to 0.2 s delay with 30 % loss;
+    at least 90 % of class-A agents arrive in every run. (paper-20-classB does
+    not meet these under impaired channels: docs/reliability.md.)"""
+    scenarios = ["circle", "crossing"]
+    cells = default_cells()
+    sw = run_sweep(scenarios, cells, [1, 2, 3], workers=2)
+    failures = []
+    for scen in scenarios:
+        for c in cells:
+            st = stats(sw.cell_runs(scen, c.key))
+            assert st is not None, (scen, c.key)
+            if st.collisions:
+                failures.append((scen, c.key, "collision", st.collisions))
+            if (c.group == "grid" and c.delay <= 0.2 + 1e-9 and c.loss <= 0.3 + 1e-9
+                    and st.violations):
+                failures.append((scen, c.key, "violation", st.violations))
+            if st.arrived_min < 90.0:
+                failures.append((scen, c.key, "arrivals", st.arrived_min))
+    assert not failures, failures
