@@ -110,8 +110,8 @@ class Heard(NamedTuple):
 class Memory:
     """What an agent carries from one control period to the next."""
 
-    __slots__ = ("aim", "arrived", "band", "in_conflict", "n_dropped", "n_sat_omega",
-                 "n_sat_safe", "n_sat_u", "seen", "u_eps")
+    __slots__ = ("aim", "arrived", "band", "escape", "in_conflict", "n_dropped", "n_escape",
+                 "n_sat_omega", "n_sat_safe", "n_sat_u", "seen", "u_eps")
 
     def __init__(self) -> None:
         self.u_eps: float | None = None  # m/s, u_ic held since entering the conflict zone
@@ -124,6 +124,8 @@ class Memory:
         self.n_sat_safe = 0  # safe speeds (24)/(25) whose denominator blew up
         self.n_dropped = 0  # control periods squeezed: the bounds could not all be met
         self.seen: dict[str, float] = {}  # class-A bodies sensed but not heard: since when
+        self.escape = False  # squeezed by a closing class-B: steering out (see decide)
+        self.n_escape = 0  # control periods spent escaping
 
 
 class Decision(NamedTuple):
@@ -291,6 +293,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     elif dist_g <= params.goal_radius:
         memory.arrived = True
         memory.aim = None
+    elif (memory.aim is None and dist_g < _OVERSHOOT and not obstacles
+          and goal.px * dgx + goal.py * dgy > 0.0):
+        # Overshot: passed the goal without touching it (a neighbour pushed it
+        # aside on the final approach). From ahead of the goal the dipole (8)
+        # loops back with diameter ‖δ‖²/|δ⊥|, unbounded as δ⊥ → 0: measured, an
+        # agent 0.8 m past its goal that drove 40 m away. Re-approach straight.
+        memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
     if memory.aim is not None:
         goal = memory.aim
     u_c = 0.0 if memory.arrived else params.k_u * math.tanh(dist_g)
@@ -445,6 +454,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             for upper, v, lev, _w in bounds:
                 if lev > 0 and ((low > v + 1e-9) if upper else (low < v - 1e-9)):
                     nc = True
+            if any(lev == 0 for _up, _v, lev, _w in bounds):
+                memory.escape = True  # kept only while a class-B closes in
         u = nominal
         if u < low:
             u = low
@@ -462,6 +473,22 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # --- field (19) with the obstacles' plan (17) as attractive term; φ̇ ------
     fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, neighbours, params,
                                           obstacles, bump, geo)
+    if memory.escape:
+        # Squeezed by two or more class-B closing in (a pincer: every heading the field
+        # offers closes on one of them, the bounds cancel and the agent stalls
+        # where their paths cross). Steer along the heading that opens the
+        # distance to every threat fastest, forwards or backwards, whichever
+        # needs less turning; the speed law keeps setting u.
+        esc = _escape_heading(neighbours, geo, d_c, d_eps, u_max) if n_b else None
+        if esc is None:
+            memory.escape = False
+        else:
+            if math.cos(theta - esc) < 0.0:
+                esc = wrap(esc + math.pi)
+            phi = esc
+            phi_dot = 0.0
+            fx, fy = math.cos(esc), math.sin(esc)
+            memory.n_escape += 1
     if u == 0.0 and memory.arrived and not memory.in_conflict:
         phi = theta  # parked at the goal: keep the heading the approach gave
         omega = 0.0
@@ -484,6 +511,47 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
     return Decision(u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min)
+
+
+_OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
+_CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
+_ESCAPE_DIRS = tuple((math.cos(2.0 * math.pi * k / 72), math.sin(2.0 * math.pi * k / 72))
+                     for k in range(72))
+
+
+def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: float,
+                    d_eps: float, u_max: float) -> float | None:
+    """The direction of travel that maximises the smallest weighted opening rate
+    d|r_ki|/dt over the threats (class-B within d_c, class-A within d_ε), i
+    moving at u_max and each threat keeping its velocity; weights grow as a
+    threat nears. None unless two or more class-B that near are closing in: a
+    single class-B is the paper's case, and escaping it was measured to cost
+    more in the dense paper-20-classB crowd than it saved."""
+    threats = []
+    n_closing = 0
+    for nb, (rx, ry, d, de) in zip(neighbours, geo, strict=True):
+        if d <= TINY or de > (d_c if nb.is_b else d_eps):
+            continue
+        ex, ey = rx / d, ry / d
+        closing = ex * nb.u * math.cos(nb.theta) + ey * nb.u * math.sin(nb.theta)
+        # A standing class-B (a dead robot) cannot close a pincer: the field goes round it.
+        n_closing += nb.is_b and closing > _CLOSING
+        threats.append((ex, ey, closing, 1.0 / (max(de, 0.0) + 0.05)))
+    if n_closing < 2:
+        return None  # one class-B alone is the paper's case: (25) and the field handle it
+    best = -math.inf
+    best_k = 0
+    for k, (cx, cy) in enumerate(_ESCAPE_DIRS):
+        worst = math.inf
+        for ex, ey, closing, w in threats:
+            r = w * (u_max * (ex * cx + ey * cy) - closing)
+            if r < worst:
+                worst = r
+        if worst > best:
+            best = worst
+            best_k = k
+    cx, cy = _ESCAPE_DIRS[best_k]
+    return math.atan2(cy, cx)
 
 
 def _max_min(bounds: Sequence[tuple[bool, float, int, float]], low: float,

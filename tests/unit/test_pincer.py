@@ -3,10 +3,10 @@
 Class-B agents yield to no one. When two or three close in from different
 sides, every heading the field (19) offers closes on one of them, the speed
 bounds (25) contradict each other and the paper's law stalls the agent where
-their paths meet. A moving agent gets through (these pass); an agent parked at
-its goal, where the paths meet, does not always (xfail, strict: the known
-limitation of docs/reliability.md §3; three escape-steering variants were tried
-on 2026-12-14 and each broke paper-20-classB on the ideal channel).
+their paths meet. decide() then steers along the heading that opens the
+distance to every closing threat fastest (_escape_heading). A moving agent gets
+through; an agent parked where three paths meet does not always (strict xfails:
+the known limitation of docs/reliability.md §3).
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ import tomllib
 
 import pytest
 
+from protocol.decision import Goal, Memory, Neighbour, decide
+from protocol.params import Params, Robust
 from protocol.scenario import parse_scenario
 from world.sim import simulate
 
@@ -42,10 +44,59 @@ PARKED = pytest.mark.xfail(strict=True, reason="a parked agent caught where 2-3 
 
 @pytest.mark.parametrize(("n_b", "speed", "parked"), [
     (2, 0.2, False), (2, 0.3, False), (3, 0.2, False), (3, 0.3, False), (2, 0.2, True),
-    pytest.param(2, 0.3, True, marks=PARKED), pytest.param(3, 0.2, True, marks=PARKED),
+    (2, 0.3, True), pytest.param(3, 0.2, True, marks=PARKED),
     pytest.param(3, 0.3, True, marks=PARKED)])
 def test_a_pincer_of_class_b(n_b, speed, parked):
     sc = parse_scenario(tomllib.loads(_pincer_toml(n_b, speed, parked)), "pincer")
     s = simulate(sc).summary
     assert s["collisions"] == 0 and s["violations"] == 0, s["min_distance"]
     assert s["min_distance"]["AB"] > sc.params.d_m
+
+
+def test_squeeze_by_closing_class_b_turns_the_agent_out_of_it():
+    """Two class-B closing head-on from both sides along the agent's heading: the
+    bounds contradict (one says forwards, one backwards) and the agent, which
+    the paper's law would stop, turns to a side."""
+    p, rb, mem = Params(), Robust(), Memory()
+    goal = Goal.make(5.0, 0.0, 0.0)
+    nbrs = [Neighbour("b0", 0.95, 0.0, math.pi, 0.3, 0.0, True, False, False, 0.3),
+            Neighbour("b1", -0.95, 0.0, 0.0, 0.3, 0.0, True, False, False, 0.3)]
+    d = decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)
+    assert mem.escape and mem.n_escape == 1
+    assert abs(math.cos(d.phi)) < 0.1  # sideways, perpendicular to both threats
+    assert abs(d.omega) > 1.0
+    # Once they are past (no class-B within d_c), the field takes over again.
+    far = [n._replace(y=3.0) for n in nbrs]
+    decide(0.0, 0.0, math.pi / 2, goal, far, p, rb, mem)
+    assert not mem.escape
+
+
+def test_a_standing_class_b_is_left_to_the_field():
+    """A dead robot (silent, standing) cannot close a pincer: no escape mode, so
+    the agent goes round it as the field says instead of backing off for ever."""
+    p, rb, mem = Params(), Robust(), Memory()
+    goal = Goal.make(5.0, 0.0, 0.0)
+    nbrs = [Neighbour("w1", 0.95, 0.0, 0.0, 0.0, 1.0, True, False, False, 0.2),
+            Neighbour("b1", -0.95, 0.0, 0.0, 0.0, 1.0, True, False, False, 0.2)]
+    decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)
+    assert not mem.escape and mem.n_escape == 0
+
+
+def test_an_agent_that_overshoots_its_goal_re_approaches_straight():
+    """0.8 m past the goal, nearly on its axis: the dipole (8) would loop back
+    through a circle of diameter |δ|²/|δ⊥| (here 6.4 m and growing); instead
+    the agent aims straight at the goal and arrives (measured: crossing at
+    0.3 s / 50 % loss, seed 2, drove 40 m away before this rule)."""
+    p, rb = Params(), Robust()
+    goal = Goal.make(0.0, 12.0, math.pi / 2)
+    mem = Memory()
+    x, y, th = 0.1, 12.8, math.pi / 2
+    dt = 0.05
+    for _ in range(600):
+        d = decide(x, y, th, goal, (), p, rb, mem)
+        x += d.u * math.cos(th) * dt
+        y += d.u * math.sin(th) * dt
+        th += d.omega * dt
+        if mem.arrived:
+            break
+    assert mem.arrived and math.hypot(x, y - 12.0) <= p.goal_radius + 1e-9

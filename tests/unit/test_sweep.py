@@ -23,7 +23,7 @@ def test_tiny_sweep_produces_a_table_and_heat_maps(tmp_path):
         assert 0.8 <= st.aa < 5.0  # safe, and the agents did meet
         assert st.ab is None  # no class-B in circle
         assert st.collisions == 0 and st.violations == 0
-        assert st.arrived_mean == st.arrived_min == 100.0  # 8 of 8 in 75 s (about 60 s at 0.1 s / 10 %)
+        assert st.arrived_mean == st.arrived_min == 100.0  # 8 of 8 in 75 s (~60 s needed)
     # Ideal: mostly one control period (Jacobi); a body re-entering R_c is first
     # matched with its last message from before it left, at most stale_timeout old.
     assert 0.05 <= ideal.age_p99 <= 0.5
