@@ -372,6 +372,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # was tried and measured worse: it pushed agents into chains of class-A
     # collisions.) lev: 0 class-B, 1 class-A that announced nc, 2 cooperative.
     bounds: list[tuple[bool, float, int, float]] = []  # (is_upper, value, lev, weight)
+    n_closing_b = 0
     band = memory.band if hyst > 0.0 else None
     new_band: set[str] | None = set() if band is not None else None
     for nb, (rx, ry, _d, de) in zip(neighbours, geo, strict=True):
@@ -379,6 +380,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if nb.is_b:
             if de > d_c:
                 continue
+            if nb.u > _CLOSING and (rx * math.cos(nb.theta) + ry * math.sin(nb.theta)) * nb.u \
+                    > _CLOSING * _d:
+                n_closing_b += 1  # closing in on i faster than _CLOSING
             if -TINY < jk < TINY:
                 memory.n_sat_safe += 1
                 continue
@@ -454,8 +458,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             for upper, v, lev, _w in bounds:
                 if lev > 0 and ((low > v + 1e-9) if upper else (low < v - 1e-9)):
                     nc = True
-            if any(lev == 0 for _up, _v, lev, _w in bounds):
-                memory.escape = True  # kept only while a class-B closes in
+            if n_closing_b >= 2 and any(lev == 0 for _up, _v, lev, _w in bounds):
+                memory.escape = True  # kept while two or more class-B close in
         u = nominal
         if u < low:
             u = low
@@ -479,7 +483,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # where their paths cross). Steer along the heading that opens the
         # distance to every threat fastest, forwards or backwards, whichever
         # needs less turning; the speed law keeps setting u.
-        esc = _escape_heading(neighbours, geo, d_c, d_eps, u_max) if n_b else None
+        esc = _escape_heading(neighbours, geo, d_c, d_eps, u_max) if n_closing_b >= 2 else None
         if esc is None:
             memory.escape = False
         else:
@@ -515,8 +519,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
 
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
 _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
-_ESCAPE_DIRS = tuple((math.cos(2.0 * math.pi * k / 72), math.sin(2.0 * math.pi * k / 72))
-                     for k in range(72))
+_TWO_PI = 2.0 * math.pi
 
 
 def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: float,
@@ -539,50 +542,97 @@ def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: 
         threats.append((ex, ey, closing, 1.0 / (max(de, 0.0) + 0.05)))
     if n_closing < 2:
         return None  # one class-B alone is the paper's case: (25) and the field handle it
-    best = -math.inf
-    best_k = 0
-    for k, (cx, cy) in enumerate(_ESCAPE_DIRS):
-        worst = math.inf
+
+    def score(a: float) -> float:
+        cx = u_max * math.cos(a)
+        cy = u_max * math.sin(a)
+        m = math.inf
         for ex, ey, closing, w in threats:
-            r = w * (u_max * (ex * cx + ey * cy) - closing)
-            if r < worst:
-                worst = r
-        if worst > best:
-            best = worst
-            best_k = k
-    cx, cy = _ESCAPE_DIRS[best_k]
-    return math.atan2(cy, cx)
+            r = w * (ex * cx + ey * cy - closing)
+            if r < m:
+                m = r
+        return m
+
+    # Coarse to fine: 16 directions, then three refinements around the best
+    # (to 2.8°, finer than the steering can follow within a period).
+    best_a = 0.0
+    best = -math.inf
+    for k in range(16):
+        a = _TWO_PI * k / 16
+        v = score(a)
+        if v > best:
+            best, best_a = v, a
+    step = _TWO_PI / 32
+    for _ in range(3):
+        for a in (best_a - step, best_a + step):
+            v = score(a)
+            if v > best:
+                best, best_a = v, a
+        step *= 0.5
+    return wrap(best_a)
 
 
 def _max_min(bounds: Sequence[tuple[bool, float, int, float]], low: float,
              high: float) -> float:
     """argmax over low ≤ u ≤ high of min_k w_k s_k(u), s_k the slack of bound k.
 
-    The objective is concave and piecewise linear (upper bounds decrease in u,
-    lower bounds increase), so its maximum is at an end of the interval or
-    where an upper and a lower bound's weighted slacks are equal.
+    The smallest weighted slack of the upper bounds, g⁺(u), decreases in u and
+    that of the lower bounds, g⁻(u), increases, so the maximum of min(g⁺, g⁻)
+    is at an end of the interval or where they cross: a root of the strictly
+    decreasing, piecewise-linear g⁺ − g⁻, found by Newton steps on the active
+    pair (exact on its piece) kept inside a bisection bracket. O(n) per step
+    and a few steps, where trying every upper/lower crossing was O(n³).
     """
-    cands = [low, high]
-    for up_a, va, _la, wa in bounds:
-        if not up_a:
-            continue
-        for up_b, vb, _lb, wb in bounds:
-            if not up_b:
-                u = (wa * va + wb * vb) / (wa + wb)
-                if low < u < high:
-                    cands.append(u)
-    best_u = low
-    best = -math.inf
-    for u in cands:
-        worst = math.inf
-        for up, v, _lev, w in bounds:
-            sl = w * ((v - u) if up else (u - v))
-            if sl < worst:
-                worst = sl
-        if worst > best:
-            best = worst
-            best_u = u
-    return best_u
+    ups = [(v, w) for up, v, _lev, w in bounds if up]
+    los = [(v, w) for up, v, _lev, w in bounds if not up]
+    if not los:
+        return low  # only upper bounds: the slack shrinks as u grows
+    if not ups:
+        return high
+    h, u = _slack_gap(ups, los, low)
+    if h <= 0.0:
+        return low
+    h, _ = _slack_gap(ups, los, high)
+    if h >= 0.0:
+        return high
+    lo = low
+    hi = high
+    for _ in range(60):
+        if not lo < u < hi:
+            u = 0.5 * (lo + hi)
+        h, nu = _slack_gap(ups, los, u)
+        if h > 0.0:
+            lo = u
+        elif h < 0.0:
+            hi = u
+        else:
+            return u
+        if nu == u or hi - lo < 1e-12:
+            break
+        u = nu
+    return u
+
+
+def _slack_gap(ups: list[tuple[float, float]], los: list[tuple[float, float]],
+               u: float) -> tuple[float, float]:
+    """g⁺(u) − g⁻(u), and where the two bounds that are smallest at u cross."""
+    gu = math.inf
+    av = aw = 0.0
+    for v, w in ups:
+        s = w * (v - u)
+        if s < gu:
+            gu = s
+            av = v
+            aw = w
+    gl = math.inf
+    bv = bw = 0.0
+    for v, w in los:
+        s = w * (u - v)
+        if s < gl:
+            gl = s
+            bv = v
+            bw = w
+    return gu - gl, (aw * av + bw * bv) / (aw + bw)
 
 
 def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,

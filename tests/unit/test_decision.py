@@ -9,6 +9,8 @@ import subprocess
 import sys
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from protocol.decision import (
     CASES,
@@ -289,3 +291,23 @@ def test_field_mode_predicts_forward():
              "old": Heard(5.0, 0.5, 0.0, 0.0, 0.5, False, False)}
     (n,) = build_neighbours(10.0, 0.0, 0.0, P, Robust(), heard, None)
     assert n.id == "k" and n.x == pytest.approx(1.1) and n.age == pytest.approx(0.2)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.floats(-1.2, 1.2), st.just(0),
+                          st.floats(0.05, 20.0)), min_size=1, max_size=16))
+def test_max_min_is_the_best_compromise(bounds):
+    """_max_min's answer is as good as the best of a fine grid and of every
+    upper/lower crossing (the exhaustive O(n³) search it replaced)."""
+    from protocol.decision import _max_min
+
+    def worst(u):
+        return min(w * ((v - u) if up else (u - v)) for up, v, _lev, w in bounds)
+
+    u = _max_min(bounds, -1.0, 1.0)
+    assert -1.0 <= u <= 1.0
+    cands = [-1.0 + 2.0 * k / 2000 for k in range(2001)]
+    cands += [(wa * va + wb * vb) / (wa + wb) for ua, va, _a, wa in bounds if ua
+              for ub, vb, _b, wb in bounds if not ub]
+    best = max(worst(c) for c in cands if -1.0 <= c <= 1.0)
+    assert worst(u) >= best - 1e-9 * max(1.0, abs(best))
