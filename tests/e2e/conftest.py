@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.scenarios import four_way
+
 ZFLEET = shutil.which("zfleet", path=str(Path(sys.executable).parent)) or "zfleet"
 
 
@@ -56,37 +58,7 @@ def wait_gone(pids, timeout: float = 10.0) -> list[int]:
 def small_scenario(tmp_path: Path) -> Path:
     """Four class-A agents swapping places while a class-B crosses, 45 s."""
     p = tmp_path / "small.toml"
-    p.write_text('''
-name = "small"
-[sim]
-duration = 45.0
-control_period = 0.05
-[[agents]]
-id = "a01"
-class = "A"
-start = [-3.0, 0.1, 0.0]
-goal = [3.0, 0.0]
-[[agents]]
-id = "a02"
-class = "A"
-start = [3.0, -0.1, 3.1416]
-goal = [-3.0, 0.0]
-[[agents]]
-id = "a03"
-class = "A"
-start = [0.1, -3.0, 1.5708]
-goal = [0.0, 3.0]
-[[agents]]
-id = "a04"
-class = "A"
-start = [-0.1, 3.0, -1.5708]
-goal = [0.0, -3.0]
-[[agents]]
-id = "b01"
-class = "B"
-start = [-4.0, -4.0, 0.7854]
-speed = 0.3
-''')
+    p.write_text(four_way("small", 45.0))
     return p
 
 

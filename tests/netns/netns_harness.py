@@ -47,6 +47,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tests.support.scenarios import four_way
+
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 SUBNET = "10.77.0"  # a /24 configured only inside our namespaces
@@ -372,37 +374,7 @@ table inet {table} {{
 
 
 # ------------------------------------------------------------------ the fleet on top
-SCENARIO = '''
-name = "netns-crossing"
-[sim]
-duration = {duration}
-control_period = 0.05
-[[agents]]
-id = "a01"
-class = "A"
-start = [-3.0, 0.1, 0.0]
-goal = [3.0, 0.0]
-[[agents]]
-id = "a02"
-class = "A"
-start = [3.0, -0.1, 3.1416]
-goal = [-3.0, 0.0]
-[[agents]]
-id = "a03"
-class = "A"
-start = [0.1, -3.0, 1.5708]
-goal = [0.0, 3.0]
-[[agents]]
-id = "a04"
-class = "A"
-start = [-0.1, 3.0, -1.5708]
-goal = [0.0, -3.0]
-[[agents]]
-id = "b01"
-class = "B"
-start = [-4.0, -4.0, 0.7854]
-speed = 0.3
-'''
+SCENARIO = four_way("netns-crossing", "{duration}")  # str.format(duration=...) later
 AGENTS = ["a01", "a02", "a03", "a04"]
 CLASS_B = {"b01"}
 D_M = 0.8  # the scenario's minimum separation (protocol default)
