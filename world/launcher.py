@@ -181,7 +181,7 @@ class _ClockWatch:
 
 
 def run_fleet(args: argparse.Namespace) -> int:
-    from world.cli import _print_outcome, default_out
+    from world.cli import default_out
     from world.faults import expand
 
     sc = load_scenario(args.scenario, args.overrides)  # ScenarioError → exit 2 in main()
@@ -236,7 +236,7 @@ def run_fleet(args: argparse.Namespace) -> int:
     summary["processes"] = {"agents": {a: pids for a, pids in fleet.history.items()},
                             "world": fleet.world.pid}
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")
-    _print_outcome(summary, out)
+    # The world process, whose output is ours, has already printed the outcome.
     return 0
 
 
