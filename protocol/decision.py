@@ -347,7 +347,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             n_a += 1
             if nb.b:
                 mu = True
-        geo.append((rx, ry, d, de))
+        # Its velocity, once: pass 2, the field and the escape all need it.
+        nu = nb.u
+        geo.append((rx, ry, d, de, nu * math.cos(nb.theta), nu * math.sin(nb.theta)))
     b_flag = n_b > 0
 
     # --- held u_iε (value of u_ic on entering the conflict zone) -------------
@@ -375,13 +377,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     n_closing_b = 0
     band = memory.band if hyst > 0.0 else None
     new_band: set[str] | None = set() if band is not None else None
-    for nb, (rx, ry, _d, de) in zip(neighbours, geo, strict=True):
+    for nb, (rx, ry, _d, de, kvx, kvy) in zip(neighbours, geo, strict=True):
         jk = rx * ct + ry * st  # J = r_kiᵀ η_i (r_ki = r_i − r_k)
         if nb.is_b:
             if de > d_c:
                 continue
-            if nb.u > _CLOSING and (rx * math.cos(nb.theta) + ry * math.sin(nb.theta)) * nb.u \
-                    > _CLOSING * _d:
+            if rx * kvx + ry * kvy > _CLOSING * _d:
                 n_closing_b += 1  # closing in on i faster than _CLOSING
             if -TINY < jk < TINY:
                 memory.n_sat_safe += 1
@@ -412,7 +413,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             lev = 1 if nb.nc else 2
             share = 1.0 if nb.nc else eps_i  # a neighbour that will not help gets none
             # (24): u_is|k = u_k r_kiᵀη_k / r_kiᵀη_i, of which i takes the share ε_i
-            u_s = share * nb.u * (rx * math.cos(nb.theta) + ry * math.sin(nb.theta)) / jk
+            u_s = share * (rx * kvx + ry * kvy) / jk
             w = (de - d_m) / (d_eps - d_m)
             if w < 0.0:
                 w = 0.0
@@ -532,11 +533,11 @@ def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: 
     more in the dense paper-20-classB crowd than it saved."""
     threats = []
     n_closing = 0
-    for nb, (rx, ry, d, de) in zip(neighbours, geo, strict=True):
+    for nb, (rx, ry, d, de, kvx, kvy) in zip(neighbours, geo, strict=True):
         if d <= TINY or de > (d_c if nb.is_b else d_eps):
             continue
         ex, ey = rx / d, ry / d
-        closing = ex * nb.u * math.cos(nb.theta) + ey * nb.u * math.sin(nb.theta)
+        closing = ex * kvx + ey * kvy
         # A standing class-B (a dead robot) cannot close a pincer: the field goes round it.
         n_closing += nb.is_b and closing > _CLOSING
         threats.append((ex, ey, closing, 1.0 / (max(de, 0.0) + 0.05)))
@@ -638,14 +639,14 @@ def _slack_gap(ups: list[tuple[float, float]], los: list[tuple[float, float]],
 def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
                    neighbours: Sequence[Neighbour], params: Params,
                    obstacles: Sequence[ObstacleGeom] = (), bump: AgentBump | None = None,
-                   geo: Sequence[tuple[float, float, float, float]] | None = None,
+                   geo: Sequence[tuple[float, float, float, float, float, float]] | None = None,
                    ) -> tuple[float, float, float, float]:
     """F*_i of (19) at r = (x, y), its direction φ and φ̇ along ṙ_i = (vx, vy).
 
     The attractive term is the unit static plan (17) (just (8) without
     obstacles); neighbours move with their received speed along their heading.
     φ̇ is analytic: (F* × Ḟ*) / ‖F*‖². Returns (F*_x, F*_y, φ, φ̇); φ is 0 and
-    φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·) per neighbour
+    φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y) per neighbour
     already computed by the caller.
     """
     if obstacles:
@@ -701,14 +702,18 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
             rx = x - nb.x
             ry = y - nb.y
             d = math.sqrt(rx * rx + ry * ry)
+            if d > d_c or d < TINY:
+                continue
+            kvx = nb.u * math.cos(nb.theta)
+            kvy = nb.u * math.sin(nb.theta)
         else:
-            rx, ry, d, _ = geo[k]
-        if d > d_c or d < TINY:
-            continue
+            rx, ry, d, _, kvx, kvy = geo[k]
+            if d > d_c or d < TINY:
+                continue
         nx = rx / d
         ny = ry / d
-        wx = vx - nb.u * math.cos(nb.theta)  # relative velocity ṙ_i − ṙ_j
-        wy = vy - nb.u * math.sin(nb.theta)
+        wx = vx - kvx  # relative velocity ṙ_i − ṙ_j
+        wy = vy - kvy
         ddot = nx * wx + ny * wy
         if d < d_r:
             s = 1.0
