@@ -293,13 +293,18 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     elif dist_g <= params.goal_radius:
         memory.arrived = True
         memory.aim = None
-    elif (memory.aim is None and dist_g < _OVERSHOOT and not obstacles
-          and goal.px * dgx + goal.py * dgy > 0.0):
-        # Overshot: passed the goal without touching it (a neighbour pushed it
-        # aside on the final approach). From ahead of the goal the dipole (8)
-        # loops back with diameter ‖δ‖²/|δ⊥|, unbounded as δ⊥ → 0: measured, an
-        # agent 0.8 m past its goal that drove 40 m away. Re-approach straight.
-        memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
+    elif memory.aim is None and goal.px * dgx + goal.py * dgy > 0.0:
+        # Ahead of the goal line. From there the dipole (8) loops back to the
+        # goal along a circle of diameter ‖δ‖²/|δ⊥|, unbounded as δ⊥ → 0.
+        # Re-approach straight (arriving with another heading) when that loop
+        # is more than _LOOP times the direct distance, or when the agent has
+        # just overshot (passed beside its goal, pushed aside on its final
+        # approach; not where obstacles' plan (17) owns the approach). Measured:
+        # an agent 0.8 m past its goal drove 40 m away; a goal heading pointing
+        # back at the start sent one round an 8 m loop at 0.075 m/s.
+        perp = abs(goal.px * dgy - goal.py * dgx)
+        if dist_g > _LOOP * perp or (dist_g < _OVERSHOOT and not obstacles):
+            memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
     if memory.aim is not None:
         goal = memory.aim
     u_c = 0.0 if memory.arrived else params.k_u * math.tanh(dist_g)
@@ -313,6 +318,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.band = set()
         if u_c == 0.0:
             return Decision(0.0, 0.0, False, False, False, theta, _FREE, 0, 0, math.inf)
+        if obstacles:
+            u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles)
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
                                               obstacles, bump)
         if fx * fx + fy * fy > TINY:
@@ -474,6 +481,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if u > u_max or u < -u_max:
         u = u_max if u > 0 else -u_max
         memory.n_sat_u += 1
+    if obstacles:
+        u = _obstacle_cap(x, y, ct, st, u, obstacles)
 
     # --- field (19) with the obstacles' plan (17) as attractive term; φ̇ ------
     fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, neighbours, params,
@@ -519,6 +528,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
 
 
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
+_LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
 _TWO_PI = 2.0 * math.pi
 
@@ -571,6 +581,35 @@ def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: 
                 best, best_a = v, a
         step *= 0.5
     return wrap(best_a)
+
+
+def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,
+                  obstacles: Sequence[ObstacleGeom]) -> float:
+    """(25) for a static obstacle (a class-B of speed 0): moving towards an
+    obstacle inside its blending zone, the closing speed scales down with the
+    clearance left, to 0 at ϱ_Z. The plan (17) alone only steers: an agent arriving
+    head-on, near the obstacle's rear axis where its field turns slowly, was
+    measured grazing an obstacle by 3 mm before it had turned."""
+    for ob in obstacles:
+        rx = x - ob.ox
+        ry = y - ob.oy
+        d2 = rx * rx + ry * ry
+        if d2 >= ob.rho_f2:
+            continue
+        j = rx * ct + ry * st  # > 0: heading away from the obstacle
+        if u * j >= 0.0:
+            continue  # moving away (or tangentially)
+        r2 = ob.radius * ob.radius
+        rho_z = math.sqrt(r2 - ob.beta_z)
+        rho_f = math.sqrt(ob.rho_f2)
+        d = math.sqrt(d2)
+        w = (d - rho_z) / (rho_f - rho_z)
+        # The closing speed |u|·|J|/d may be at most w·|u|: a glancing approach
+        # keeps its speed, a head-on one stops at ϱ_Z.
+        f = 0.0 if w <= 0.0 else w * d / abs(j)
+        if f < 1.0:
+            u *= f
+    return u
 
 
 def _max_min(bounds: Sequence[tuple[bool, float, int, float]], low: float,

@@ -74,3 +74,33 @@ def perturbed_circle(seed: int, n: int = 10, radius: float = 6.0, duration: floa
             "sim": {"dt": 0.01, "control_period": 0.05, "duration": duration, "seed": seed},
             "channel": channel or {}, "agents": agents}
     return parse_scenario(data, source=f"circle:{seed}")
+
+
+def random_obstacle_field(seed: int, tries: int = 200) -> Scenario:
+    """One class-A agent crossing a field of 4-9 static obstacles at the scale of
+    the bundled paper-static (ϱ = 2 cm), with a random goal heading; fields
+    that break the zone condition (16) or overlap the start or goal are drawn
+    again (the scenario validator decides)."""
+    from protocol.scenario import ScenarioError, load_scenario
+
+    base = load_scenario("paper-static").to_dict()
+    rng = np.random.default_rng(seed)
+    for _ in range(tries):
+        d = dict(base)
+        n = int(rng.integers(4, 10))
+        d["obstacles"] = [{"center": [float(rng.uniform(-0.3, 0.25)),
+                                      float(rng.uniform(-0.45, 0.45))],
+                           "radius": float(rng.uniform(0.02, 0.04)), "blend": 0.02}
+                          for _ in range(n)]
+        a = dict(d["agents"][0])
+        a["start"] = [float(rng.uniform(-0.6, -0.4)), float(rng.uniform(-0.4, 0.4)),
+                      float(rng.uniform(-math.pi, math.pi))]
+        a["goal"] = [float(rng.uniform(0.3, 0.6)), float(rng.uniform(-0.4, 0.4)),
+                     float(rng.uniform(-math.pi, math.pi))]
+        d["agents"] = [a]
+        d["name"] = f"obstacles-{seed}"
+        try:
+            return parse_scenario(d, source=f"random-obstacles:{seed}")
+        except ScenarioError:
+            continue
+    raise RuntimeError(f"no feasible obstacle field for seed {seed} in {tries} tries")

@@ -87,3 +87,24 @@ def test_random_generator_is_feasible_and_seeded():
     assert a == b
     starts = [s.start for s in a.agents]
     assert min(math.dist(p[:2], q[:2]) for i, p in enumerate(starts) for q in starts[i + 1:]) >= 0.8
+
+
+@pytest.mark.slow
+def test_random_obstacle_fields_are_never_touched():
+    """Seeded random obstacle fields (random goal headings, some pointing back at
+    the start): no obstacle is ever touched, and all but two converge. Seeds 50,
+    64 and 111 are the fields among 0-129 where the agent touched an obstacle
+    before the obstacle speed cap; in 50 and 111 it arrives on an obstacle's
+    rear axis, where the plan (17) points into it, and the cap now stops it at
+    ϱ_Z instead of letting it collide (docs/protocol.md §16)."""
+    from tests.support.gen import random_obstacle_field
+
+    missed = []
+    for seed in [*range(16), 50, 64, 111]:
+        sc = random_obstacle_field(seed)
+        s = simulate(sc).summary
+        assert s["collisions"] == 0 and s["violations"] == 0, (seed, s["min_distance"])
+        assert s["min_distance"]["obstacle"] >= -1e-9, seed
+        if s["converged"] != 1:
+            missed.append(seed)
+    assert set(missed) <= {50, 111}, missed
