@@ -124,7 +124,7 @@ class Memory:
         self.n_sat_safe = 0  # safe speeds (24)/(25) whose denominator blew up
         self.n_dropped = 0  # control periods squeezed: the bounds could not all be met
         self.seen: dict[str, float] = {}  # class-A bodies sensed but not heard: since when
-        self.escape = False  # squeezed by a closing class-B: steering out (see decide)
+        self.escape = False  # squeezed by two or more closing class-B: steering out (decide)
         self.n_escape = 0  # control periods spent escaping
 
 
