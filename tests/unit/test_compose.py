@@ -452,14 +452,17 @@ def _compose_cli() -> list[str] | None:
             r = subprocess.run([*cmd, "version"], capture_output=True, timeout=30)
         except (OSError, subprocess.TimeoutExpired):
             continue
-        if r.returncode == 0:
+        # docker-compose 1.x (Debian's package) predates the Compose Specification
+        # (a top-level `name`, no `version`) and rejects valid files: v2 only.
+        m = re.search(rb"version v?(\d+)\.", r.stdout)
+        if r.returncode == 0 and m and int(m.group(1)) >= 2:
             return cmd
     return None
 
 
 @pytest.mark.skipif(_compose_cli() is None,
-                    reason="neither `docker compose` (the plugin) nor `docker-compose` is "
-                           "installed here, so compose's own validation cannot run")
+                    reason="no Compose v2 here (`docker compose` plugin or docker-compose "
+                           ">= 2), so compose's own validation cannot run")
 @pytest.mark.parametrize("which", ["generated", "hand-written"])
 def test_docker_compose_config_accepts_the_files(which, mixed, tmp_path):
     if which == "generated":
