@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 
-def four_way(name: str, duration: float) -> str:
+def four_way(name: str, duration: float, stagger: float = 0.0) -> str:
     """Four class-A agents swapping places across the origin while a class-B
-    drives diagonally through the middle, as TOML text."""
+    drives diagonally through the middle, as TOML text. ``stagger`` (m) moves
+    the north-south pair's starts and goals that much further out, so that it
+    reaches the centre after the east-west pair instead of with it."""
+    s = 3.0 + stagger
     return f'''
 name = "{name}"
 [sim]
@@ -24,13 +27,13 @@ goal = [-3.0, 0.0]
 [[agents]]
 id = "a03"
 class = "A"
-start = [0.1, -3.0, 1.5708]
-goal = [0.0, 3.0]
+start = [0.1, -{s}, 1.5708]
+goal = [0.0, {s}]
 [[agents]]
 id = "a04"
 class = "A"
-start = [-0.1, 3.0, -1.5708]
-goal = [0.0, -3.0]
+start = [-0.1, {s}, -1.5708]
+goal = [0.0, -{s}]
 [[agents]]
 id = "b01"
 class = "B"
