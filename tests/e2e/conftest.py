@@ -58,7 +58,10 @@ def wait_gone(pids, timeout: float = 10.0) -> list[int]:
 def small_scenario(tmp_path: Path) -> Path:
     """Four class-A agents swapping places while a class-B crosses, 45 s."""
     p = tmp_path / "small.toml"
-    p.write_text(four_way("small", 45.0))
+    # Staggered: with all four reaching the centre at once, the near-symmetric
+    # meeting resolved slowly enough, when controls were late at --speed 5, that
+    # an agent was still 0.11 m from its goal at 45 s (docs/multihost.md).
+    p.write_text(four_way("small", 45.0, stagger=1.0))
     return p
 
 
