@@ -616,63 +616,31 @@ def _max_min(bounds: Sequence[tuple[bool, float, int, float]], low: float,
              high: float) -> float:
     """argmax over low ≤ u ≤ high of min_k w_k s_k(u), s_k the slack of bound k.
 
-    The smallest weighted slack of the upper bounds, g⁺(u), decreases in u and
-    that of the lower bounds, g⁻(u), increases, so the maximum of min(g⁺, g⁻)
-    is at an end of the interval or where they cross: a root of the strictly
-    decreasing, piecewise-linear g⁺ − g⁻, found by Newton steps on the active
-    pair (exact on its piece) kept inside a bisection bracket. O(n) per step
-    and a few steps, where trying every upper/lower crossing was O(n³).
+    The objective is concave and piecewise linear (upper bounds decrease in u,
+    lower bounds increase), so its maximum is at an end of the interval or
+    where an upper and a lower bound's weighted slacks are equal.
     """
-    ups = [(v, w) for up, v, _lev, w in bounds if up]
-    los = [(v, w) for up, v, _lev, w in bounds if not up]
-    if not los:
-        return low  # only upper bounds: the slack shrinks as u grows
-    if not ups:
-        return high
-    h, u = _slack_gap(ups, los, low)
-    if h <= 0.0:
-        return low
-    h, _ = _slack_gap(ups, los, high)
-    if h >= 0.0:
-        return high
-    lo = low
-    hi = high
-    for _ in range(60):
-        if not lo < u < hi:
-            u = 0.5 * (lo + hi)
-        h, nu = _slack_gap(ups, los, u)
-        if h > 0.0:
-            lo = u
-        elif h < 0.0:
-            hi = u
-        else:
-            return u
-        if nu == u or hi - lo < 1e-12:
-            break
-        u = nu
-    return u
-
-
-def _slack_gap(ups: list[tuple[float, float]], los: list[tuple[float, float]],
-               u: float) -> tuple[float, float]:
-    """g⁺(u) − g⁻(u), and where the two bounds that are smallest at u cross."""
-    gu = math.inf
-    av = aw = 0.0
-    for v, w in ups:
-        s = w * (v - u)
-        if s < gu:
-            gu = s
-            av = v
-            aw = w
-    gl = math.inf
-    bv = bw = 0.0
-    for v, w in los:
-        s = w * (u - v)
-        if s < gl:
-            gl = s
-            bv = v
-            bw = w
-    return gu - gl, (aw * av + bw * bv) / (aw + bw)
+    cands = [low, high]
+    for up_a, va, _la, wa in bounds:
+        if not up_a:
+            continue
+        for up_b, vb, _lb, wb in bounds:
+            if not up_b:
+                u = (wa * va + wb * vb) / (wa + wb)
+                if low < u < high:
+                    cands.append(u)
+    best_u = low
+    best = -math.inf
+    for u in cands:
+        worst = math.inf
+        for up, v, _lev, w in bounds:
+            sl = w * ((v - u) if up else (u - v))
+            if sl < worst:
+                worst = sl
+        if worst > best:
+            best = worst
+            best_u = u
+    return best_u
 
 
 def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,

@@ -374,11 +374,7 @@ table inet {table} {{
 
 
 # ------------------------------------------------------------------ the fleet on top
-# Staggered by 1 m: these tests are about the links. With all four agents
-# meeting at the centre at once, 20 % loss (16-22 % of periods late, robots held
-# or braked by the world) left them circling each other in 1 of 5 runs, a
-# livelock of the near-symmetric four-way meeting (docs/multihost.md).
-SCENARIO = four_way("netns-crossing", "{duration}", stagger=1.0)  # .format(duration=...)
+SCENARIO = four_way("netns-crossing", "{duration}")  # str.format(duration=...) later
 AGENTS = ["a01", "a02", "a03", "a04"]
 CLASS_B = {"b01"}
 D_M = 0.8  # the scenario's minimum separation (protocol default)
