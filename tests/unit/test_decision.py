@@ -298,7 +298,7 @@ def test_field_mode_predicts_forward():
                           st.floats(0.05, 20.0)), min_size=1, max_size=16))
 def test_max_min_is_the_best_compromise(bounds):
     """_max_min's answer is as good as the best of a fine grid and of every
-    upper/lower crossing (the exhaustive O(n³) search it replaced)."""
+    upper/lower crossing."""
     from protocol.decision import _max_min
 
     def worst(u):
