@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import hypothesis
 import msgpack
 import pytest
 from hypothesis import HealthCheck, example, given, settings
@@ -169,7 +170,13 @@ def _to_lists(x):
 
 
 def packed(tree) -> bytes:
-    return msgpack.packb(tree, use_bin_type=True)
+    try:
+        return msgpack.packb(tree, use_bin_type=True)
+    except ValueError:
+        # msgpack's packer refuses trees past its own recursion limit: such a
+        # payload cannot be sent, so there is nothing to decode. (Deep payloads
+        # are fuzzed as raw bytes by the other tests.)
+        hypothesis.reject()
 
 
 # ------------------------------------------------------------------ raw bytes
