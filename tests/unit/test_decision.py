@@ -247,7 +247,9 @@ def test_fresh_class_a_neighbour_uses_its_message():
     heard = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, True, False)}
     rb = Robust()
     (n,) = build_neighbours(10.0, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0)])
-    assert not n.is_b and n.u == 0.33 and n.b and n.age == pytest.approx(0.05)
+    # flags from the message; pose and speed sensed now (the message's 0.33 m/s
+    # is what it meant to do 50 ms ago, the sensed 0.4 m/s what it does)
+    assert not n.is_b and n.u == 0.4 and n.b and n.age == pytest.approx(0.05)
     # the pose is sensed now: only a share of u_max × age inflates the distance
     assert n.infl == pytest.approx(rb.comm_inflation * P.u_max * 0.05)
     assert not n.nc  # fresh enough to count on its cooperation
