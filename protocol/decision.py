@@ -143,6 +143,10 @@ class Decision(NamedTuple):
     d_min: float  # m, smallest effective (inflated) distance to a neighbour, inf if none
 
 
+# Decision(...) without the Python-level NamedTuple.__new__ (decide's hot paths).
+_tuple_new = tuple.__new__
+
+
 def build_neighbours(now: float, x: float, y: float, params: Params, robust: Robust,
                      heard: Mapping[str, Heard], sensed: Iterable[Sensed] | None = None,
                      b_speed: Mapping[str, float] | None = None, self_id: str = "",
@@ -317,7 +321,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if memory.band:
             memory.band = set()
         if u_c == 0.0:
-            return Decision(0.0, 0.0, False, False, False, theta, _FREE, 0, 0, math.inf)
+            return _tuple_new(Decision, (0.0, 0.0, False, False, False, theta, _FREE, 0, 0,
+                                         math.inf))
         if obstacles:
             u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles)
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
@@ -331,45 +336,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             phi = theta
             omega = 0.0
-        return Decision(u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf)
+        return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf))
 
-    # --- pass 1: distances, sets N_iA / N_iB, flags b_i and µ_i -------------
-    n_a = 0
-    n_b = 0
-    mu = False
-    d_min = math.inf
-    geo = []
-    for nb in neighbours:
-        rx = x - nb.x
-        ry = y - nb.y
-        d = math.sqrt(rx * rx + ry * ry)
-        # Stale information: it may be this much nearer than it looks
-        # (build_neighbours: bound × age of what is old about it).
-        de = d - margin - (nb.infl if inflate else 0.0)
-        if de < d_min:
-            d_min = de
-        if nb.is_b:
-            n_b += 1
-        else:
-            n_a += 1
-            if nb.b:
-                mu = True
-        # Its velocity, once: pass 2, the field and the escape all need it.
-        nu = nb.u
-        geo.append((rx, ry, d, de, nu * math.cos(nb.theta), nu * math.sin(nb.theta)))
-    b_flag = n_b > 0
-
-    # --- held u_iε (value of u_ic on entering the conflict zone) -------------
-    if memory.in_conflict:
-        if d_min > d_c + hyst:
-            memory.in_conflict = False
-            memory.u_eps = None
-    elif d_min <= d_c:
-        memory.in_conflict = True
-        memory.u_eps = u_c
-    u_eps = memory.u_eps if memory.u_eps is not None else u_c
-
-    # --- pass 2: safe speeds (24) and (25) as bounds on u -------------------
+    # --- one pass over the neighbours: distances, sets N_iA / N_iB, flags b_i
+    # and µ_i, and the safe speeds (24) and (25) as bounds on u ---------------
     # Each neighbour in its band constrains u_i through the sign of J = r_kiᵀη_i:
     # moving towards it (J < 0) the safe speed is an upper bound, moving away
     # (J > 0) a lower bound. When all bounds fit together, u is the nominal
@@ -379,20 +349,66 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # neighbour takes full responsibility (share 1 instead of ε_i) from the
     # next period on. (A strict priority of class-B bounds over class-A ones
     # was tried and measured worse: it pushed agents into chains of class-A
-    # collisions.) lev: 0 class-B, 1 class-A that announced nc, 2 cooperative.
-    bounds: list[tuple[bool, float, int, float]] = []  # (is_upper, value, lev, weight)
+    # collisions.)
+    #
+    # The class-A bounds (24) need the held u_iε, which depends on d_min over
+    # all neighbours (the conflict update below). A class-A bound only exists
+    # with d_min ≤ its d_e ≤ lim, so when lim is inside the conflict switch the
+    # update's outcome is known before the loop; otherwise (a hysteresis wider
+    # than d_c − d_ε) d_min is found first.
+    in_conflict = memory.in_conflict
+    lim = d_eps + hyst if hyst > 0.0 else d_eps  # the farthest a class-A bound can be
+    if lim <= (d_c + hyst if in_conflict else d_c):
+        held = memory.u_eps
+        u_eps = held if in_conflict and held is not None else u_c
+    else:
+        u_eps = _held_u_eps(x, y, neighbours, margin, inflate, memory, d_c, hyst, u_c)
+    n_a = 0
+    n_b = 0
+    mu = False
+    d_min = math.inf
+    geo = []  # per neighbour (r_x, r_y, d, d_e, v_x, v_y): the field and the escape need it
+    ups: list[tuple[float, float]] = []  # upper bounds (value, weight), in neighbour order
+    los: list[tuple[float, float]] = []  # lower bounds
+    low = -u_max  # tightest bounds
+    high = u_max
+    a_low = -math.inf  # tightest class-A bounds: is one of them missed when squeezed?
+    a_high = math.inf
+    b_bound = False  # some class-B bound
+    n_sat = 0
     n_closing_b = 0
     band = memory.band if hyst > 0.0 else None
     new_band: set[str] | None = set() if band is not None else None
-    for nb, (rx, ry, _d, de, kvx, kvy) in zip(neighbours, geo, strict=True):
-        jk = rx * ct + ry * st  # J = r_kiᵀ η_i (r_ki = r_i − r_k)
+    w_b = d_c - d_m
+    w_a = d_eps - d_m
+    closing = _CLOSING
+    sqrt = math.sqrt
+    cos = math.cos
+    sin = math.sin
+    for nb in neighbours:
+        rx = x - nb.x
+        ry = y - nb.y
+        d = sqrt(rx * rx + ry * ry)
+        # Stale information: it may be this much nearer than it looks
+        # (build_neighbours: bound × age of what is old about it).
+        de = d - margin - (nb.infl if inflate else 0.0)
+        if de < d_min:
+            d_min = de
+        # Its velocity, once: the bounds, the field and the escape all need it.
+        nu = nb.u
+        th = nb.theta
+        kvx = nu * cos(th)
+        kvy = nu * sin(th)
+        geo.append((rx, ry, d, de, kvx, kvy))
         if nb.is_b:
+            n_b += 1
             if de > d_c:
                 continue
-            if rx * kvx + ry * kvy > _CLOSING * _d:
+            if rx * kvx + ry * kvy > closing * d:
                 n_closing_b += 1  # closing in on i faster than _CLOSING
+            jk = rx * ct + ry * st  # J = r_kiᵀ η_i (r_ki = r_i − r_k)
             if -TINY < jk < TINY:
-                memory.n_sat_safe += 1
+                n_sat += 1
                 continue
             u_s = nb.ubound * d_c / jk  # (25): u_is|o = u_o d_c / (r_ioᵀ η_i)
             if u_s > u_max or u_s < -u_max:
@@ -400,43 +416,73 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 # (25) blows up and would cancel u_ic in the blend, parking the
                 # agent beside the class-B instead of letting it slide past.
                 u_s = u_max if u_s > 0.0 else -u_max
-                memory.n_sat_safe += 1
-            w = (de - d_m) / (d_c - d_m)
+                n_sat += 1
+            w = (de - d_m) / w_b
             if w < 0.0:
                 w = 0.0
             v = u_c * w + u_s * (1.0 - w)
-            lev = 0
+            if v > u_max or v < -u_max:
+                v = u_max if v > 0.0 else -u_max
+                n_sat += 1
+            b_bound = True
         else:
-            limit = d_eps
-            if band is not None and nb.id in band:
-                limit = d_eps + hyst
-            if de > limit:
-                continue
-            if new_band is not None:
+            n_a += 1
+            if nb.b:
+                mu = True
+            if band is not None:
+                if de > (d_eps + hyst if nb.id in band else d_eps):
+                    continue
                 new_band.add(nb.id)
-            if -TINY < jk < TINY:
-                memory.n_sat_safe += 1
+            elif de > d_eps:
                 continue
-            lev = 1 if nb.nc else 2
-            share = 1.0 if nb.nc else eps_i  # a neighbour that will not help gets none
+            jk = rx * ct + ry * st
+            if -TINY < jk < TINY:
+                n_sat += 1
+                continue
             # (24): u_is|k = u_k r_kiᵀη_k / r_kiᵀη_i, of which i takes the share ε_i
-            u_s = share * (rx * kvx + ry * kvy) / jk
-            w = (de - d_m) / (d_eps - d_m)
+            # (a neighbour that will not help gets none: share 1)
+            u_s = (1.0 if nb.nc else eps_i) * (rx * kvx + ry * kvy) / jk
+            w = (de - d_m) / w_a
             if w < 0.0:
                 w = 0.0
             elif w > 1.0:
                 w = 1.0
             # Away from the neighbour the bound relaxes to "none" at d_ε.
             v = (u_eps if jk < 0.0 else -u_max) * w + u_s * (1.0 - w)
-        if v > u_max or v < -u_max:
-            v = u_max if v > 0.0 else -u_max
-            memory.n_sat_safe += 1
+            if v > u_max or v < -u_max:
+                v = u_max if v > 0.0 else -u_max
+                n_sat += 1
+            if jk < 0.0:
+                if v < a_high:
+                    a_high = v
+            elif v > a_low:
+                a_low = v
         # For the squeeze case: how much u moves this distance (|J|/d), and
         # how near the neighbour already is to d_m.
-        wgt = (abs(jk) / _d if _d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
-        bounds.append((jk < 0.0, v, lev, wgt))
+        wgt = (abs(jk) / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
+        if jk < 0.0:
+            ups.append((v, wgt))
+            if v < high:
+                high = v
+        else:
+            los.append((v, wgt))
+            if v > low:
+                low = v
+    if n_sat:
+        memory.n_sat_safe += n_sat
     if new_band is not None:
         memory.band = new_band
+    b_flag = n_b > 0
+
+    # --- held u_iε (value of u_ic on entering the conflict zone) -------------
+    if in_conflict:
+        if d_min > d_c + hyst:
+            memory.in_conflict = False
+            memory.u_eps = None
+    elif d_min <= d_c:
+        memory.in_conflict = True
+        memory.u_eps = u_c
+    u_eps = memory.u_eps if memory.u_eps is not None else u_c
 
     if b_flag:
         case = _D if mu else _B
@@ -448,25 +494,16 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # a neighbour's bound can move the agent then.
     nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield
-    if bounds:
-        low = -u_max
-        high = u_max
-        for upper, v, _lev, _w in bounds:
-            if upper:
-                if v < high:
-                    high = v
-            elif v > low:
-                low = v
+    if ups or los:
         if low > high:
             # Squeezed: no u meets every bound. Take the best compromise
             # (_max_min), and tell class-A neighbours whose bound is not met
             # that i is not cooperating with them.
-            low = high = _max_min(bounds, -u_max, u_max)
+            low = high = _max_min_split(ups, los, -u_max, u_max)
             memory.n_dropped += 1
-            for upper, v, lev, _w in bounds:
-                if lev > 0 and ((low > v + 1e-9) if upper else (low < v - 1e-9)):
-                    nc = True
-            if n_closing_b >= 2 and any(lev == 0 for _up, _v, lev, _w in bounds):
+            if low > a_high + 1e-9 or low < a_low - 1e-9:
+                nc = True
+            if n_closing_b >= 2 and b_bound:
                 memory.escape = True  # kept while two or more class-B close in
         u = nominal
         if u < low:
@@ -524,7 +561,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if omega > om or omega < -om:
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
-    return Decision(u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min)
+    return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min))
 
 
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
@@ -612,29 +649,163 @@ def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,
     return u
 
 
+def _held_u_eps(x: float, y: float, neighbours: Sequence[Neighbour], margin: float,
+                inflate: bool, memory: Memory, d_c: float, hyst: float, u_c: float) -> float:
+    """The u_iε decide's conflict update will hold this period, found ahead of it
+    (from d_min), without changing ``memory``."""
+    d_min = math.inf
+    for nb in neighbours:
+        rx = x - nb.x
+        ry = y - nb.y
+        de = math.sqrt(rx * rx + ry * ry) - margin - (nb.infl if inflate else 0.0)
+        if de < d_min:
+            d_min = de
+    if memory.in_conflict:
+        if d_min > d_c + hyst:
+            return u_c
+    elif d_min <= d_c:
+        return u_c
+    return memory.u_eps if memory.u_eps is not None else u_c
+
+
 def _max_min(bounds: Sequence[tuple[bool, float, int, float]], low: float,
              high: float) -> float:
     """argmax over low ≤ u ≤ high of min_k w_k s_k(u), s_k the slack of bound k.
 
+    ``bounds`` are (is_upper, value, level, weight); see _max_min_split.
+    """
+    ups = [(v, w) for up, v, _lev, w in bounds if up]
+    los = [(v, w) for up, v, _lev, w in bounds if not up]
+    return _max_min_split(ups, los, low, high)
+
+
+_BIG = 1e300  # beyond this, _max_min_split leaves the search to the exhaustive loop
+_FEW = 6  # up to this many upper × lower pairs, trying every candidate is faster (measured)
+
+
+def _max_min_split(ups: Sequence[tuple[float, float]], los: Sequence[tuple[float, float]],
+                   low: float, high: float) -> float:
+    """argmax over low ≤ u ≤ high of min_k w_k s_k(u), s_k the slack of bound k:
+    v_k − u for the upper bounds ``ups``, u − v_k for the lower bounds ``los``,
+    each given as (v_k, w_k) in the order decide met them.
+
     The objective is concave and piecewise linear (upper bounds decrease in u,
     lower bounds increase), so its maximum is at an end of the interval or
-    where an upper and a lower bound's weighted slacks are equal.
+    where an upper and a lower bound's weighted slacks are equal. The answer is
+    the first of the candidates (low, high, then each upper × lower crossing
+    in order) whose evaluated objective is largest, bit for bit what trying
+    every candidate gives, without evaluating every one: rounding is monotone,
+    so the evaluated A(u) = min over the upper bounds of w (v − u) is
+    non-increasing in u and B(u), the same over the lower bounds, is
+    non-decreasing, exactly. Over the sorted candidates "B ≤ A" then holds on a
+    prefix and fails on the rest; the objective min(A, B) is B on the prefix
+    and A on the rest, so its maximum is at the boundary, found by bisection,
+    and the candidates that tie with it are those around it.
     """
+    if len(ups) * len(los) <= _FEW or not -_BIG < low <= high < _BIG:
+        return _max_min_all(ups, los, low, high)
+    # (both lists are non-empty here)
     cands = [low, high]
-    for up_a, va, _la, wa in bounds:
-        if not up_a:
-            continue
-        for up_b, vb, _lb, wb in bounds:
-            if not up_b:
-                u = (wa * va + wb * vb) / (wa + wb)
-                if low < u < high:
-                    cands.append(u)
+    lp = []
+    for vb, wb in los:
+        if not (-_BIG < vb < _BIG and 0.0 <= wb < _BIG):
+            return _max_min_all(ups, los, low, high)
+        lp.append((wb * vb, wb))
+    add = cands.append
+    for va, wa in ups:
+        if not (-_BIG < va < _BIG and 0.0 <= wa < _BIG):
+            return _max_min_all(ups, los, low, high)
+        pa = wa * va
+        for pb, wb in lp:
+            u = (pa + pb) / (wa + wb)
+            if low < u < high:
+                add(u)
+    s = sorted(cands)
+    n = len(s)
+    inf = math.inf
+    lo = 0
+    hi = n
+    fp = fs = -inf  # B at s[lo - 1] (B ≤ A there), A at s[lo] (B > A there)
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        u = s[mid]
+        a = inf
+        for v, w in ups:
+            t = w * (v - u)
+            if t < a:
+                a = t
+        b = inf
+        for v, w in los:
+            t = w * (u - v)
+            if t < b:
+                b = t
+        if b <= a:
+            lo = mid + 1
+            fp = b
+        else:
+            hi = mid
+            fs = a
+    # The best value is the larger of fp (if lo > 0) and fs (if lo < n); the
+    # candidates reaching it are the run of s around the boundary.
+    if lo == n or (lo > 0 and fp >= fs):
+        best = fp
+        j = lo - 1
+        while j > 0:
+            u = s[j - 1]
+            if u != s[j]:
+                b = inf
+                for v, w in los:
+                    t = w * (u - v)
+                    if t < b:
+                        b = t
+                if b != best:
+                    break
+            j -= 1
+        u_lo = s[j]
+        k = lo - 1 if lo == n or fs != best else lo
+    else:
+        best = fs
+        u_lo = s[lo]
+        k = lo
+    if k >= lo:
+        while k < n - 1:
+            u = s[k + 1]
+            if u != s[k]:
+                a = inf
+                for v, w in ups:
+                    t = w * (v - u)
+                    if t < a:
+                        a = t
+                if a != best:
+                    break
+            k += 1
+    u_hi = s[k]
+    for u in cands:
+        if u_lo <= u <= u_hi:
+            return u
+    raise AssertionError("unreachable: the best candidate is among the candidates")
+
+
+def _max_min_all(ups: Sequence[tuple[float, float]], los: Sequence[tuple[float, float]],
+                 low: float, high: float) -> float:
+    """_max_min_split by trying every candidate against every bound (for
+    values too large, or not numbers, where its shortcut does not hold)."""
+    cands = [low, high]
+    for va, wa in ups:
+        for vb, wb in los:
+            u = (wa * va + wb * vb) / (wa + wb)
+            if low < u < high:
+                cands.append(u)
     best_u = low
     best = -math.inf
     for u in cands:
         worst = math.inf
-        for up, v, _lev, w in bounds:
-            sl = w * ((v - u) if up else (u - v))
+        for v, w in ups:
+            sl = w * (v - u)
+            if sl < worst:
+                worst = sl
+        for v, w in los:
+            sl = w * (u - v)
             if sl < worst:
                 worst = sl
         if worst > best:
