@@ -527,24 +527,27 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         u = _obstacle_cap(x, y, ct, st, u, obstacles)
 
     # --- field (19) with the obstacles' plan (17) as attractive term; φ̇ ------
-    fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, neighbours, params,
-                                          obstacles, bump, geo)
+    esc = None
     if memory.escape:
         # Squeezed by two or more class-B closing in (a pincer: every heading the field
         # offers closes on one of them, the bounds cancel and the agent stalls
         # where their paths cross). Steer along the heading that opens the
         # distance to every threat fastest, forwards or backwards, whichever
-        # needs less turning; the speed law keeps setting u.
+        # needs less turning; the speed law keeps setting u. (Escaping, the
+        # field is not needed: it is only computed when not escaping.)
         esc = _escape_heading(neighbours, geo, d_c, d_eps, u_max) if n_closing_b >= 2 else None
         if esc is None:
             memory.escape = False
-        else:
-            if math.cos(theta - esc) < 0.0:
-                esc = wrap(esc + math.pi)
-            phi = esc
-            phi_dot = 0.0
-            fx, fy = math.cos(esc), math.sin(esc)
-            memory.n_escape += 1
+    if esc is None:
+        fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, neighbours, params,
+                                              obstacles, bump, geo)
+    else:
+        if math.cos(theta - esc) < 0.0:
+            esc = wrap(esc + math.pi)
+        phi = esc
+        phi_dot = 0.0
+        fx, fy = math.cos(esc), math.sin(esc)
+        memory.n_escape += 1
     if u == 0.0 and memory.arrived and not memory.in_conflict:
         phi = theta  # parked at the goal: keep the heading the approach gave
         omega = 0.0
@@ -573,6 +576,12 @@ _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approache
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
 _TWO_PI = 2.0 * math.pi
+def _weight(t: tuple) -> float:
+    return t[3]
+
+
+_GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI * k / 16))
+                for k in range(16))
 
 
 def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: float,
@@ -596,31 +605,40 @@ def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: 
     if n_closing < 2:
         return None  # one class-B alone is the paper's case: (25) and the field handle it
 
-    def score(a: float) -> float:
-        cx = u_max * math.cos(a)
-        cy = u_max * math.sin(a)
+    # Nearest (heaviest) first: their slack is the likeliest minimum, so a direction
+    # that cannot win is dropped after fewer terms. (The min does not depend on order.)
+    threats.sort(key=_weight, reverse=True)
+    # Coarse to fine: 16 directions, then three refinements around the best
+    # (to 2.8°, finer than the steering can follow within a period). The coarse
+    # directions' cosines are tabled (_GRID16: the same floats math.cos gives).
+    best_a = 0.0
+    best = -math.inf
+    for a, ca, sa in _GRID16:
+        cx = u_max * ca
+        cy = u_max * sa
         m = math.inf
         for ex, ey, closing, w in threats:
             r = w * (ex * cx + ey * cy - closing)
             if r < m:
                 m = r
-        return m
-
-    # Coarse to fine: 16 directions, then three refinements around the best
-    # (to 2.8°, finer than the steering can follow within a period).
-    best_a = 0.0
-    best = -math.inf
-    for k in range(16):
-        a = _TWO_PI * k / 16
-        v = score(a)
-        if v > best:
-            best, best_a = v, a
+                if m <= best:
+                    break  # cannot beat the best any more: the rest cannot raise a min
+        if m > best:
+            best, best_a = m, a
     step = _TWO_PI / 32
     for _ in range(3):
         for a in (best_a - step, best_a + step):
-            v = score(a)
-            if v > best:
-                best, best_a = v, a
+            cx = u_max * math.cos(a)
+            cy = u_max * math.sin(a)
+            m = math.inf
+            for ex, ey, closing, w in threats:
+                r = w * (ex * cx + ey * cy - closing)
+                if r < m:
+                    m = r
+                    if m <= best:
+                        break
+            if m > best:
+                best, best_a = m, a
         step *= 0.5
     return wrap(best_a)
 
