@@ -104,3 +104,16 @@ def random_obstacle_field(seed: int, tries: int = 200) -> Scenario:
         except ScenarioError:
             continue
     raise RuntimeError(f"no feasible obstacle field for seed {seed} in {tries} tries")
+
+
+def perturbed_starts(sc: Scenario, seed: int, dxy: float = 0.02, dtheta: float = 0.02) -> Scenario:
+    """``sc`` with every class-A start pose moved by up to ±``dxy`` m and ±``dtheta``
+    rad (uniform, seeded): whether a scenario's outcome survives tiny changes."""
+    rng = np.random.default_rng(seed)
+    d = sc.to_dict()
+    for a in d["agents"]:
+        if a["class"] == "A":
+            x, y, th = a["start"]
+            ox, oy = rng.uniform(-dxy, dxy, size=2)
+            a["start"] = [float(x + ox), float(y + oy), float(th + rng.uniform(-dtheta, dtheta))]
+    return parse_scenario(d, sc.source)

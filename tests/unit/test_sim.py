@@ -8,7 +8,7 @@ import math
 import pytest
 
 from protocol.scenario import load_scenario
-from tests.support.gen import perturbed_circle, random_crossing
+from tests.support.gen import perturbed_circle, perturbed_starts, random_crossing
 from world.sim import simulate
 
 REQUIRED = {"scenario", "mode", "duration", "agents", "min_distance", "collisions", "violations",
@@ -38,6 +38,35 @@ def test_bundled_scenarios_are_safe_and_converge(name):
         assert s["min_distance"]["AB"] >= 0.8
         assert s["cases"]["b"] + s["cases"]["d"] > 0  # class-B encounters really happened
     assert s["time_to_converge"] is not None and s["time_to_converge"] < s["duration"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(4))
+def test_paper_20_survives_start_perturbations(seed):
+    """The class-A crowd's outcome does not hang on its exact starts: moved by up to
+    2 cm and 0.02 rad, paper-20 stays clean (8 of 8 seeds measured)."""
+    _safe_and_arrived(simulate(perturbed_starts(load_scenario("paper-20"), seed)).summary)
+
+
+@pytest.mark.slow
+def test_paper_20_classB_survives_most_start_perturbations():
+    """paper-20-classB is clean as bundled, but not under every 2 cm change of the
+    starts: 4 class-B driving through the point where 16 class-A agents converge,
+    sensed only 1.25 m away, pin agents in about a third of the variants
+    (docs/reliability.md §4.2). Guard the rate, and that everyone still arrives."""
+    runs = [simulate(perturbed_starts(load_scenario("paper-20-classB"), seed)).summary
+            for seed in range(8)]
+    clean = [s["violations"] == 0 and s["collisions"] == 0 for s in runs]
+    assert sum(clean) >= 5, clean  # measured 2026-12-15: 6 of 8 (seeds 0 and 3 violate)
+    for s in runs:
+        assert s["converged"] == s["agents"]["A"], s["per_agent"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="class-B through the converging paper-20-classB crowd "
+                   "pins agents in about a third of start perturbations (docs/reliability.md §4.2)")
+def test_paper_20_classB_is_clean_under_a_start_perturbation():
+    _safe_and_arrived(simulate(perturbed_starts(load_scenario("paper-20-classB"), 0)).summary)
 
 
 def test_summary_contract_and_determinism():
