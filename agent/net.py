@@ -29,6 +29,12 @@ log = logging.getLogger(__name__)
 DEFAULT_OVERRIDES: dict[str, Any] = {
     "scouting/multicast/enabled": False,
     "transport/link/rx/max_message_size": 65536,
+    # Every zfleet message is REAL_TIME and express. With Zenoh's default of 2 batches
+    # for that priority, the world's burst of observations and relayed states at
+    # each period start outran a link's TX task, and DROP (1 ms wait) lost
+    # observations: 0.2-0.7 % of periods at 20 agents on 2 cores, none with 16 (the
+    # maximum). See deploy/zenoh/*.json5 for the same key.
+    "transport/link/tx/queue/size/real_time": 16,
 }
 
 

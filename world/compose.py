@@ -96,6 +96,17 @@ ROUTER_JSON5 = """\
         /// tokens go) within ~3 s instead of the default 10 s.
         lease: 3000,
         keep_alive: 4,
+        queue: {
+          size: {
+            /// Every zfleet message is REAL_TIME and express. With Zenoh's
+            /// default of 2 batches for that priority, the burst of observations
+            /// and relayed states at each period start outran the link's TX task
+            /// and DROP congestion control (1 ms wait) dropped some: 0.2-0.7 % of
+            /// periods lost their observation at 20 agents on 2 cores. 16 is the
+            /// maximum.
+            real_time: 16,
+          },
+        },
       },
       rx: {
         /// Our messages are at most a few kB; refuse anything far larger at
@@ -146,6 +157,17 @@ _CLIENT_BODY = """\
         /// instead of the default 10 s.
         lease: 3000,
         keep_alive: 4,
+        queue: {
+          size: {
+            /// Every zfleet message is REAL_TIME and express. With Zenoh's
+            /// default of 2 batches for that priority, the burst of observations
+            /// and relayed states at each period start outran the link's TX task
+            /// and DROP congestion control (1 ms wait) dropped some: 0.2-0.7 % of
+            /// periods lost their observation at 20 agents on 2 cores. 16 is the
+            /// maximum.
+            real_time: 16,
+          },
+        },
       },
       rx: {
         /// Our messages are at most a few kB; refuse anything far larger at

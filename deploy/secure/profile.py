@@ -137,7 +137,11 @@ def acl(fleet: str, agents: Sequence[str], world: str = WORLD_ID) -> dict[str, A
 # ------------------------------------------------------------------------ configs
 _LINK_TX = {C: "3 s lease, 4 keep-alives per lease (as deploy/zenoh/*.json5): a lost "
                "process's liveliness token goes within ~3 s instead of 10 s",
-            "lease": 3000, "keep_alive": 4}
+            "lease": 3000, "keep_alive": 4,
+            "queue": {"size": {C: "16 batches for REAL_TIME (every zfleet message): with "
+                                  "Zenoh's default 2, DROP lost observations in each "
+                                  "period's burst (as deploy/zenoh/*.json5)",
+                               "real_time": 16}}}
 _LINK_RX = {C: "zfleet messages are at most 24 kB: refuse far larger at the link "
                "(the default is 1 GiB)",
             "max_message_size": MAX_MESSAGE_SIZE}
