@@ -27,11 +27,13 @@ import time
 from typing import Any
 
 from protocol import wire
-from protocol.decision import Goal, Heard, Memory, Sensed, build_neighbours, decide
+from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
 from protocol.fields import AgentBump, ObstacleGeom
 from protocol.scenario import Scenario, ScenarioError, load_scenario
 
 log = logging.getLogger(__name__)
+
+_RX_WAIT = 0.1  # of a control period: how long real time waits for states still in flight
 
 
 class AgentError(Exception):
@@ -89,6 +91,7 @@ class Agent:
         self._tx_pub: Any = None
         self._session: Any = None
         self._rx_bridge: Any = None
+        self._rx_base = 0  # states the world counted for us that never came (see _await_deliveries)
 
     # -- inputs (on the loop thread) ----------------------------------------------
     def on_rx(self, key: str, payload: bytes) -> None:
@@ -168,6 +171,25 @@ class Agent:
             express=True)
         self._cell_now = (cx, cy)
 
+    def _warm_up(self) -> None:
+        """Run the decision and the wire codec once on a made-up crowd, with a
+        throw-away memory, before the world can start the clock: the first real
+        period was measured taking 20-30 ms (cold code paths and allocations) and
+        missing its deadline."""
+        x, y, th = self._start
+        mem = Memory()
+        nbrs = [Neighbour("warm-a", x + 1.0, y, th, 0.3, 0.05, False, True, False,
+                          self.params.u_max, 0.05),
+                Neighbour("warm-b", x, y + 1.0, th, 0.3, 0.0, True, False, False, 0.3, 0.0)]
+        for _ in range(3):
+            d = decide(x, y, th, self.goal, nbrs, self.params, self.robust, mem,
+                       self.obstacles, self.bump)
+        obs = wire.Observation(0.0, 0, x, y, th, (wire.Body("warm-a", x + 1.0, y, th, 0.3,
+                                                            False),), 0)
+        wire.decode(wire.encode(obs), wire.Observation)
+        wire.encode(wire.State(self.id, self.incarnation, 0, 0.0, x, y, th, d.u, d.phi,
+                               d.b, d.mu, d.nc))
+
     async def run(self, conf: Any, stop: asyncio.Event | None = None) -> int:
         """Run until the world goes away, ``stop`` is set, or SIGTERM/SIGINT."""
         import zenoh
@@ -224,6 +246,7 @@ class Agent:
             clock_sub = session.declare_subscriber(wire.clock_key(self.fleet),
                                                    clock_bridge.callback)
             self._move_to_cell(self._start[0], self._start[1])
+            self._warm_up()
             # Presence last: once the world sees us, our subscriptions are in place.
             token = session.liveliness().declare_token(wire.alive_key(self.fleet, self.id))
             try:
@@ -303,14 +326,30 @@ class Agent:
             ctrl_pub.put(wire.encode(ctrl))
 
     async def _await_deliveries(self, n_rx: int) -> None:
-        """Lock-step: the world says how many states it delivered to us so far;
-        wait (briefly) until they are all in, so the run is reproducible."""
+        """The world says how many states it has delivered to us so far, the last of
+        them just before this observation: wait (briefly) until they are all in.
+
+        Zenoh runs subscriber callbacks on several threads, so a state put before
+        the observation can still reach us just after it: measured, 9 % of the
+        neighbour information used at 20 agents in real time was a period older
+        than it had to be, with the newer state arriving 0.1-17 ms after the
+        decision. Lock-step waits up to 1 s, so that the run is reproducible; real
+        time up to _RX_WAIT of a period. Deliveries that do not come within that
+        (dropped, late, or sent before this process started) are written off in
+        ``_rx_base`` and not waited for again.
+        """
         if n_rx <= 0:
             return
-        deadline = time.monotonic() + 1.0
-        while self._rx_bridge.received < n_rx and time.monotonic() < deadline:
-            await asyncio.sleep(0.0002)
-        self._rx_bridge.flush()
+        bridge = self._rx_bridge
+        want = n_rx - self._rx_base
+        if bridge.received < want:
+            limit = 1.0 if self.lockstep else _RX_WAIT * self.period / self.speed
+            deadline = time.monotonic() + limit
+            while bridge.received < want and time.monotonic() < deadline:
+                await asyncio.sleep(0.0002)
+        # What is still missing now is written off; what turns up later counts again.
+        self._rx_base = max(0, n_rx - bridge.received)
+        bridge.flush()
 
 
 async def _first(*events: asyncio.Event) -> None:

@@ -201,8 +201,9 @@ class Observation:
     """What one agent perceives at the start of a control period; world → that agent.
 
     Its own true pose (odometry) and every body within R_c (sensing), plus how
-    many state messages the world delivered to it for this period, so that a
-    lock-stepped agent can wait for all of them before deciding.
+    many state messages the world has delivered to it so far, so that the agent
+    can wait for those still in flight before deciding (briefly in real time, for
+    all of them in lock-step).
     """
 
     t: float  # s, simulated time of the period's start

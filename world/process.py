@@ -40,6 +40,9 @@ log = logging.getLogger(__name__)
 PROCESS_FAULTS = ("kill", "pause", "resume", "restart")  # applied by the launcher
 
 
+_SETTLE = 0.3  # s of wall time between "all agents present" and the first period
+
+
 class WorldError(Exception):
     """A problem that stops the world (agents never showed up)."""
 
@@ -198,6 +201,11 @@ class WorldProcess:
 
     async def _main(self, stop: asyncio.Event, obs_pubs: dict[str, Any], clock_pub: Any) -> None:
         await self._wait_for_agents(stop)
+        if not self.lockstep:
+            # The last agents to appear were still starting up (imports, first
+            # routes) a moment ago: let them settle before the clock starts, or the
+            # first periods' deadlines are missed. Simulated time has not begun.
+            await asyncio.sleep(_SETTLE)
         wall0 = time.monotonic()
         for k in range(self.n_steps):
             if stop.is_set():
@@ -296,7 +304,7 @@ class WorldProcess:
                                      not is_a[j]) for j in nbrs_of.get(i, ()))
             x, y, th = poses[i]
             obs = wire.Observation(t, k, x, y, th, bodies[: wire.MAX_BODIES],
-                                   self.n_rx[aid] if self.lockstep else 0)
+                                   self.n_rx[aid])
             obs_pubs[aid].put(wire.encode(obs))
 
     async def _collect_lockstep(self, k: int, t: float, stop: asyncio.Event,
