@@ -374,7 +374,11 @@ table inet {table} {{
 
 
 # ------------------------------------------------------------------ the fleet on top
-SCENARIO = four_way("netns-crossing", "{duration}")  # str.format(duration=...) later
+# Staggered by 1 m: with all four agents meeting at the centre at once, a stretch of
+# late or braked controls (20 % loss; a router restart) left them circling each other,
+# a livelock of the near-symmetric meeting (docs/multihost.md). These tests are about
+# the links, not that meeting.
+SCENARIO = four_way("netns-crossing", "{duration}", stagger=1.0)  # str.format later
 AGENTS = ["a01", "a02", "a03", "a04"]
 CLASS_B = {"b01"}
 D_M = 0.8  # the scenario's minimum separation (protocol default)

@@ -25,8 +25,6 @@ from netns_harness import (
     first_breach,
 )
 
-from tests.support.scenarios import four_way
-
 pytestmark = pytest.mark.netns
 
 def _report(name: str, s: dict, record_property, **extra) -> dict:
@@ -101,11 +99,6 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     fab = fleet.fab
     if percent >= 20:
         fleet.speed = 1.0
-        # Staggered by 1 m: with all four agents meeting at the centre at once,
-        # 20 % loss (16-22 % of periods late, robots held or braked) left them
-        # circling each other in 1 of 5 runs, a livelock of the near-symmetric
-        # meeting (docs/multihost.md); this test is about the links.
-        fleet.scenario.write_text(four_way("netns-crossing", 60.0, stagger=1.0))
     fleet.start_router()
     for aid in AGENTS:
         fab.add_loss(aid, percent)
