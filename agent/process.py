@@ -33,7 +33,7 @@ from protocol.scenario import Scenario, ScenarioError, load_scenario
 
 log = logging.getLogger(__name__)
 
-_RX_WAIT = 0.1  # of a control period: how long real time waits for states still in flight
+_RX_WAIT = 0.2  # of a control period: how long real time waits for states still in flight
 
 
 class AgentError(Exception):
@@ -334,7 +334,8 @@ class Agent:
         neighbour information used at 20 agents in real time was a period older
         than it had to be, with the newer state arriving 0.1-17 ms after the
         decision. Lock-step waits up to 1 s, so that the run is reproducible; real
-        time up to _RX_WAIT of a period. Deliveries that do not come within that
+        time up to _RX_WAIT of a period (20 %: with 10 % the age p99 stayed at two
+        periods in 5 of 8 runs, 20 % brought it to one in 3 of 3). Deliveries that do not come within that
         (dropped, late, or sent before this process started) are written off in
         ``_rx_base`` and not waited for again.
         """
