@@ -335,9 +335,9 @@ class Agent:
         than it had to be, with the newer state arriving 0.1-17 ms after the
         decision. Lock-step waits up to 1 s, so that the run is reproducible; real
         time up to _RX_WAIT of a period (20 %: with 10 % the age p99 stayed at two
-        periods in 5 of 8 runs, 20 % brought it to one in 3 of 3). Deliveries that do not come within that
-        (dropped, late, or sent before this process started) are written off in
-        ``_rx_base`` and not waited for again.
+        periods in 5 of 8 runs, 20 % brought it to one in 3 of 3). Deliveries that
+        do not come within that (dropped, late, or sent before this process
+        started) are written off in ``_rx_base`` and not waited for again.
         """
         if n_rx <= 0:
             return
