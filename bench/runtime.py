@@ -140,10 +140,21 @@ def _profile(folder: Path, top: int = 12) -> list[tuple[str, float]]:
     """Own time per function, summed over every agent's profile, as % of the total."""
     import pstats
 
-    files = sorted(folder.glob("*.prof"))
-    if not files:
+    st = None
+    for f in sorted(folder.glob("*.prof")):
+        try:
+            one = pstats.Stats(str(f))
+        except (EOFError, ValueError, TypeError, OSError):
+            # A process stopped while writing its profile (SIGKILL after the grace
+            # period): leave it out rather than lose the whole benchmark.
+            print(f"[bench] runtime: unreadable profile {f.name}, left out", file=sys.stderr)
+            continue
+        if st is None:
+            st = one
+        else:
+            st.add(one)
+    if st is None:
         return []
-    st = pstats.Stats(*map(str, files))
     total = sum(v[2] for v in st.stats.values()) or 1.0
     rows = sorted(((f"{Path(k[0]).name}:{k[1]}({k[2]})", v[2]) for k, v in st.stats.items()),
                   key=lambda r: -r[1])
