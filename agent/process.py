@@ -91,7 +91,9 @@ class Agent:
         self._tx_pub: Any = None
         self._session: Any = None
         self._rx_bridge: Any = None
-        self._rx_base = 0  # states the world counted for us that never came (see _await_deliveries)
+        # the world's delivery count minus ours, as of the last observation (see
+        # _await_deliveries); None until the first one
+        self._rx_base: int | None = None
 
     # -- inputs (on the loop thread) ----------------------------------------------
     def on_rx(self, key: str, payload: bytes) -> None:
@@ -335,21 +337,30 @@ class Agent:
         than it had to be, with the newer state arriving 0.1-17 ms after the
         decision. Lock-step waits up to 1 s, so that the run is reproducible; real
         time up to _RX_WAIT of a period (20 %: with 10 % the age p99 stayed at two
-        periods in 5 of 8 runs, 20 % brought it to one in 3 of 3). Deliveries that
-        do not come within that (dropped, late, or sent before this process
-        started) are written off in ``_rx_base`` and not waited for again.
+        periods in 5 of 8 runs, 20 % brought it to one in 3 of 3). ``_rx_base``, the
+        difference between the world's count and ours, is re-calibrated at every
+        observation: what does not come in time (dropped, late) is not waited for
+        again, and states sent to a previous process with our id never are.
         """
+        bridge = self._rx_bridge
+        if self._rx_base is None:
+            # This process's first observation. The world's count is per agent id
+            # and runs on across a restart, while our bridge counts from 0: take the
+            # difference as the starting point instead of waiting for states that
+            # went to the previous process (a fresh fleet starts at 0 - 0).
+            self._rx_base = n_rx - bridge.received
         if n_rx <= 0:
             return
-        bridge = self._rx_bridge
         want = n_rx - self._rx_base
         if bridge.received < want:
             limit = 1.0 if self.lockstep else _RX_WAIT * self.period / self.speed
             deadline = time.monotonic() + limit
             while bridge.received < want and time.monotonic() < deadline:
                 await asyncio.sleep(0.0002)
-        # What is still missing now is written off; what turns up later counts again.
-        self._rx_base = max(0, n_rx - bridge.received)
+        # Re-calibrate every period, either way: what is still missing is written off,
+        # and a surplus (a written-off state turning up, a stray sample) does not
+        # stop us waiting for the next period's states.
+        self._rx_base = n_rx - bridge.received
         bridge.flush()
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import logging
 import math
@@ -205,7 +206,9 @@ class WorldProcess:
             # The last agents to appear were still starting up (imports, first
             # routes) a moment ago: let them settle before the clock starts, or the
             # first periods' deadlines are missed. Simulated time has not begun.
-            await asyncio.sleep(_SETTLE)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(_SETTLE):
+                    await stop.wait()  # ... but SIGTERM is not kept waiting
         wall0 = time.monotonic()
         for k in range(self.n_steps):
             if stop.is_set():

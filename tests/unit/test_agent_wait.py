@@ -24,6 +24,7 @@ def _agent(lockstep: bool = False) -> tuple[Agent, FakeBridge]:
     agent = Agent(load_scenario("circle"), "a01", lockstep=lockstep)
     bridge = FakeBridge()
     agent._rx_bridge = bridge
+    agent._rx_base = 0  # as after a fresh fleet's first observation (0 delivered, 0 received)
     return agent, bridge
 
 
@@ -61,6 +62,30 @@ async def test_a_lost_state_is_waited_for_once_then_written_off():
     bridge.received = 9
     await agent._await_deliveries(9)
     assert agent._rx_base == 0
+
+
+async def test_a_surplus_does_not_stop_the_next_wait():
+    agent, bridge = _agent()
+    bridge.received = 6  # one more than the world counted (a stray sample)
+    await agent._await_deliveries(5)
+    assert agent._rx_base == -1
+    loop = asyncio.get_running_loop()
+    loop.call_later(0.001, lambda: setattr(bridge, "received", 8))
+    t0 = time.monotonic()
+    await agent._await_deliveries(7)  # two new states: both are waited for
+    assert bridge.received == 8 and time.monotonic() - t0 < _RX_WAIT * agent.period
+
+
+async def test_a_restarted_process_does_not_wait_for_its_predecessors_states():
+    agent, bridge = _agent()
+    agent._rx_base = None  # a new process; the world counted 500 for this id already
+    t0 = time.monotonic()
+    await agent._await_deliveries(500)
+    assert time.monotonic() - t0 < 0.002 and agent._rx_base == 500
+    loop = asyncio.get_running_loop()
+    loop.call_later(0.001, lambda: setattr(bridge, "received", 3))
+    await agent._await_deliveries(503)  # its own first three states are waited for
+    assert bridge.received == 3 and agent._rx_base == 500
 
 
 async def test_nothing_delivered_means_no_wait():
