@@ -14,8 +14,8 @@ compromise when squeezed, held u_iε, hysteresis band, arrival latch and
 re-approach), the field (19)–(21) with the dipole (8) and class-B nodes
 weighted by k_b, φ̇ analytic, steering (26) with saturation; and the same
 knowledge model as the simulator with a perfect channel: poses sensed within
-R_c, speed and flags from the message each class-A neighbour sent the period
-before (age one control period, distances inflated by u_max × age), the
+R_c with their speeds, flags from the message each class-A neighbour sent the
+period before (age one control period, distances inflated by u_max × age), the
 stale-information rules of ``build_neighbours``. Kinematics are the exact
 unicycle arcs of ``world.kinematics``, vectorised, controls held for a control
 period (Jacobi: everybody decides from the same snapshot).
@@ -358,8 +358,9 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                 h = mem.heard.get(j)
                 age_h = now - h[0] if h is not None else np.inf
                 if h is not None and age_h <= rb.stale_timeout:
-                    nbrs.append(NbInfo(j, pos[j].copy(), th[j], h[1], max(age_h, 0.0), False,
-                                       h[2], h[3], p.u_max))
+                    # speed sensed, flags from the message (as build_neighbours)
+                    nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], max(age_h, 0.0),
+                                       False, h[2], h[3], p.u_max))
                     continue
                 since = mem.seen.get(j, now)
                 seen_now[j] = since

@@ -172,6 +172,8 @@ async def _latency(relay: bool, n_msgs: int, rate: float) -> list[float]:
         c = zenoh.Config()
         c.insert_json5("mode", '"peer"')
         c.insert_json5("scouting/multicast/enabled", "false")
+        # the product's queue (agent/net.py DEFAULT_OVERRIDES), so both paths get it
+        c.insert_json5("transport/link/tx/queue/size/real_time", "16")
         if listen:
             c.insert_json5("listen/endpoints", json.dumps([listen]))
         if connect:

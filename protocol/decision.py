@@ -16,7 +16,8 @@ Readings of the paper taken here (details in ``docs/protocol.md``):
   for class-B terms; u_iε is held from the moment the agent enters a conflict
   (some neighbour within d_c) until it leaves it.
 - φ̇ is analytic: the time derivative of F*_i along the agent's own motion and
-  the neighbours' received motion.
+  the neighbours' motion (sensed speed and heading in world mode, received in
+  field mode).
 
 Everything here is plain-Python float arithmetic on purpose: with a handful of
 neighbours it is several times faster than numpy on 2-vectors.
@@ -74,7 +75,7 @@ class Neighbour(NamedTuple):
     x: float  # m, its position (sensed now, or as received and dead-reckoned in field mode)
     y: float  # m
     theta: float  # rad, its heading
-    u: float  # m/s, its linear speed (received for class-A; measured or 0 for class-B)
+    u: float  # m/s, its linear speed (sensed; received in field mode; 0 if unknown)
     age: float  # s, age of the information behind this estimate
     is_b: bool  # class-B (or a class-A agent treated as one because it went silent)
     b: bool  # its reported flag b_k (class-A only)
@@ -845,7 +846,7 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     """F*_i of (19) at r = (x, y), its direction φ and φ̇ along ṙ_i = (vx, vy).
 
     The attractive term is the unit static plan (17) (just (8) without
-    obstacles); neighbours move with their received speed along their heading.
+    obstacles); neighbours move with their known speed along their heading.
     φ̇ is analytic: (F* × Ḟ*) / ‖F*‖². Returns (F*_x, F*_y, φ, φ̇); φ is 0 and
     φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y) per neighbour
     already computed by the caller.

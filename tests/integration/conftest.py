@@ -23,6 +23,8 @@ def zconf(listen: str | None = None, connect: str | None = None, mode: str = "pe
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", "false")
+    # as the product's sessions (agent/net.py DEFAULT_OVERRIDES): 2 batches drop bursts
+    c.insert_json5("transport/link/tx/queue/size/real_time", "16")
     if listen:
         c.insert_json5("listen/endpoints", json.dumps([listen]))
     if connect:

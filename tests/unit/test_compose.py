@@ -305,6 +305,7 @@ def check_shape(compose_file: Path, expect: Scenario) -> dict[str, Any]:
         assert _get(conf, "mode") == "client", name
         assert _get(conf, "scouting/multicast/enabled") is False, name
         assert _get(conf, "transport/link/rx/max_message_size") == 65536
+        assert _get(conf, "transport/link/tx/queue/size/real_time") == 16, name
         assert _get(conf, "connect/endpoints") == ["tcp/router:7447"], name
         if "-e" in s["command"]:  # a command-line endpoint replaces the file's
             assert s["command"][s["command"].index("-e") + 1] == "tcp/router:7447"
@@ -400,6 +401,7 @@ def test_deploy_configs_load_and_match_what_compose_writes(name, tmp_path):
     assert _get(conf, "scouting/multicast/enabled") is False
     assert _get(conf, "transport/link/tx/lease") == 3000
     assert _get(conf, "transport/link/tx/keep_alive") == 4
+    assert _get(conf, "transport/link/tx/queue/size/real_time") == 16
     assert _get(conf, "transport/link/rx/max_message_size") == 65536
     if name == "router.json5":
         assert _get(conf, "mode") == "router"

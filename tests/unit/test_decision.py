@@ -243,7 +243,7 @@ def sensed(nid, x, y, is_b=False, t=10.0, speed=0.4):
     return Sensed(nid, x, y, 0.0, speed, is_b, t)
 
 
-def test_fresh_class_a_neighbour_uses_its_message():
+def test_fresh_class_a_neighbour_uses_its_message_flags_and_its_sensed_speed():
     heard = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, True, False)}
     rb = Robust()
     (n,) = build_neighbours(10.0, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0)])
