@@ -57,6 +57,21 @@ RUNS_DIR = "/runs"
 START_TIMEOUT = 120
 
 # ---------------------------------------------------------------- Zenoh configs
+# The REAL_TIME queue, the same in the router's and the clients' transport/link/tx.
+_TX_QUEUE = """\
+        queue: {
+          size: {
+            /// Every zfleet message is REAL_TIME and express. With Zenoh's
+            /// default of 2 batches for that priority, the burst of observations
+            /// and relayed states at each period start outran the link's TX task
+            /// and DROP congestion control (1 ms wait) dropped some: 0.2-0.7 % of
+            /// periods lost their observation at 20 agents on 2 cores. 16 is the
+            /// maximum.
+            real_time: 16,
+          },
+        },
+"""
+
 # Only the keys we override, each with a why; deploy/zenoh/*.json5 hold the same
 # text (a test keeps them identical).
 ROUTER_JSON5 = """\
@@ -96,18 +111,7 @@ ROUTER_JSON5 = """\
         /// tokens go) within ~3 s instead of the default 10 s.
         lease: 3000,
         keep_alive: 4,
-        queue: {
-          size: {
-            /// Every zfleet message is REAL_TIME and express. With Zenoh's
-            /// default of 2 batches for that priority, the burst of observations
-            /// and relayed states at each period start outran the link's TX task
-            /// and DROP congestion control (1 ms wait) dropped some: 0.2-0.7 % of
-            /// periods lost their observation at 20 agents on 2 cores. 16 is the
-            /// maximum.
-            real_time: 16,
-          },
-        },
-      },
+""" + _TX_QUEUE + """      },
       rx: {
         /// Our messages are at most a few kB; refuse anything far larger at
         /// the link (the default is 1 GiB) before it is routed to anyone.
@@ -157,18 +161,7 @@ _CLIENT_BODY = """\
         /// instead of the default 10 s.
         lease: 3000,
         keep_alive: 4,
-        queue: {
-          size: {
-            /// Every zfleet message is REAL_TIME and express. With Zenoh's
-            /// default of 2 batches for that priority, the burst of observations
-            /// and relayed states at each period start outran the link's TX task
-            /// and DROP congestion control (1 ms wait) dropped some: 0.2-0.7 % of
-            /// periods lost their observation at 20 agents on 2 cores. 16 is the
-            /// maximum.
-            real_time: 16,
-          },
-        },
-      },
+""" + _TX_QUEUE + """      },
       rx: {
         /// Our messages are at most a few kB; refuse anything far larger at
         /// the link (the default is 1 GiB), as agent/net.py does by default.
