@@ -50,6 +50,7 @@ class NbInfo:
     b: bool
     nc: bool
     ubound: float
+    busy: bool = False  # its own message said nc (build_neighbours' Neighbour.busy)
 
 
 @dataclass
@@ -124,7 +125,7 @@ def field_np(r, v, goal, nbrs, geo, p, coef, dcoef):
             prod *= 1.0 - s
             if s < 1.0:
                 prod_dot_sum += sdot / (1.0 - s)
-        if nb.is_b:
+        if nb.is_b or nb.busy:
             s *= p.k_b
             sdot *= p.k_b
         rep = rep + s * nvec
@@ -360,7 +361,7 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                 if h is not None and age_h <= rb.stale_timeout:
                     # speed sensed, flags from the message (as build_neighbours)
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], max(age_h, 0.0),
-                                       False, h[2], h[3], p.u_max))
+                                       False, h[2], h[3], p.u_max, h[3]))
                     continue
                 since = mem.seen.get(j, now)
                 seen_now[j] = since

@@ -82,6 +82,9 @@ class Neighbour(NamedTuple):
     nc: bool  # it announced it is not cooperating (in case (23b), or squeezed)
     ubound: float  # m/s, bound on its speed: u_o for class-B, u_max for class-A
     infl: float = 0.0  # m, how much nearer it may really be (stale information)
+    # Its own last message said nc: it is busy with a class-B or squeezed, and will
+    # not turn away for us either, so its node weighs k_b in the field (19).
+    busy: bool = False
 
 
 class Sensed(NamedTuple):
@@ -218,7 +221,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 age_h = now - h.t
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, max(age_h, age_s), False,
                                      h.b, h.nc or age_h > trust_age, u_max,
-                                     u_max * max(age_s, comm_share * age_h)))
+                                     u_max * max(age_s, comm_share * age_h), h.nc))
             else:
                 # Just came into view and not heard yet: its sensed speed stands in.
                 age = max(silent, age_s)
@@ -256,7 +259,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
         if dx * dx + dy * dy > rc2:
             continue
         out.append(Neighbour(nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max,
-                             u_max * age))
+                             u_max * age, h.nc))
     return out
 
 
@@ -927,8 +930,15 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
             prod *= 1.0 - s
             if s < 1.0:
                 prod_dot_sum += sdot / (1.0 - s)
-        if nb.is_b:
-            # A class-B will not turn away: its repelling node weighs k_b.
+        if nb.is_b or nb.busy:
+            # A class-B will not turn away: its repelling node weighs k_b. Nor will
+            # a class-A whose own message said nc (busy with a class-B, or
+            # squeezed): it weighs the same. Measured on paper-20-classB, 144
+            # ideal-channel variants with perturbed starts plus 80 impaired runs:
+            # 40 + 24 violating runs without this, 22 + 14 with it
+            # (docs/reliability.md §4.2). Only the message's own flag counts, not
+            # the nc we assume for an old message or a class-B near it: with
+            # every assumed nc too it was 27 + 31.
             s *= k_b
             sdot *= k_b
         rep_x += s * nx

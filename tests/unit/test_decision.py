@@ -23,7 +23,7 @@ from protocol.decision import (
     decide,
     field_and_rate,
 )
-from protocol.fields import ObstacleGeom
+from protocol.fields import ObstacleGeom, wrap
 from protocol.params import Params, Robust
 
 P = Params()
@@ -267,6 +267,45 @@ def test_class_a_near_a_class_b_is_assumed_busy_with_it():
     out = build_neighbours(10.0, 0.0, 0.0, P, Robust(infer_nc=False), heard,
                            [sensed("k", 1.0, 0.0), sensed("o", 0.5, 0.9, is_b=True)])
     assert not next(n for n in out if n.id == "k").nc
+
+
+def test_only_a_neighbours_own_nc_makes_it_busy():
+    # Its message said nc: busy. An old message or a class-B near it makes us take
+    # share 1 (nc), but says nothing of where it will steer: not busy.
+    now = 10.0
+    said = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, False, True)}
+    (k,) = build_neighbours(now, 0.0, 0.0, P, Robust(), said, [sensed("k", 1.0, 0.0)])
+    assert k.nc and k.busy
+    old = {"k": Heard(now - 0.4, 1.0, 0.0, 0.0, 0.33, False, False)}  # past trust_age
+    (k,) = build_neighbours(now, 0.0, 0.0, P, Robust(), old, [sensed("k", 1.0, 0.0)])
+    assert k.nc and not k.busy
+    quiet = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, False, False)}
+    out = build_neighbours(now, 0.0, 0.0, P, Robust(), quiet,
+                           [sensed("k", 1.0, 0.0), sensed("o", 0.5, 0.9, is_b=True)])
+    k = next(n for n in out if n.id == "k")
+    assert k.nc and not k.busy
+    # field mode: the message is all there is
+    (k,) = build_neighbours(now, 0.0, 0.0, P, Robust(), said)
+    assert k.nc and k.busy
+
+
+def test_busy_neighbours_node_weighs_like_a_class_b():
+    # The same body at the same place, moving the same way: as a busy class-A its
+    # repelling node (20) enters (19) with k_b, exactly as a class-B's does.
+    p = Params(k_b=2.0)
+    goal = Goal.make(5.0, 1.0, 0.0)
+    kw = dict(x=1.05, y=0.3, theta=2.5, u=0.3, age=0.0, b=False, ubound=0.3)
+    plain = Neighbour("k", is_b=False, nc=True, **kw)
+    busy = plain._replace(busy=True)
+    as_b = Neighbour("k", is_b=True, nc=False, **kw)
+    f_plain = field_and_rate(0.0, 0.0, 0.4, 0.0, goal, [plain], p)
+    f_busy = field_and_rate(0.0, 0.0, 0.4, 0.0, goal, [busy], p)
+    assert f_busy == field_and_rate(0.0, 0.0, 0.4, 0.0, goal, [as_b], p)
+    assert f_busy != f_plain
+    # the node is heavier: F* turns further away from the neighbour
+    away = math.atan2(-0.3, -1.05)
+    assert abs(wrap(f_busy[2] - away)) < abs(wrap(f_plain[2] - away))
+    assert field_and_rate(0.0, 0.0, 0.4, 0.0, goal, [busy], Params(k_b=1.0)) == f_plain
 
 
 def test_silent_sensed_class_a_becomes_class_b_after_timeout():
