@@ -282,7 +282,9 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if u == 0.0 and mem.arrived and not mem.in_conflict:
         omega = 0.0
     elif np.dot(F, F) > TINY:
-        omega = -p.k_omega * wrap(theta - phi) + phi_dot
+        b_near = any(nb.is_b and de <= d_c for nb, (_r, _d, de) in zip(nbrs, geo, strict=True))
+        k_w = max(p.k_omega, p.k_omega_b) if b_near else p.k_omega
+        omega = -k_w * wrap(theta - phi) + phi_dot
     else:
         omega = 0.0
     omega = np.clip(omega, -p.omega_max, p.omega_max)

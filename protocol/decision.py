@@ -384,6 +384,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     a_low = -math.inf  # tightest class-A bounds: is one of them missed when squeezed?
     a_high = math.inf
     b_bound = False  # some class-B bound
+    b_near = False  # some class-B within d_c: steer with k_omega_b
     n_sat = 0
     n_closing_b = 0
     band = memory.band if hyst > 0.0 else None
@@ -413,6 +414,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             n_b += 1
             if de > d_c:
                 continue
+            b_near = True
             if rx * kvx + ry * kvy > closing * d:
                 n_closing_b += 1  # closing in on i faster than _CLOSING
             jk = rx * ct + ry * st  # J = r_kiᵀ η_i (r_ki = r_i − r_k)
@@ -564,7 +566,16 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             nf = math.sqrt(fx * fx + fy * fy)
             if nf < fade:
                 phi_dot *= nf / fade
-        omega = -params.k_omega * wrap(theta - phi) + phi_dot
+        k_w = params.k_omega
+        if b_near and params.k_omega_b > k_w:
+            # A class-B will not wait for the heading: with the paper's gain it lags
+            # the field by 1/k_ω = 0.4 s of the 1.3 s a class-B takes to cross the
+            # band, and the speed law's leverage J = r_kiᵀη_i is the heading's.
+            # Measured on paper-20-classB (144 perturbed ideal-channel variants +
+            # 80 impaired runs): 22 + 14 violating at 2.5 for all, 5 + 12 at 4
+            # near class-B (docs/reliability.md §4.2).
+            k_w = params.k_omega_b
+        omega = -k_w * wrap(theta - phi) + phi_dot
     else:
         # At the goal or where the blend cancels, the direction is undefined: hold.
         phi = theta

@@ -30,6 +30,11 @@ class Params:
     # 1 is the paper. A class-B will not turn away, so the agent's heading must
     # turn away from it first: 2 measured best on crowds crossed by class-B traffic.
     k_b: float = 2.0
+    # 1/s, heading gain of (26) while a class-B is within d_c: the larger of this
+    # and k_omega (0 = k_omega always). The speed law only acts along the heading,
+    # and a class-B crosses the band [d_m, d_c] in about 1.3 s; at k_omega = 2.5 the
+    # heading lags the field by 0.4 s of that (docs/protocol.md §13).
+    k_omega_b: float = 4.0
     # 1, below this field strength ‖F*‖ the feed-forward φ̇ of (26) fades in
     # proportion (0 = the paper's (26) as is)
     phi_dot_fade: float = 0.5
@@ -58,6 +63,8 @@ class Params:
                 out.append((name, f"must be > 0, got {getattr(self, name)}"))
         if self.rho_eps < 0:
             out.append(("rho_eps", f"must be >= 0, got {self.rho_eps}"))
+        if self.k_omega_b < 0:
+            out.append(("k_omega_b", f"must be >= 0, got {self.k_omega_b}"))
         if self.phi_dot_fade < 0:
             out.append(("phi_dot_fade", f"must be >= 0, got {self.phi_dot_fade}"))
         if self.goal_radius < 0:

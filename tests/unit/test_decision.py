@@ -210,6 +210,28 @@ def test_steering_law_26_and_saturation():
     assert d.omega == pytest.approx(-0.5) and m.n_sat_omega == 1
 
 
+def test_heading_gain_is_k_omega_b_while_a_class_b_is_within_d_c():
+    # A class-B 1.1 m away on the left, crossing: same u, same field, only the gain
+    # on the heading error differs.
+    near = [nb_b(0.3, 1.06, -1.2, u=0.3)]
+    fast = run(near, theta=-1.0, params=Params(k_omega_b=4.0))
+    paper = run(near, theta=-1.0, params=Params(k_omega_b=0.0))
+    assert fast.u == paper.u and fast.phi == paper.phi
+    assert abs(fast.omega) < P.omega_max and abs(paper.omega) < P.omega_max
+    assert fast.omega - paper.omega == pytest.approx(-(4.0 - 2.5) * wrap(-1.0 - fast.phi))
+    assert fast.omega != paper.omega
+    # beyond d_c (still sensed) and with class-A neighbours only: the paper's gain
+    far = [nb_b(0.3, 1.2, -1.2, u=0.3)]
+    assert run(far, theta=-1.0, params=Params(k_omega_b=4.0)).omega == \
+        run(far, theta=-1.0, params=Params(k_omega_b=0.0)).omega
+    mates = [nb_a(0.3, 1.0, -1.2, 0.3, nc=True)]
+    assert run(mates, theta=-1.0, params=Params(k_omega_b=4.0)).omega == \
+        run(mates, theta=-1.0, params=Params(k_omega_b=0.0)).omega
+    # never below the paper's gain
+    slow = run(near, theta=-1.0, params=Params(k_omega_b=1.0))
+    assert slow.omega == paper.omega
+
+
 @pytest.mark.parametrize("obstacles", [False, True])
 def test_phi_dot_matches_finite_difference(obstacles):
     goal = Goal.make(4.0, 1.0, 0.3)

@@ -52,22 +52,22 @@ def test_paper_20_survives_start_perturbations(seed):
 def test_paper_20_classB_survives_most_start_perturbations():
     """paper-20-classB is clean as bundled, but not under every 2 cm change of the
     starts: 4 class-B driving through the point where 16 class-A agents converge,
-    sensed only 1.25 m away, pin agents in about one variant in eight (3 of 24
-    measured; 11 of 24 before busy neighbours weighed k_b, docs/reliability.md §4.2).
-    Guard the rate, and that everyone still arrives."""
+    sensed only 1.25 m away, still pin agents in some variants: 1 of 24 measured (11
+    of 24 before busy neighbours weighed k_b and the heading gain rose near class-B,
+    docs/reliability.md §4.2). Guard the rate, and that everyone still arrives."""
     runs = [simulate(perturbed_starts(load_scenario("paper-20-classB"), seed)).summary
             for seed in range(8)]
     clean = [s["violations"] == 0 and s["collisions"] == 0 for s in runs]
-    assert sum(clean) >= 6, clean  # measured 2026-12-15: 7 of 8 (seed 2 violates)
+    assert sum(clean) >= 6, clean  # measured 2026-12-15: 7 of 8 (seed 0 violates)
     for s in runs:
         assert s["converged"] == s["agents"]["A"], s["per_agent"]
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="class-B through the converging paper-20-classB crowd "
-                   "pins agents in about one start perturbation in 8 (docs/reliability.md §4.2)")
+                   "still pins agents in some start perturbations (docs/reliability.md §4.2)")
 def test_paper_20_classB_is_clean_under_a_start_perturbation():
-    _safe_and_arrived(simulate(perturbed_starts(load_scenario("paper-20-classB"), 2)).summary)
+    _safe_and_arrived(simulate(perturbed_starts(load_scenario("paper-20-classB"), 0)).summary)
 
 
 def test_summary_contract_and_determinism():
