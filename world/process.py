@@ -77,6 +77,9 @@ class WorldProcess:
         self.a_ids = [self.core.ids[k] for k in self.core.a_idx.tolist()]
         self.alive: set[str] = set()
         self.ever_alive: set[str] = set()
+        # liveliness changes after first sight: when the world saw an agent go
+        # (killed, partitioned off its router) and come back (restarted)
+        self.presence: list[dict[str, Any]] = []
         self.controls: dict[str, wire.Control] = {}
         self.tx: list[tuple[str, bytes, wire.State]] = []
         self.tx_step: dict[str, int] = {}  # sender -> step of its latest state
@@ -134,10 +137,16 @@ class WorldProcess:
         if agent_id not in self.n_rx:
             return  # not a class-A agent of this scenario
         if alive:
+            if agent_id in self.ever_alive and agent_id not in self.alive:
+                self.presence.append({"t": round(self.now, 6), "id": agent_id,
+                                      "event": "joined"})
             self.alive.add(agent_id)
             self.ever_alive.add(agent_id)
             self.absent.pop(agent_id, None)
         else:
+            if agent_id in self.alive:
+                self.presence.append({"t": round(self.now, 6), "id": agent_id,
+                                      "event": "left"})
             self.alive.discard(agent_id)
         self._poke()
 
@@ -428,6 +437,7 @@ class WorldProcess:
                  "agent_deadline_misses": sum(self.agent_misses.values()),
                  "pacing": "lockstep" if self.lockstep else f"speed {self.speed:g}",
                  "agents_seen": sorted(self.ever_alive),
+                 "presence": self.presence,
                  "relayed": self.delivered}
         return self.core.summary(mode="run", messages=messages, runtime=runtime, extra=extra)
 

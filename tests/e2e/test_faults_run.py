@@ -33,7 +33,10 @@ def test_killed_agent_is_avoided_by_the_others(tmp_path):
     assert s["collisions"] == 0 and s["violations"] == 0
     others = {k: v for k, v in s["per_agent"].items() if k != "w1"}
     assert all(v["final_distance_to_goal"] <= 0.1 for v in others.values()), others
-    assert s["runtime"]["deadline_misses"] > 0  # the world saw w1 fall silent
+    # The world saw w1 go: its liveliness token died with the process. (Whether a
+    # control period also went unanswered first is a race with that news.)
+    (left,) = [e for e in s["presence"] if e["id"] == "w1"]
+    assert left["event"] == "left" and 14.0 <= left["t"] <= 16.0, s["presence"]
 
 
 def test_pause_then_resume_rejoins(small_scenario, tmp_path):
@@ -50,5 +53,6 @@ def test_pause_then_resume_rejoins(small_scenario, tmp_path):
 def test_restart_with_the_same_id_rejoins(small_scenario, tmp_path):
     s = _run(small_scenario, tmp_path, 'faults=[{at = 5.0, kind = "restart", targets = ["a03"]}]')
     assert len(s["processes"]["agents"]["a03"]) == 2  # a new process, a new incarnation
+    assert [e["event"] for e in s["presence"] if e["id"] == "a03"] == ["left", "joined"]
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == 4
