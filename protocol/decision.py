@@ -376,7 +376,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     n_b = 0
     mu = False
     d_min = math.inf
-    geo = []  # per neighbour (r_x, r_y, d, d_e, v_x, v_y): the field and the escape need it
+    # per neighbour (r_x, r_y, d, d_e, v_x, v_y, weighs k_b, is class-B): the field and
+    # the escape need it
+    geo = []
     ups: list[tuple[float, float]] = []  # upper bounds (value, weight), in neighbour order
     los: list[tuple[float, float]] = []  # lower bounds
     low = -u_max  # tightest bounds
@@ -395,22 +397,24 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     sqrt = math.sqrt
     cos = math.cos
     sin = math.sin
-    for nb in neighbours:
-        rx = x - nb.x
-        ry = y - nb.y
+    geo_add = geo.append
+    ups_add = ups.append
+    los_add = los.append
+    # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
+    for nid, nbx, nby, th, nu, _age, is_b, nbb, nnc, ubound, infl, busy in neighbours:
+        rx = x - nbx
+        ry = y - nby
         d = sqrt(rx * rx + ry * ry)
         # Stale information: it may be this much nearer than it looks
         # (build_neighbours: bound × age of what is old about it).
-        de = d - margin - (nb.infl if inflate else 0.0)
+        de = d - margin - (infl if inflate else 0.0)
         if de < d_min:
             d_min = de
         # Its velocity, once: the bounds, the field and the escape all need it.
-        nu = nb.u
-        th = nb.theta
         kvx = nu * cos(th)
         kvy = nu * sin(th)
-        geo.append((rx, ry, d, de, kvx, kvy))
-        if nb.is_b:
+        geo_add((rx, ry, d, de, kvx, kvy, is_b or busy, is_b))
+        if is_b:
             n_b += 1
             if de > d_c:
                 continue
@@ -421,7 +425,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             if -TINY < jk < TINY:
                 n_sat += 1
                 continue
-            u_s = nb.ubound * d_c / jk  # (25): u_is|o = u_o d_c / (r_ioᵀ η_i)
+            u_s = ubound * d_c / jk  # (25): u_is|o = u_o d_c / (r_ioᵀ η_i)
             if u_s > u_max or u_s < -u_max:
                 # Saturate before blending: moving almost tangentially (J → 0),
                 # (25) blows up and would cancel u_ic in the blend, parking the
@@ -438,12 +442,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             b_bound = True
         else:
             n_a += 1
-            if nb.b:
+            if nbb:
                 mu = True
             if band is not None:
-                if de > (d_eps + hyst if nb.id in band else d_eps):
+                if de > (d_eps + hyst if nid in band else d_eps):
                     continue
-                new_band.add(nb.id)
+                new_band.add(nid)
             elif de > d_eps:
                 continue
             jk = rx * ct + ry * st
@@ -452,7 +456,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 continue
             # (24): u_is|k = u_k r_kiᵀη_k / r_kiᵀη_i, of which i takes the share ε_i
             # (a neighbour that will not help gets none: share 1)
-            u_s = (1.0 if nb.nc else eps_i) * (rx * kvx + ry * kvy) / jk
+            u_s = (1.0 if nnc else eps_i) * (rx * kvx + ry * kvy) / jk
             w = (de - d_m) / w_a
             if w < 0.0:
                 w = 0.0
@@ -470,13 +474,14 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 a_low = v
         # For the squeeze case: how much u moves this distance (|J|/d), and
         # how near the neighbour already is to d_m.
-        wgt = (abs(jk) / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
         if jk < 0.0:
-            ups.append((v, wgt))
+            wgt = (-jk / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
+            ups_add((v, wgt))
             if v < high:
                 high = v
         else:
-            los.append((v, wgt))
+            wgt = (jk / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
+            los_add((v, wgt))
             if v > low:
                 low = v
     if n_sat:
@@ -541,7 +546,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # distance to every threat fastest, forwards or backwards, whichever
         # needs less turning; the speed law keeps setting u. (Escaping, the
         # field is not needed: it is only computed when not escaping.)
-        esc = _escape_heading(neighbours, geo, d_c, d_eps, u_max) if n_closing_b >= 2 else None
+        esc = _escape_heading(geo, d_c, d_eps, u_max) if n_closing_b >= 2 else None
         if esc is None:
             memory.escape = False
     if esc is None:
@@ -591,16 +596,12 @@ _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approache
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
 _TWO_PI = 2.0 * math.pi
-def _weight(t: tuple) -> float:
-    return t[3]
-
-
 _GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI * k / 16))
                 for k in range(16))
 
 
-def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: float,
-                    d_eps: float, u_max: float) -> float | None:
+def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,
+                    u_max: float) -> float | None:
     """The direction of travel that maximises the smallest weighted opening rate
     d|r_ki|/dt over the threats (class-B within d_c, class-A within d_ε), i
     moving at u_max and each threat keeping its velocity; weights grow as a
@@ -609,20 +610,20 @@ def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: 
     more in the dense paper-20-classB crowd than it saved."""
     threats = []
     n_closing = 0
-    for nb, (rx, ry, d, de, kvx, kvy) in zip(neighbours, geo, strict=True):
-        if d <= TINY or de > (d_c if nb.is_b else d_eps):
+    for rx, ry, d, de, kvx, kvy, _heavy, is_b in geo:
+        if d <= TINY or de > (d_c if is_b else d_eps):
             continue
         ex, ey = rx / d, ry / d
         closing = ex * kvx + ey * kvy
         # A standing class-B (a dead robot) cannot close a pincer: the field goes round it.
-        n_closing += nb.is_b and closing > _CLOSING
-        threats.append((ex, ey, closing, 1.0 / (max(de, 0.0) + 0.05)))
+        n_closing += is_b and closing > _CLOSING
+        threats.append((1.0 / (max(de, 0.0) + 0.05), ex, ey, closing))
     if n_closing < 2:
         return None  # one class-B alone is the paper's case: (25) and the field handle it
 
     # Nearest (heaviest) first: their slack is the likeliest minimum, so a direction
     # that cannot win is dropped after fewer terms. (The min does not depend on order.)
-    threats.sort(key=_weight, reverse=True)
+    threats.sort(reverse=True)
     # Coarse to fine: 16 directions, then three refinements around the best
     # (to 2.8°, finer than the steering can follow within a period). The coarse
     # directions' cosines are tabled (_GRID16: the same floats math.cos gives).
@@ -632,7 +633,7 @@ def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: 
         cx = u_max * ca
         cy = u_max * sa
         m = math.inf
-        for ex, ey, closing, w in threats:
+        for w, ex, ey, closing in threats:
             r = w * (ex * cx + ey * cy - closing)
             if r < m:
                 m = r
@@ -646,7 +647,7 @@ def _escape_heading(neighbours: Sequence[Neighbour], geo: Sequence[tuple], d_c: 
             cx = u_max * math.cos(a)
             cy = u_max * math.sin(a)
             m = math.inf
-            for ex, ey, closing, w in threats:
+            for w, ex, ey, closing in threats:
                 r = w * (ex * cx + ey * cy - closing)
                 if r < m:
                     m = r
@@ -855,15 +856,15 @@ def _max_min_all(ups: Sequence[tuple[float, float]], los: Sequence[tuple[float, 
 def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
                    neighbours: Sequence[Neighbour], params: Params,
                    obstacles: Sequence[ObstacleGeom] = (), bump: AgentBump | None = None,
-                   geo: Sequence[tuple[float, float, float, float, float, float]] | None = None,
+                   geo: Sequence[tuple] | None = None,
                    ) -> tuple[float, float, float, float]:
     """F*_i of (19) at r = (x, y), its direction φ and φ̇ along ṙ_i = (vx, vy).
 
     The attractive term is the unit static plan (17) (just (8) without
     obstacles); neighbours move with their known speed along their heading.
     φ̇ is analytic: (F* × Ḟ*) / ‖F*‖². Returns (F*_x, F*_y, φ, φ̇); φ is 0 and
-    φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y) per neighbour
-    already computed by the caller.
+    φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y, weighs k_b, ·)
+    per neighbour, already computed by the caller (decide).
     """
     if obstacles:
         fx, fy, fdx, fdy = static_plan(x, y, goal.x, goal.y, goal.px, goal.py, obstacles,
@@ -913,19 +914,16 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     prod_dot_sum = 0.0  # Σ σ̇_j / (1 − σ_j), so that d/dt Π(1 − σ_j) = −Π · Σ
     saturated = False
     rep_x = rep_y = rep_dx = rep_dy = 0.0
-    for k, nb in enumerate(neighbours):
-        if geo is None:
+    if geo is None:
+        geo = []
+        for nb in neighbours:
             rx = x - nb.x
             ry = y - nb.y
-            d = math.sqrt(rx * rx + ry * ry)
-            if d > d_c or d < TINY:
-                continue
-            kvx = nb.u * math.cos(nb.theta)
-            kvy = nb.u * math.sin(nb.theta)
-        else:
-            rx, ry, d, _, kvx, kvy = geo[k]
-            if d > d_c or d < TINY:
-                continue
+            geo.append((rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, nb.u * math.cos(nb.theta),
+                        nb.u * math.sin(nb.theta), nb.is_b or nb.busy, nb.is_b))
+    for rx, ry, d, _de, kvx, kvy, heavy, _is_b in geo:
+        if d > d_c or d < TINY:
+            continue
         nx = rx / d
         ny = ry / d
         wx = vx - kvx  # relative velocity ṙ_i − ṙ_j
@@ -938,10 +936,11 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
         else:
             s = ((ba * d + bb) * d + bc) * d + be
             sdot = ((3.0 * ba * d + 2.0 * bb) * d + bc) * ddot
-            prod *= 1.0 - s
+            free = 1.0 - s
+            prod *= free
             if s < 1.0:
-                prod_dot_sum += sdot / (1.0 - s)
-        if nb.is_b or nb.busy:
+                prod_dot_sum += sdot / free
+        if heavy:
             # A class-B will not turn away: its repelling node weighs k_b. Nor will
             # a class-A whose own message said nc (busy with a class-B, or
             # squeezed): it weighs the same. Measured on paper-20-classB, 144
