@@ -66,7 +66,7 @@ class Agent:
                                                  p.rho, p.rho_eps, self.goal.x, self.goal.y)
                                for o in scenario.obstacles)
         self.bump = AgentBump(p.d_r, p.d_c)
-        self.memory = Memory()
+        self.memory = Memory(self.period)
         self.b_speed = {b.id: float(b.speed) for b in scenario.class_b}
         self.world_timeout = world_timeout
         self.speed = speed  # the world's time factor: lateness is judged in simulated time
@@ -179,7 +179,7 @@ class Agent:
         period was measured taking 20-30 ms (cold code paths and allocations) and
         missing its deadline."""
         x, y, th = self._start
-        mem = Memory()
+        mem = Memory(self.period)
         nbrs = [Neighbour("warm-a", x + 1.0, y, th, 0.3, 0.05, False, True, False,
                           self.params.u_max, 0.05),
                 Neighbour("warm-b", x, y + 1.0, th, 0.3, 0.0, True, False, False, 0.3, 0.0)]

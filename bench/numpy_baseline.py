@@ -12,7 +12,8 @@ It does the same math as ``protocol.decision.decide`` + ``field_and_rate``:
 the speed law (23)–(25) applied as bounds (priority levels, max-min
 compromise when squeezed, held u_iε, hysteresis band, arrival latch and
 re-approach), the field (19)–(21) with the dipole (8) and class-B nodes
-weighted by k_b, φ̇ analytic, steering (26) with saturation; and the same
+weighted by k_b, the swirl of jammed class-A nodes, φ̇ analytic, steering (26) with
+saturation; and the same
 knowledge model as the simulator with a perfect channel: poses sensed within
 R_c with their speeds, flags from the message each class-A neighbour sent the
 period before (age one control period, distances inflated by u_max × age), the
@@ -68,6 +69,9 @@ class MemNp:
     band: set = field(default_factory=set)
     heard: dict = field(default_factory=dict)  # sender -> (t, u, b, nc)
     seen: dict = field(default_factory=dict)  # sensed but not heard: since when
+    period: float = 0.05  # s, control period
+    best: float = np.inf  # m, nearest to the goal in this conflict
+    jam: float = 0.0  # s, in this conflict without progress
 
 
 def make_goal(x: float, y: float, theta: float) -> GoalNp:
@@ -85,7 +89,7 @@ def bump_coefficients(d_r: float, d_c: float) -> np.ndarray:
                      d_c * d_c * (3.0 * d_r - d_c) / D])
 
 
-def field_np(r, v, goal, nbrs, geo, p, coef, dcoef):
+def field_np(r, v, goal, nbrs, geo, p, coef, dcoef, swirl=0.0):
     """F*_i of (19) at r, its direction φ and φ̇ along ṙ = v."""
     delta = r - goal.r
     pg = goal.p
@@ -128,8 +132,13 @@ def field_np(r, v, goal, nbrs, geo, p, coef, dcoef):
         if nb.is_b or nb.busy:
             s *= p.k_b
             sdot *= p.k_b
+        ndot = (w - nvec * ddot) / d
+        if swirl and not nb.is_b:
+            rot = np.array([[np.cos(swirl), -np.sin(swirl)], [np.sin(swirl), np.cos(swirl)]])
+            nvec = rot @ nvec
+            ndot = rot @ ndot
         rep = rep + s * nvec
-        rep_d = rep_d + sdot * nvec + s * (w - nvec * ddot) / d
+        rep_d = rep_d + sdot * nvec + s * ndot
     if saturated:
         prod = 0.0
         pdot = 0.0
@@ -221,7 +230,17 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     elif d_min <= d_c:
         mem.in_conflict = True
         mem.u_eps = u_c
+        mem.best = dist_g
+        mem.jam = 0.0
     u_eps = mem.u_eps if mem.u_eps is not None else u_c
+    if mem.in_conflict and not mem.arrived:
+        if dist_g < mem.best - 0.1:
+            mem.best = dist_g
+            mem.jam = 0.0
+        else:
+            mem.jam += mem.period
+    else:
+        mem.jam = 0.0
 
     bounds = []
     new_band = set()
@@ -278,7 +297,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         u = nominal
     u = np.clip(u, -u_max, u_max)
 
-    F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef)
+    swirl = p.swirl if mem.jam >= p.jam_time and not (b_flag or mu) else 0.0
+    F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl)
     if u == 0.0 and mem.arrived and not mem.in_conflict:
         omega = 0.0
     elif np.dot(F, F) > TINY:
@@ -317,7 +337,7 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
         if a.cls == "B":
             ctrl[k] = (a.speed, a.turn_rate)
     goals = {k: make_goal(*agents[k].goal) for k in a_idx}
-    mems = {k: MemNp() for k in a_idx}
+    mems = {k: MemNp(period=sc.sim.control_period) for k in a_idx}
     coef = bump_coefficients(p.d_r, p.d_c)
     dcoef = np.polyder(coef)
     dt = sc.sim.dt

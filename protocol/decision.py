@@ -114,10 +114,14 @@ class Heard(NamedTuple):
 class Memory:
     """What an agent carries from one control period to the next."""
 
-    __slots__ = ("aim", "arrived", "band", "escape", "in_conflict", "n_dropped", "n_escape",
-                 "n_sat_omega", "n_sat_safe", "n_sat_u", "seen", "u_eps")
+    __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "n_dropped",
+                 "n_escape", "n_sat_omega", "n_sat_safe", "n_sat_u", "period", "seen", "u_eps")
 
-    def __init__(self) -> None:
+    def __init__(self, period: float = 0.05) -> None:
+        if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
+            raise ValueError(f"Memory: period must be a finite number of seconds > 0, "
+                             f"got {period!r}")
+        self.period = period  # s, the control period: how much time one call stands for
         self.u_eps: float | None = None  # m/s, u_ic held since entering the conflict zone
         self.in_conflict = False
         self.arrived = False  # latched at the goal (see Params.goal_radius)
@@ -130,6 +134,8 @@ class Memory:
         self.seen: dict[str, float] = {}  # class-A bodies sensed but not heard: since when
         self.escape = False  # squeezed by two or more closing class-B: steering out (decide)
         self.n_escape = 0  # control periods spent escaping
+        self.best = math.inf  # m, nearest to the goal so far in this conflict
+        self.jam = 0.0  # s, in this conflict without progress (Params.jam_time)
 
 
 class Decision(NamedTuple):
@@ -498,7 +504,18 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     elif d_min <= d_c:
         memory.in_conflict = True
         memory.u_eps = u_c
+        memory.best = dist_g
+        memory.jam = 0.0
     u_eps = memory.u_eps if memory.u_eps is not None else u_c
+    # Jammed: in a conflict and no nearer the goal for jam_time (see the swirl below).
+    if memory.in_conflict and not memory.arrived:
+        if dist_g < memory.best - _JAM_PROGRESS:
+            memory.best = dist_g
+            memory.jam = 0.0
+        else:
+            memory.jam += memory.period
+    elif memory.jam:
+        memory.jam = 0.0
 
     if b_flag:
         case = _D if mu else _B
@@ -550,8 +567,14 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if esc is None:
             memory.escape = False
     if esc is None:
-        fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, neighbours, params,
-                                              obstacles, bump, geo)
+        # Jammed among class-A only (no class-B sensed by us, none reported by a
+        # neighbour: µ), the nodes swirl (Params.swirl). Measured on perturbed circle
+        # swaps of 16-30 agents (36 runs, ideal and impaired channels): 90 % arrived
+        # without, 100 % with, mean time to converge 108 s -> 73 s. Without the µ
+        # gate it cost on paper-20-classB (docs/protocol.md §8).
+        fx, fy, phi, phi_dot = field_and_rate(
+            x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
+            params.swirl if memory.jam >= params.jam_time and not (b_flag or mu) else 0.0)
     else:
         if math.cos(theta - esc) < 0.0:
             esc = wrap(esc + math.pi)
@@ -594,6 +617,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
 
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
+_JAM_PROGRESS = 0.1  # m nearer the goal that counts as progress (Params.jam_time)
 _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
 _TWO_PI = 2.0 * math.pi
 _GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI * k / 16))
@@ -856,15 +880,17 @@ def _max_min_all(ups: Sequence[tuple[float, float]], los: Sequence[tuple[float, 
 def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
                    neighbours: Sequence[Neighbour], params: Params,
                    obstacles: Sequence[ObstacleGeom] = (), bump: AgentBump | None = None,
-                   geo: Sequence[tuple] | None = None,
+                   geo: Sequence[tuple] | None = None, swirl: float = 0.0,
                    ) -> tuple[float, float, float, float]:
     """F*_i of (19) at r = (x, y), its direction φ and φ̇ along ṙ_i = (vx, vy).
 
     The attractive term is the unit static plan (17) (just (8) without
     obstacles); neighbours move with their known speed along their heading.
     φ̇ is analytic: (F* × Ḟ*) / ‖F*‖². Returns (F*_x, F*_y, φ, φ̇); φ is 0 and
-    φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y, weighs k_b, ·)
-    per neighbour, already computed by the caller (decide).
+    φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y, weighs k_b,
+    class-B) per neighbour, already computed by the caller (decide). ``swirl`` (rad)
+    turns class-A nodes counter-clockwise; decide passes ``params.swirl`` only while
+    jammed.
     """
     if obstacles:
         fx, fy, fdx, fdy = static_plan(x, y, goal.x, goal.y, goal.px, goal.py, obstacles,
@@ -921,7 +947,10 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
             ry = y - nb.y
             geo.append((rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, nb.u * math.cos(nb.theta),
                         nb.u * math.sin(nb.theta), nb.is_b or nb.busy, nb.is_b))
-    for rx, ry, d, _de, kvx, kvy, heavy, _is_b in geo:
+    if swirl:
+        sw_c = math.cos(swirl)
+        sw_s = math.sin(swirl)
+    for rx, ry, d, _de, kvx, kvy, heavy, is_b in geo:
         if d > d_c or d < TINY:
             continue
         nx = rx / d
@@ -951,6 +980,17 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
             # every assumed nc too it was 27 + 31.
             s *= k_b
             sdot *= k_b
+        if swirl and not is_b:
+            # Turned by the swirl angle (the same for both of a pair, so they circle)
+            tx = (wx - nx * ddot) / d
+            ty = (wy - ny * ddot) / d
+            mx = sw_c * nx - sw_s * ny
+            my = sw_s * nx + sw_c * ny
+            rep_x += s * mx
+            rep_y += s * my
+            rep_dx += sdot * mx + s * (sw_c * tx - sw_s * ty)
+            rep_dy += sdot * my + s * (sw_s * tx + sw_c * ty)
+            continue
         rep_x += s * nx
         rep_y += s * ny
         rep_dx += sdot * nx + s * (wx - nx * ddot) / d

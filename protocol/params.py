@@ -42,6 +42,14 @@ class Params:
     # of the dipole field (8) is unstable along its own axis ahead of it, so an
     # agent left with u = k_u tanh(‖δ‖) > 0 creeps away from it exponentially.
     goal_radius: float = 0.02
+    # rad, once jammed (below), class-A repelling nodes (20) turn counter-clockwise
+    # by this angle (0 = the paper's radial node always). Every pair then circles its
+    # midpoint the same way, a roundabout: a symmetric crowd (a circle swap) flows
+    # round instead of jamming head-on. Never while a class-B is sensed.
+    swirl: float = 0.5
+    # s, "jammed": this long in a conflict without getting 0.1 m nearer the goal
+    # (0 = swirl always)
+    jam_time: float = 5.0
 
     @property
     def d_eps(self) -> float:
@@ -67,6 +75,10 @@ class Params:
             out.append(("k_omega_b", f"must be >= 0, got {self.k_omega_b}"))
         if self.phi_dot_fade < 0:
             out.append(("phi_dot_fade", f"must be >= 0, got {self.phi_dot_fade}"))
+        if not -math.pi / 2 < self.swirl < math.pi / 2:
+            out.append(("swirl", f"must be in (-pi/2, pi/2) rad, got {self.swirl}"))
+        if self.jam_time < 0:
+            out.append(("jam_time", f"must be >= 0, got {self.jam_time}"))
         if self.goal_radius < 0:
             out.append(("goal_radius", f"must be >= 0, got {self.goal_radius}"))
         if self.hysteresis < 0:

@@ -75,7 +75,8 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
     for k in world.a_idx.tolist():
         spec = sc.agents[k]
         g = Goal.make(*spec.goal)
-        agents.append(_Agent(k, spec.id, g, _goal_obstacles(sc, g)))
+        agents.append(_Agent(k, spec.id, g, _goal_obstacles(sc, g),
+                             Memory(sc.sim.control_period)))
     by_id = {a.id: a for a in agents}
     faults = FaultClock(sc.faults)
     ages = AgeStats()
@@ -205,7 +206,7 @@ def _apply_fault(ev: Any, t: float, by_id: dict[str, _Agent], link: LinkModel,
             # A new process: fresh memory, nothing heard yet, a new incarnation.
             a.alive = True
             a.killed = False
-            a.memory = Memory()
+            a.memory = Memory(a.memory.period)
             a.heard = {}
             a.incarnation += 1
     elif kind == "partition":

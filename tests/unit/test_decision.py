@@ -232,23 +232,95 @@ def test_heading_gain_is_k_omega_b_while_a_class_b_is_within_d_c():
     assert slow.omega == paper.omega
 
 
-@pytest.mark.parametrize("obstacles", [False, True])
-def test_phi_dot_matches_finite_difference(obstacles):
+@pytest.mark.parametrize(("obstacles", "swirl"), [(False, 0.0), (True, 0.0), (False, 0.5),
+                                                  (True, -0.4)])
+def test_phi_dot_matches_finite_difference(obstacles, swirl):
     goal = Goal.make(4.0, 1.0, 0.3)
     obs = (ObstacleGeom.make(1.6, 0.9, 0.3, 0.5, 0.4, 0.0, goal.x, goal.y),) if obstacles else ()
     nbrs = [nb_a(0.9, 0.6, 2.0, 0.4, nid="n1"), nb_a(-0.3, -1.05, 0.5, 0.3, nid="n2"),
             nb_b(0.2, 1.1, -1.5, u=0.25)]
     x, y, vx, vy = 0.5, 0.2, 0.35, 0.1
-    *_, phi_dot = field_and_rate(x, y, vx, vy, goal, nbrs, P, obs)
+    *_, phi_dot = field_and_rate(x, y, vx, vy, goal, nbrs, P, obs, swirl=swirl)
     h = 1e-6
 
     def phi_at(s):
         moved = [n._replace(x=n.x + s * n.u * math.cos(n.theta),
                             y=n.y + s * n.u * math.sin(n.theta)) for n in nbrs]
-        return field_and_rate(x + s * vx, y + s * vy, vx, vy, goal, moved, P, obs)[2]
+        return field_and_rate(x + s * vx, y + s * vy, vx, vy, goal, moved, P, obs,
+                              swirl=swirl)[2]
 
     fd = (phi_at(h) - phi_at(-h)) / (2 * h)
     assert phi_dot == pytest.approx(fd, rel=1e-4, abs=1e-6)
+
+
+def test_swirl_turns_class_a_nodes_so_a_pair_circles_its_midpoint():
+    # Two agents inside each other's d_r (the goal term is off): with the paper's
+    # radial node (20) each field points straight away from the other; with swirl
+    # both turn counter-clockwise by the angle, so the pair circles its midpoint.
+    a = 0.5
+    goal = Goal.make(5.0, 0.0, 0.0)
+    j = nb_a(0.9, 0.0, math.pi, 0.0, nid="j")  # j at +x, i at the origin
+    i = nb_a(0.0, 0.0, 0.0, 0.0, nid="i")
+    fi = field_and_rate(0.0, 0.0, 0.0, 0.0, goal, [j], P, swirl=a)
+    fj = field_and_rate(0.9, 0.0, 0.0, 0.0, goal, [i], P, swirl=a)
+    assert fi[2] == pytest.approx(wrap(math.pi + a))
+    assert fj[2] == pytest.approx(a)
+    assert field_and_rate(0.0, 0.0, 0.0, 0.0, goal, [j], P)[2] == pytest.approx(math.pi)
+    # i moves along fi, j along fj: the same sense of rotation about the midpoint
+    for (rx, ry), phi in (((-0.45, 0.0), fi[2]), ((0.45, 0.0), fj[2])):
+        assert rx * math.sin(phi) - ry * math.cos(phi) > 0  # r × v > 0: counter-clockwise
+    # a class-B's node stays radial: it will not circle with us
+    b = nb_b(0.9, 0.0, math.pi, u=0.0)
+    assert field_and_rate(0.0, 0.0, 0.0, 0.0, goal, [b], P, swirl=a) == \
+        field_and_rate(0.0, 0.0, 0.0, 0.0, goal, [b], P)
+
+
+def _jam(nbrs, params, calls, memory=None, x=0.0):
+    """decide() held still in a conflict for ``calls`` periods of 0.05 s; the last φ."""
+    m = memory or Memory(0.05)
+    d = None
+    for _ in range(calls):
+        d = run(nbrs, x=x, theta=0.0, params=params, memory=m)
+    return d, m
+
+
+def test_decide_swirls_only_once_jammed_and_never_near_a_class_b():
+    # An agent whose goal is straight ahead, a class-A neighbour in its way, going
+    # nowhere (held at the same pose): after jam_time in the conflict its field
+    # turns by the swirl, not before.
+    p = Params(swirl=0.5, jam_time=1.0)
+    ahead = [nb_a(0.95, 0.05, math.pi, 0.0, nid="j")]
+    before, m = _jam(ahead, p, 19)  # 0.95 s
+    assert m.jam == pytest.approx(0.95)
+    paper = run(ahead, theta=0.0, params=Params(swirl=0.0), memory=Memory(0.05))
+    assert before.phi == paper.phi
+    after, m = _jam(ahead, p, 2, memory=m)
+    assert m.jam >= 1.0
+    sw = field_and_rate(0.0, 0.0, after.u, 0.0, FAR, ahead, p, swirl=0.5)
+    assert after.phi == sw[2] != paper.phi
+    # progress (0.1 m nearer the goal) resets the clock
+    moved = run(ahead, x=0.11, theta=0.0, params=p, memory=m)
+    assert m.jam == 0.0 and moved.phi == run(ahead, x=0.11, params=Params(swirl=0.0)).phi
+    # with a class-B sensed, never
+    with_b = [*ahead, nb_b(-0.3, 1.2, 0.0, u=0.0)]
+    d, m = _jam(with_b, p, 40)
+    assert m.jam >= 1.0
+    assert d.phi == run(with_b, params=Params(swirl=0.0), memory=_jam(with_b, Params(swirl=0.0),
+                                                                       39)[1]).phi
+    # nor when a neighbour says it has one (µ): it may be about to come our way
+    told = [nb_a(0.95, 0.05, math.pi, 0.0, b=True, nid="j")]
+    d, m = _jam(told, p, 40)
+    assert m.jam >= 1.0
+    assert d.phi == _jam(told, Params(swirl=0.0), 40)[0].phi
+    # jam_time is in seconds: a 0.1 s period gets there in half the calls
+    _, m = _jam(ahead, p, 10, memory=Memory(0.1))
+    assert m.jam == pytest.approx(1.0)
+
+
+def test_memory_period_must_be_positive():
+    for bad in (0.0, -0.05, math.nan, math.inf):
+        with pytest.raises(ValueError, match="period"):
+            Memory(bad)
 
 
 def test_arrival_latch_parks_the_agent():

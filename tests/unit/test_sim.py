@@ -111,6 +111,17 @@ def test_perturbed_circle_swaps_are_collision_free(seed):
     _safe_and_arrived(s)
 
 
+@pytest.mark.slow
+def test_a_jammed_circle_swap_flows_round_under_delay_and_loss():
+    """24 agents swapping across a circle of radius 8 m over a 0.2 s / 30 % channel:
+    with radial nodes (swirl 0, the paper) the whole crowd jams in the centre and
+    nobody arrives in 200 s (measured: 0 of 24); once jammed agents swirl, every one
+    arrives (docs/protocol.md §8)."""
+    ch = {"delay": 0.2, "jitter": 0.05, "loss": 0.3}
+    s = simulate(perturbed_circle(2, n=24, radius=8.0, duration=200.0, channel=ch)).summary
+    _safe_and_arrived(s)
+
+
 def test_random_generator_is_feasible_and_seeded():
     a = random_crossing(3, n=10)
     b = random_crossing(3, n=10)
