@@ -333,6 +333,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if memory.in_conflict:
             memory.in_conflict = False
             memory.u_eps = None
+            memory.jam = 0.0
         if memory.band:
             memory.band = set()
         if u_c == 0.0:
@@ -497,25 +498,26 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     b_flag = n_b > 0
 
     # --- held u_iε (value of u_ic on entering the conflict zone) -------------
+    # With it, "jammed": in the conflict and no nearer the goal for jam_time (the
+    # swirl below). Parked at the goal is not jammed.
     if in_conflict:
         if d_min > d_c + hyst:
             memory.in_conflict = False
             memory.u_eps = None
-    elif d_min <= d_c:
-        memory.in_conflict = True
-        memory.u_eps = u_c
-        memory.best = dist_g
-        memory.jam = 0.0
-    u_eps = memory.u_eps if memory.u_eps is not None else u_c
-    # Jammed: in a conflict and no nearer the goal for jam_time (see the swirl below).
-    if memory.in_conflict and not memory.arrived:
-        if dist_g < memory.best - _JAM_PROGRESS:
+            memory.jam = 0.0
+        elif memory.arrived:
+            memory.jam = 0.0
+        elif dist_g < memory.best - _JAM_PROGRESS:
             memory.best = dist_g
             memory.jam = 0.0
         else:
             memory.jam += memory.period
-    elif memory.jam:
-        memory.jam = 0.0
+    elif d_min <= d_c:
+        memory.in_conflict = True
+        memory.u_eps = u_c
+        memory.best = dist_g
+        memory.jam = 0.0 if memory.arrived else memory.period
+    u_eps = memory.u_eps if memory.u_eps is not None else u_c
 
     if b_flag:
         case = _D if mu else _B
@@ -574,7 +576,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # gate it cost on paper-20-classB (docs/protocol.md §8).
         fx, fy, phi, phi_dot = field_and_rate(
             x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
-            params.swirl if memory.jam >= params.jam_time and not (b_flag or mu) else 0.0)
+            0.0 if b_flag or mu or memory.jam < params.jam_time else params.swirl)
     else:
         if math.cos(theta - esc) < 0.0:
             esc = wrap(esc + math.pi)
