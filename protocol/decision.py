@@ -85,6 +85,9 @@ class Neighbour(NamedTuple):
     # Its own last message said nc: it is busy with a class-B or squeezed, and will
     # not turn away for us either, so its node weighs k_b in the field (19).
     busy: bool = False
+    # A class-A body treated as class-B because it fell silent (is_b is set too):
+    # a failed robot, or a live one whose messages are not getting through.
+    silent: bool = False
 
 
 class Sensed(NamedTuple):
@@ -214,7 +217,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # us and avoids us on its own (docs/reliability.md).
                 ub = min(u_max, abs(s.speed) + robust.silent_margin)
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
-                                     ub, ub * age_s))
+                                     ub, ub * age_s, False, True))
             elif h is not None and now - h.t <= timeout:
                 # The pose and speed are sensed now; what is old is its flags and
                 # what it meant to do next. Hedge by inflating distances by a share
@@ -394,6 +397,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     a_high = math.inf
     b_bound = False  # some class-B bound
     b_near = False  # some class-B within d_c: steer with k_omega_b
+    true_b = False  # some class-B that is not a silent class-A (the swirl's gate)
     n_sat = 0
     n_closing_b = 0
     band = memory.band if hyst > 0.0 else None
@@ -408,7 +412,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     ups_add = ups.append
     los_add = los.append
     # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
-    for nid, nbx, nby, th, nu, _age, is_b, nbb, nnc, ubound, infl, busy in neighbours:
+    for nid, nbx, nby, th, nu, _age, is_b, nbb, nnc, ubound, infl, busy, silent in neighbours:
         rx = x - nbx
         ry = y - nby
         d = sqrt(rx * rx + ry * ry)
@@ -423,6 +427,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         geo_add((rx, ry, d, de, kvx, kvy, is_b or busy, is_b))
         if is_b:
             n_b += 1
+            if not silent:
+                true_b = True
             if de > d_c:
                 continue
             b_near = True
@@ -576,7 +582,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # gate it cost on paper-20-classB (docs/protocol.md §8).
         fx, fy, phi, phi_dot = field_and_rate(
             x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
-            0.0 if b_flag or mu or memory.jam < params.jam_time else params.swirl)
+            0.0 if true_b or mu or memory.jam < params.jam_time else params.swirl)
     else:
         if math.cos(theta - esc) < 0.0:
             esc = wrap(esc + math.pi)

@@ -307,6 +307,11 @@ def test_decide_swirls_only_once_jammed_and_never_near_a_class_b():
     assert m.jam >= 1.0
     assert d.phi == run(with_b, params=Params(swirl=0.0), memory=_jam(with_b, Params(swirl=0.0),
                                                                        39)[1]).phi
+    # but a class-A that fell silent (a dead robot, or messages not getting through on
+    # a bad channel) is no reason not to: it is radial like a class-B, the rest swirl
+    mute = [*ahead, nb_b(-0.3, 1.2, 0.0, u=0.0)._replace(silent=True)]
+    d, m = _jam(mute, p, 40)
+    assert d.phi != _jam(mute, Params(swirl=0.0), 40)[0].phi
     # nor when a neighbour says it has one (µ): it may be about to come our way
     told = [nb_a(0.95, 0.05, math.pi, 0.0, b=True, nid="j")]
     d, m = _jam(told, p, 40)
@@ -412,6 +417,9 @@ def test_silent_sensed_class_a_becomes_class_b_after_timeout():
     (n,) = build_neighbours(10.6, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0, t=10.6)],
                             memory=m)
     assert n.is_b and n.ubound == pytest.approx(0.4 + Robust().silent_margin)  # seen speed + margin
+    assert n.silent  # and known to be a silent class-A, not a true class-B
+    (o,) = build_neighbours(10.6, 0.0, 0.0, P, rb, {}, [sensed("o", 1.0, 0.0, is_b=True)])
+    assert o.is_b and not o.silent
 
 
 def test_class_b_uses_its_known_speed_bound_and_range_limit():
