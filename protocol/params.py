@@ -45,7 +45,8 @@ class Params:
     # rad, once jammed (below), class-A repelling nodes (20) turn counter-clockwise
     # by this angle (0 = the paper's radial node always). Every pair then circles its
     # midpoint the same way, a roundabout: a symmetric crowd (a circle swap) flows
-    # round instead of jamming head-on. Never while a class-B is sensed.
+    # round instead of jamming head-on. Never while a true class-B is sensed or a
+    # neighbour reports one (µ); a class-A that merely fell silent does not count.
     swirl: float = 0.5
     # s, "jammed": this long in a conflict without getting 0.1 m nearer the goal
     # (0 = swirl always)
