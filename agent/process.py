@@ -66,7 +66,7 @@ class Agent:
                                                  p.rho, p.rho_eps, self.goal.x, self.goal.y)
                                for o in scenario.obstacles)
         self.bump = AgentBump(p.d_r, p.d_c)
-        self.memory = Memory(self.period)
+        self.memory = Memory(self.period, spec.id)
         self.b_speed = {b.id: float(b.speed) for b in scenario.class_b}
         self.world_timeout = world_timeout
         self.speed = speed  # the world's time factor: lateness is judged in simulated time
@@ -107,7 +107,8 @@ class Agent:
         if msg.t < self.now - self.robust.stale_timeout:
             self.gate.rejects.count(wire.STALE)  # too old to use: it would count as silence
             return
-        self.heard[msg.sender] = Heard(msg.t, msg.x, msg.y, msg.theta, msg.u, msg.b, msg.nc)
+        self.heard[msg.sender] = Heard(msg.t, msg.x, msg.y, msg.theta, msg.u, msg.b, msg.nc,
+                                       msg.jam)
 
     def on_obs(self, key: str, payload: bytes) -> None:
         self._obs = (payload, time.monotonic())
@@ -130,15 +131,16 @@ class Agent:
             self.misses += 1
             u = omega = 0.0
             phi, b, mu, nc = obs.theta, bool(nbrs) and any(n.is_b for n in nbrs), False, True
+            jam = False
         else:
             d = decide(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params, self.robust,
                        self.memory, self.obstacles, self.bump)
-            u, omega, phi, b, mu, nc = d.u, d.omega, d.phi, d.b, d.mu, d.nc
+            u, omega, phi, b, mu, nc, jam = d.u, d.omega, d.phi, d.b, d.mu, d.nc, d.jam
         self.steps += 1
         self.seq += 1
         ages = tuple(round(n.age, 6) for n in nbrs if not n.is_b)[: wire.MAX_AGES]
         state = wire.State(self.id, self.incarnation, self.seq, obs.t, obs.x, obs.y, obs.theta,
-                           u, phi, b, mu, nc)
+                           u, phi, b, mu, nc, jam)
         ctrl = wire.Control(self.id, self.incarnation, self.seq, obs.t, u, omega, obs.step,
                             self.gate.rejects.total + self.obs_rejected, self.misses, ages)
         return state, ctrl
@@ -190,7 +192,7 @@ class Agent:
                                                             False),), 0)
         wire.decode(wire.encode(obs), wire.Observation)
         wire.encode(wire.State(self.id, self.incarnation, 0, 0.0, x, y, th, d.u, d.phi,
-                               d.b, d.mu, d.nc))
+                               d.b, d.mu, d.nc, d.jam))
 
     async def run(self, conf: Any, stop: asyncio.Event | None = None) -> int:
         """Run until the world goes away, ``stop`` is set, or SIGTERM/SIGINT."""

@@ -88,6 +88,9 @@ class Neighbour(NamedTuple):
     # A class-A body treated as class-B because it fell silent (is_b is set too):
     # a failed robot, or a live one whose messages are not getting through.
     silent: bool = False
+    # Its last message said it is jammed (Params.jam_time): a parked agent steps
+    # aside for it (Params.yield_speed).
+    jam: bool = False
 
 
 class Sensed(NamedTuple):
@@ -112,19 +115,23 @@ class Heard(NamedTuple):
     u: float  # m/s
     b: bool
     nc: bool = False  # not cooperating with class-A neighbours
+    jam: bool = False  # jammed: asks parked neighbours to step aside
 
 
 class Memory:
     """What an agent carries from one control period to the next."""
 
-    __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "n_dropped",
-                 "n_escape", "n_sat_omega", "n_sat_safe", "n_sat_u", "period", "seen", "u_eps")
+    __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
+                 "n_dropped", "n_escape", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield",
+                 "owner", "period", "seen", "u_eps", "yield_t")
 
-    def __init__(self, period: float = 0.05) -> None:
+    def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
             raise ValueError(f"Memory: period must be a finite number of seconds > 0, "
                              f"got {period!r}")
         self.period = period  # s, the control period: how much time one call stands for
+        # the agent's id: of two jammed agents the one with the larger id steps aside
+        self.owner = owner
         self.u_eps: float | None = None  # m/s, u_ic held since entering the conflict zone
         self.in_conflict = False
         self.arrived = False  # latched at the goal (see Params.goal_radius)
@@ -139,6 +146,9 @@ class Memory:
         self.n_escape = 0  # control periods spent escaping
         self.best = math.inf  # m, nearest to the goal so far in this conflict
         self.jam = 0.0  # s, in this conflict without progress (Params.jam_time)
+        self.jammed = False  # jam reached jam_time in this conflict: broadcast until it ends
+        self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
+        self.n_yield = 0  # control periods spent stepping aside
 
 
 class Decision(NamedTuple):
@@ -154,6 +164,7 @@ class Decision(NamedTuple):
     n_a: int  # class-A neighbours used
     n_b: int  # class-B neighbours used (including silent class-A)
     d_min: float  # m, smallest effective (inflated) distance to a neighbour, inf if none
+    jam: bool = False  # broadcast: jammed in this conflict (parked neighbours step aside)
 
 
 # Decision(...) without the Python-level NamedTuple.__new__ (decide's hot paths).
@@ -230,7 +241,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 age_h = now - h.t
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, max(age_h, age_s), False,
                                      h.b, h.nc or age_h > trust_age, u_max,
-                                     u_max * max(age_s, comm_share * age_h), h.nc))
+                                     u_max * max(age_s, comm_share * age_h), h.nc, False,
+                                     h.jam))
             else:
                 # Just came into view and not heard yet: its sensed speed stands in.
                 age = max(silent, age_s)
@@ -268,13 +280,13 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
         if dx * dx + dy * dy > rc2:
             continue
         out.append(Neighbour(nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max,
-                             u_max * age, h.nc))
+                             u_max * age, h.nc, False, h.jam))
     return out
 
 
 def brake(theta: float) -> Decision:
     """The fallback when an agent misses its own deadline: stop, keep heading."""
-    return Decision(0.0, 0.0, False, False, True, theta, _FREE, 0, 0, math.inf)
+    return Decision(0.0, 0.0, False, False, True, theta, _FREE, 0, 0, math.inf, False)
 
 
 def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Neighbour],
@@ -337,11 +349,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.in_conflict = False
             memory.u_eps = None
             memory.jam = 0.0
+            memory.jammed = False
+        memory.yield_t = 0.0
         if memory.band:
             memory.band = set()
         if u_c == 0.0:
             return _tuple_new(Decision, (0.0, 0.0, False, False, False, theta, _FREE, 0, 0,
-                                         math.inf))
+                                         math.inf, False))
         if obstacles:
             u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles)
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
@@ -355,7 +369,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             phi = theta
             omega = 0.0
-        return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf))
+        return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf,
+                                     False))
 
     # --- one pass over the neighbours: distances, sets N_iA / N_iB, flags b_i
     # and µ_i, and the safe speeds (24) and (25) as bounds on u ---------------
@@ -398,6 +413,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     b_bound = False  # some class-B bound
     b_near = False  # some class-B within d_c: steer with k_omega_b
     true_b = False  # some class-B that is not a silent class-A (the swirl's gate)
+    jam_near = False  # some jammed class-A within d_c (stepping aside)
+    jam_first = "\U0010ffff"  # the smallest id among them
     n_sat = 0
     n_closing_b = 0
     band = memory.band if hyst > 0.0 else None
@@ -412,7 +429,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     ups_add = ups.append
     los_add = los.append
     # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
-    for nid, nbx, nby, th, nu, _age, is_b, nbb, nnc, ubound, infl, busy, silent in neighbours:
+    for nid, nbx, nby, th, nu, _age, is_b, nbb, nnc, ubound, infl, busy, silent, njam in neighbours:
         rx = x - nbx
         ry = y - nby
         d = sqrt(rx * rx + ry * ry)
@@ -457,6 +474,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             n_a += 1
             if nbb:
                 mu = True
+            if njam and de <= d_c:
+                jam_near = True
+                if nid < jam_first:
+                    jam_first = nid
             if band is not None:
                 if de > (d_eps + hyst if nid in band else d_eps):
                     continue
@@ -511,19 +532,51 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.in_conflict = False
             memory.u_eps = None
             memory.jam = 0.0
+            memory.jammed = False
         elif memory.arrived:
             memory.jam = 0.0
+            memory.jammed = False
         elif dist_g < memory.best - _JAM_PROGRESS:
             memory.best = dist_g
             memory.jam = 0.0
         else:
             memory.jam += memory.period
+            if memory.jam >= params.jam_time:
+                memory.jammed = True
     elif d_min <= d_c:
         memory.in_conflict = True
         memory.u_eps = u_c
         memory.best = dist_g
         memory.jam = 0.0 if memory.arrived else memory.period
     u_eps = memory.u_eps if memory.u_eps is not None else u_c
+
+    # --- stepping aside (our addition): make way for a jammed class-A neighbour
+    # within d_c. A field (19) cannot pass between two bodies nearer than about
+    # 2 d_c, and parked agents do not move, so an agent whose way runs between
+    # parked ones circles in front of them for ever (dense random crossings: 20
+    # agents in a 10 m square, goals 1.3 m apart, 94 % arrived; 30 agents in 12 m,
+    # goals 1.6 m apart, 0 of 8 runs with everyone arriving). Who steps aside: a
+    # parked agent, or one within _YIELD_NEAR of its goal; and of two jammed agents
+    # the one with the larger id once its jam has lasted _YIELD_JAMMED × jam_time
+    # (a total order, so a knot of jammed agents cannot all wait for each other).
+    # Stepping aside, the agent drives away from its neighbours (the field without
+    # its goal term) at yield_speed under the same speed law, and _YIELD_HOLD after
+    # the last jammed neighbour left d_c it drives back to its goal. Never with a
+    # class-B within R_c: that crowd has no room to spare.
+    yielding = False
+    if (memory.yield_t > 0.0 or memory.arrived or dist_g < _YIELD_NEAR
+            or (memory.jam >= _YIELD_JAMMED * params.jam_time and jam_first < memory.owner)):
+        if jam_near and not b_flag and params.yield_speed > 0.0:
+            memory.yield_t = _YIELD_HOLD
+            yielding = True
+        elif memory.yield_t > 0.0:
+            memory.yield_t -= memory.period
+            yielding = memory.yield_t > 0.0
+        if yielding:
+            # not jammed itself: stepping aside must not ask others to step aside
+            memory.jam = 0.0
+            memory.jammed = False
+            memory.n_yield += 1
 
     if b_flag:
         case = _D if mu else _B
@@ -533,7 +586,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         case = _A
     # Parked at the goal, the nominal speed is 0 even within a conflict; only
     # a neighbour's bound can move the agent then.
-    nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
+    if yielding:
+        nominal = params.yield_speed if jam_near else 0.0
+    else:
+        nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield
     if ups or los:
         if low > high:
@@ -582,7 +638,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # gate it cost on paper-20-classB (docs/protocol.md §8).
         fx, fy, phi, phi_dot = field_and_rate(
             x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
-            0.0 if true_b or mu or memory.jam < params.jam_time else params.swirl)
+            0.0 if true_b or mu or memory.jam < params.jam_time else params.swirl,
+            not yielding)
     else:
         if math.cos(theta - esc) < 0.0:
             esc = wrap(esc + math.pi)
@@ -620,12 +677,18 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if omega > om or omega < -om:
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
-    return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min))
+    return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min,
+                                 memory.jammed))
 
 
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _JAM_PROGRESS = 0.1  # m nearer the goal that counts as progress (Params.jam_time)
+_YIELD_HOLD = 1.0  # s, stepping aside lasts this long after the last jammed neighbour
+_YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
+# Of two jammed agents the one with the larger id steps aside, once its own jam has
+# lasted this many times jam_time: the swirl gets its chance first.
+_YIELD_JAMMED = 2.0
 _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
 _TWO_PI = 2.0 * math.pi
 _GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI * k / 16))
@@ -889,7 +952,7 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
                    neighbours: Sequence[Neighbour], params: Params,
                    obstacles: Sequence[ObstacleGeom] = (), bump: AgentBump | None = None,
                    geo: Sequence[tuple] | None = None, swirl: float = 0.0,
-                   ) -> tuple[float, float, float, float]:
+                   attract: bool = True) -> tuple[float, float, float, float]:
     """F*_i of (19) at r = (x, y), its direction φ and φ̇ along ṙ_i = (vx, vy).
 
     The attractive term is the unit static plan (17) (just (8) without
@@ -898,7 +961,7 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y, weighs k_b,
     class-B) per neighbour, already computed by the caller (decide). ``swirl`` (rad)
     turns class-A nodes counter-clockwise; decide passes ``params.swirl`` only while
-    jammed.
+    jammed. ``attract=False`` drops the goal term (an agent stepping aside).
     """
     if obstacles:
         fx, fy, fdx, fdy = static_plan(x, y, goal.x, goal.y, goal.px, goal.py, obstacles,
@@ -934,10 +997,12 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
             fdy = (fdy - fy * proj) / n
         else:
             fx = fy = fdx = fdy = 0.0
-        if not neighbours:
+        if not neighbours and attract:
             if n <= TINY:
                 return 0.0, 0.0, 0.0, 0.0
             return fx, fy, math.atan2(fy, fx), fx * fdy - fy * fdx
+    if not attract:
+        fx = fy = fdx = fdy = 0.0
     if bump is None:
         bump = AgentBump(params.d_r, params.d_c)
     d_r = bump.d_r

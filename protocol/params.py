@@ -51,6 +51,10 @@ class Params:
     # s, "jammed": this long in a conflict without getting 0.1 m nearer the goal
     # (0 = swirl always)
     jam_time: float = 5.0
+    # m/s, a parked agent with a jammed class-A neighbour within d_c drives away from
+    # its neighbours at this speed, to let it through (0 = parked agents never move
+    # on their own, the paper). Not with a class-B within R_c.
+    yield_speed: float = 0.25
 
     @property
     def d_eps(self) -> float:
@@ -80,6 +84,9 @@ class Params:
             out.append(("swirl", f"must be in (-pi/2, pi/2) rad, got {self.swirl}"))
         if self.jam_time < 0:
             out.append(("jam_time", f"must be >= 0, got {self.jam_time}"))
+        if not 0 <= self.yield_speed <= self.u_max:
+            out.append(("yield_speed", f"must be in [0, u_max = {self.u_max}] m/s, "
+                        f"got {self.yield_speed}"))
         if self.goal_radius < 0:
             out.append(("goal_radius", f"must be >= 0, got {self.goal_radius}"))
         if self.hysteresis < 0:

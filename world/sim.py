@@ -76,7 +76,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
         spec = sc.agents[k]
         g = Goal.make(*spec.goal)
         agents.append(_Agent(k, spec.id, g, _goal_obstacles(sc, g),
-                             Memory(sc.sim.control_period)))
+                             Memory(sc.sim.control_period, spec.id)))
     by_id = {a.id: a for a in agents}
     faults = FaultClock(sc.faults)
     ages = AgeStats()
@@ -136,7 +136,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
         for ag, dec, x, y, th, js in decided:
             if not js:
                 continue
-            h = Heard(t, x, y, th, dec.u, dec.b, dec.nc)
+            h = Heard(t, x, y, th, dec.u, dec.b, dec.nc, dec.jam)
             for j in js:
                 if not is_a[j]:
                     continue
@@ -206,7 +206,7 @@ def _apply_fault(ev: Any, t: float, by_id: dict[str, _Agent], link: LinkModel,
             # A new process: fresh memory, nothing heard yet, a new incarnation.
             a.alive = True
             a.killed = False
-            a.memory = Memory(a.memory.period)
+            a.memory = Memory(a.memory.period, a.id)
             a.heard = {}
             a.incarnation += 1
     elif kind == "partition":

@@ -97,12 +97,15 @@ async def test_every_rejection_rule_is_counted_at_the_subscriber(pair):
     bad = {
         "undecodable": [b"\xc1\xc1\xc1", good[:-3], msgpack.packb([[[[[[1]]]]]])],
         "too_large": [b"\x00" * 5000],
-        "version": [msgpack.packb([99, 1, "s1", 7, 1, 0.0, 0, 0, 0, 0, 0, False, False, False])],
-        "schema": [msgpack.packb([1, 1, "s1", 7, True, 0.0, 0, 0, 0, 0, 0, False, False, False]),
+        "version": [msgpack.packb([99, 1, "s1", 7, 1, 0.0, 0, 0, 0, 0, 0, False, False, False,
+                                   False])],
+        "schema": [msgpack.packb([1, 1, "s1", 7, True, 0.0, 0, 0, 0, 0, 0, False, False, False,
+                                  False]),
                    msgpack.packb([1, 42])],
         "non_finite": [msgpack.packb([1, 1, "s1", 7, 2, 0.0, math.nan, 0, 0, 0, 0, False,
-                                      False, False])],
-        "range": [msgpack.packb([1, 1, "s1", 7, 3, 0.0, 1e9, 0, 0, 0, 0, False, False, False])],
+                                      False, False, False])],
+        "range": [msgpack.packb([1, 1, "s1", 7, 3, 0.0, 1e9, 0, 0, 0, 0, False, False, False,
+                                 False])],
         "id_mismatch": [wire.encode(_state("s2", seq=9))],
     }
     for payloads in bad.values():

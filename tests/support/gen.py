@@ -59,6 +59,28 @@ def random_crossing(seed: int, n: int = 12, size: float = 10.0, n_b: int = 0,
     return parse_scenario(data, source=f"random:{seed}")
 
 
+def dense_crossing(seed: int, n: int = 20, size: float = 10.0, goal_gap: float = 1.3,
+                   duration: float = 200.0, channel: dict | None = None) -> Scenario:
+    """Starts and goals drawn over one fixed square (starts 1.3 m apart, goals
+    ``goal_gap`` apart, each start heading at its goal ± 0.2 rad): unlike
+    ``random_crossing`` the square does not grow with ``n``, so parked agents
+    stand closer together than the 2 d_c a field (19) needs to pass between them."""
+    rng = np.random.default_rng(seed)
+    starts = _spread(rng, n, -size / 2, size / 2, 1.3)
+    goals = _spread(rng, n, -size / 2, size / 2, goal_gap)
+    agents = []
+    for k in range(n):
+        s, g = starts[k], goals[k]
+        th = math.atan2(g[1] - s[1], g[0] - s[0]) + rng.normal(0, 0.2)
+        agents.append({"id": f"a{k:02d}", "class": "A", "start": [float(s[0]), float(s[1]), th],
+                       "goal": [float(g[0]), float(g[1])]})
+    data = {"name": f"dense-{seed}", "params": dict(PARAMS),
+            "sim": {"dt": 0.01, "control_period": 0.05, "duration": duration, "seed": seed,
+                    "goal_tolerance": 0.1},
+            "channel": channel or {}, "agents": agents}
+    return parse_scenario(data, source=f"dense:{seed}")
+
+
 def perturbed_circle(seed: int, n: int = 10, radius: float = 6.0, duration: float = 150.0,
                      channel: dict | None = None) -> Scenario:
     rng = np.random.default_rng(seed)

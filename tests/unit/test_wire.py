@@ -49,9 +49,10 @@ MESSAGES = [
 ]
 
 # The State fields in wire order, as a raw msgpack array, to forge payloads.
-RAW_STATE = [WIRE_VERSION, 1, "a01", 5, 1, 0.5, 1.0, 2.0, 0.3, 0.2, 0.1, True, False, False]
+RAW_STATE = [WIRE_VERSION, 1, "a01", 5, 1, 0.5, 1.0, 2.0, 0.3, 0.2, 0.1, True, False, False,
+             False]
 STATE_FIELDS = ["sender", "incarnation", "seq", "t", "x", "y", "theta", "u", "phi", "b", "mu",
-                "nc"]
+                "nc", "jam"]
 # The same for Control (tag 2) and Observation (tag 6).
 RAW_CONTROL = [WIRE_VERSION, 2, "a01", 5, 1, 0.5, 0.25, -0.5, 3, 0, 0, [0.1, 0.2]]
 CONTROL_FIELDS = ["sender", "incarnation", "seq", "t", "u", "omega", "step", "rejected", "misses",
@@ -132,7 +133,7 @@ def test_state_nc_round_trip():
         m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, True, False, nc)
         payload = encode(m)
         raw = msgpack.unpackb(payload)
-        assert len(raw) == 2 + 12 and raw[-1] is nc
+        assert len(raw) == 2 + 13 and raw[-2] is nc
         out = decode(payload, State)
         assert out == m and out.nc is nc and type(out.nc) is bool
     assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).nc is False
@@ -144,9 +145,27 @@ def test_state_nc_must_be_bool(bad):
     assert reason(forge(nc=bad)) == "schema"
 
 
+def test_state_jam_round_trip():
+    for jam in (False, True):
+        m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, False, False, True, jam)
+        raw = msgpack.unpackb(encode(m))
+        assert raw[-1] is jam
+        out = decode(encode(m), State)
+        assert out == m and out.jam is jam and type(out.jam) is bool
+    assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).jam is False
+    assert decode(forge(jam=True)).jam is True
+
+
+@pytest.mark.parametrize("bad", [0, 1, None, "yes", 1.0, {}])
+def test_state_jam_must_be_bool(bad):
+    assert reason(forge(jam=bad)) == "schema"
+
+
 def test_pre_change_arities_rejected():
-    # A State without nc, or a Control without step/rejected/misses/ages, is a schema error.
+    # A State without jam (or without nc and jam), or a Control without
+    # step/rejected/misses/ages, is a schema error.
     assert reason(msgpack.packb(RAW_STATE[:-1])) == "schema"
+    assert reason(msgpack.packb(RAW_STATE[:-2])) == "schema"
     assert reason(msgpack.packb([1, 2, "a01", 5, 1, 0.5, 0.25, -0.5])) == "schema"
     assert reason(msgpack.packb(RAW_CONTROL[:-1])) == "schema"
     assert reason(msgpack.packb([*RAW_CONTROL, 0])) == "schema"

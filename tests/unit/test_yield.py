@@ -1,0 +1,198 @@
+"""Stepping aside (protocol/decision.py, docs/protocol.md §8): the jam flag an agent
+broadcasts, who makes way for a jammed neighbour and how, and a wall of parked
+agents that a field alone cannot get through."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
+from protocol.params import Params, Robust
+from protocol.scenario import parse_scenario
+from tests.support.gen import PARAMS
+from world.sim import simulate
+
+P = Params(jam_time=1.0)
+R = Robust(inflate=False)
+HOME = Goal.make(0.0, 0.0, 0.0)  # a parked agent sits on it
+FAR = Goal.make(10.0, 0.0, 0.0)
+
+
+def nb(x, y, jam=False, nid="k", theta=math.pi, u=0.0):
+    return Neighbour(nid, x, y, theta, u, 0.0, False, False, False, P.u_max, 0.0, False, False,
+                     jam)
+
+
+def parked(owner="p"):
+    m = Memory(0.05, owner)
+    m.arrived = True
+    return m
+
+
+def step(nbrs, memory, x=0.0, y=0.0, theta=0.0, goal=HOME, params=P):
+    return decide(x, y, theta, goal, nbrs, params, R, memory)
+
+
+def test_a_stuck_agent_says_it_is_jammed_until_its_conflict_ends():
+    m = Memory(0.05, "a")
+    ahead = [nb(0.95, 0.05)]
+    flags = [step(ahead, m, goal=FAR).jam for _ in range(25)]  # held still: no progress
+    assert not any(flags[:19]) and all(flags[20:])  # jam_time = 1 s = 20 periods
+    assert m.jammed
+    # the flag stays on while the conflict lasts, even after some progress
+    assert step(ahead, m, x=0.11, goal=FAR).jam
+    # and goes when nobody is within d_c any more
+    assert not step([nb(1.3, 0.0)], m, goal=FAR).jam and not m.jammed
+    assert not step([], m, goal=FAR).jam
+
+
+def test_a_parked_agent_stays_put_for_a_neighbour_that_is_not_jammed():
+    m = parked()
+    d = step([nb(1.0, 0.2)], m)
+    assert d.u == 0.0 and m.yield_t == 0.0 and m.n_yield == 0
+
+
+def test_a_parked_agent_steps_aside_for_a_jammed_neighbour():
+    m = parked()
+    k = nb(1.0, 0.2, jam=True)
+    d = step([k], m, theta=math.pi)  # already facing away from k
+    assert m.yield_t > 0.0 and m.n_yield == 1
+    assert d.u == pytest.approx(P.yield_speed)
+    assert not d.jam  # making way is not being jammed
+    # it drives away from k: the field without its goal term is k's node alone
+    assert d.phi == pytest.approx(math.atan2(-0.2, -1.0))
+    # facing k instead, the speed law does not let it close in
+    toward = step([k], parked(), theta=math.atan2(0.2, 1.0))
+    assert toward.u <= P.yield_speed
+
+
+def test_stepping_aside_holds_a_moment_then_the_agent_drives_home():
+    m = parked()
+    step([nb(1.0, 0.0, jam=True)], m, theta=math.pi)
+    # pushed 0.3 m away; the jammed neighbour has gone beyond d_c but is still sensed
+    gone = [nb(2.3 - 0.3, 0.0, jam=True)]
+    held = [step(gone, m, x=-0.3, theta=math.pi) for _ in range(19)]
+    assert all(d.u == 0.0 for d in held)  # waits: nobody to make way for, not back yet
+    back = [step(gone, m, x=-0.3, theta=0.0) for _ in range(3)]
+    assert m.yield_t <= 0.0
+    assert back[-1].u > 0.0 and math.cos(back[-1].phi) > 0.9  # heads back to its goal
+
+
+def test_a_parked_agent_keeps_its_place_when_a_class_b_is_near():
+    m = parked()
+    b = Neighbour("o", -1.0, 1.0, 0.0, 0.3, 0.0, True, False, False, 0.3)
+    d = step([nb(1.0, 0.2, jam=True), b], m, theta=math.pi)
+    assert m.yield_t == 0.0 and m.n_yield == 0
+    assert d.u == 0.0 or d.u != P.yield_speed
+
+
+def test_yield_speed_zero_is_the_paper_parked_agents_never_move_on_their_own():
+    p = Params(jam_time=1.0, yield_speed=0.0)
+    m = parked()
+    d = step([nb(1.0, 0.2, jam=True)], m, theta=math.pi, params=p)
+    assert d.u == 0.0 and m.n_yield == 0
+
+
+def test_an_agent_nearly_home_steps_aside_too():
+    m = Memory(0.05, "p")
+    d = step([nb(0.8, 0.2, jam=True)], m, x=-0.2, theta=math.pi)
+    assert m.yield_t > 0.0 and d.u == pytest.approx(P.yield_speed)
+    # far from its goal it does not
+    m2 = Memory(0.05, "p")
+    step([nb(0.8, 0.2, jam=True)], m2, x=-0.2, theta=math.pi, goal=FAR)
+    assert m2.yield_t == 0.0
+
+
+def test_of_two_jammed_agents_the_larger_id_makes_way_after_twice_jam_time():
+    def jammed_pair(owner, other):
+        m = Memory(0.05, owner)
+        k = nb(0.95, 0.05, jam=True, nid=other)
+        out = [step([k], m, goal=FAR) for _ in range(45)]
+        return m, out
+    m_big, out_big = jammed_pair("a2", "a1")
+    m_small, out_small = jammed_pair("a1", "a2")
+    assert m_small.n_yield == 0 and all(d.jam for d in out_small[20:])
+    assert m_big.n_yield > 0
+    # not before 2 × jam_time (40 periods), and then it stops saying it is jammed
+    assert all(d.jam for d in out_big[20:39]) and not out_big[-1].jam
+
+
+def test_the_jam_flag_travels_from_message_to_neighbour():
+    p, rb = Params(), Robust()
+    heard = {"k": Heard(9.95, 1.0, 0.0, math.pi, 0.0, False, False, True)}
+    sensed = [Sensed("k", 1.0, 0.0, math.pi, 0.0, False, 10.0)]
+    (n,) = build_neighbours(10.0, 0.0, 0.0, p, rb, heard, sensed, self_id="i", memory=Memory())
+    assert n.jam is True
+    (f,) = build_neighbours(10.0, 0.0, 0.0, p, rb, heard, None, self_id="i")  # field mode
+    assert f.jam is True
+    heard["k"] = heard["k"]._replace(jam=False)
+    (n,) = build_neighbours(10.0, 0.0, 0.0, p, rb, heard, sensed, self_id="i", memory=Memory())
+    assert n.jam is False
+
+
+def _wall(yield_speed: float | None) -> dict:
+    # Five parked agents 1.7 m apart in a line: no gap is wide enough for a field
+    # (19) to pass (about 2 d_c), yet each is wider than d_m. One agent must cross.
+    agents = [{"id": f"p{k}", "class": "A", "start": [0.0, 1.7 * (k - 2) + 0.01, math.pi / 2],
+               "goal": [0.0, 1.7 * (k - 2), math.pi / 2]} for k in range(5)]
+    agents.append({"id": "a0", "class": "A", "start": [-4.0, 0.4, 0.0],
+                   "goal": [4.0, 0.3, 0.0]})
+    params = dict(PARAMS)
+    if yield_speed is not None:
+        params["yield_speed"] = yield_speed
+    data = {"name": "wall", "params": params,
+            "sim": {"dt": 0.01, "control_period": 0.05, "duration": 90.0, "seed": 1,
+                    "goal_tolerance": 0.1},
+            "agents": agents}
+    return simulate(parse_scenario(data, "wall")).summary
+
+
+@pytest.mark.slow
+def test_a_wall_of_parked_agents_lets_a_jammed_one_through():
+    paper = _wall(0.0)
+    assert paper["converged"] == 5  # the crossing agent never gets through
+    ours = _wall(None)
+    assert ours["converged"] == 6
+    assert ours["collisions"] == 0 and ours["violations"] == 0
+    assert ours["min_distance"]["AA"] > P.d_m
+
+
+def test_the_agent_process_reads_and_sends_the_jam_flag():
+    from agent.process import Agent
+    from protocol import wire
+    from protocol.scenario import load_scenario
+
+    agent = Agent(load_scenario("circle"), "a01")
+    for seq, jam in ((1, True), (2, False), (3, True)):
+        st = wire.State("a02", 7, seq, agent.now, 1.0, 0.0, math.pi, 0.0, 0.0, False, False,
+                        False, jam)
+        agent.on_rx(wire.rx_key(agent.fleet, "a01", 0, 0, "a02"), wire.encode(st))
+        assert agent.heard["a02"].jam is jam
+    # jammed in a conflict with a02 (no progress since it began): the State says so
+    x, y = agent.goal.x + 3.0, agent.goal.y
+    agent.memory.in_conflict, agent.memory.jammed, agent.memory.best = True, True, 0.0
+    obs = wire.Observation(0.0, 0, x, y, 0.0, (wire.Body("a02", x + 1.0, y, math.pi, 0.0, False),))
+    state, _ctrl = agent.step(obs, late=False)
+    assert state.jam is True
+    assert wire.decode(wire.encode(state), wire.State).jam is True
+
+
+MID = {"delay": 0.2, "jitter": 0.05, "loss": 0.3}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "n", "size", "gap", "channel"), [
+    # without stepping aside (yield_speed = 0) 17, 19, 19 and 28 arrived
+    (1000, 20, 10.0, 1.3, None),
+    (1004, 20, 10.0, 1.3, None),
+    (1002, 20, 10.0, 1.3, MID),
+    (1000, 30, 12.0, 1.6, None),
+])
+def test_dense_crossings_arrive_with_parked_agents_making_way(seed, n, size, gap, channel):
+    from tests.support.gen import dense_crossing
+
+    s = simulate(dense_crossing(seed, n=n, size=size, goal_gap=gap, channel=channel)).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == n
