@@ -12,7 +12,8 @@ It does the same math as ``protocol.decision.decide`` + ``field_and_rate``:
 the speed law (23)–(25) applied as bounds (priority levels, max-min
 compromise when squeezed, held u_iε, hysteresis band, arrival latch and
 re-approach), the field (19)–(21) with the dipole (8) and class-B nodes
-weighted by k_b, the swirl of jammed class-A nodes, φ̇ analytic, steering (26) with
+weighted by k_b, the swirl of jammed class-A nodes, parked agents stepping aside for
+jammed ones, φ̇ analytic, steering (26) with
 saturation; and the same
 knowledge model as the simulator with a perfect channel: poses sensed within
 R_c with their speeds, flags from the message each class-A neighbour sent the
@@ -52,6 +53,8 @@ class NbInfo:
     nc: bool
     ubound: float
     busy: bool = False  # its own message said nc (build_neighbours' Neighbour.busy)
+    jam: bool = False  # its own message said it is jammed
+    name: str = ""  # its agent id (who steps aside for whom)
 
 
 @dataclass
@@ -67,11 +70,14 @@ class MemNp:
     arrived: bool = False
     aim: GoalNp | None = None
     band: set = field(default_factory=set)
-    heard: dict = field(default_factory=dict)  # sender -> (t, u, b, nc)
+    heard: dict = field(default_factory=dict)  # sender -> (t, u, b, nc, jam)
     seen: dict = field(default_factory=dict)  # sensed but not heard: since when
     period: float = 0.05  # s, control period
     best: float = np.inf  # m, nearest to the goal in this conflict
     jam: float = 0.0  # s, in this conflict without progress
+    jammed: bool = False  # jam reached jam_time in this conflict (broadcast)
+    yield_t: float = 0.0  # s, left of stepping aside
+    owner: str = ""  # own agent id
 
 
 def make_goal(x: float, y: float, theta: float) -> GoalNp:
@@ -89,8 +95,9 @@ def bump_coefficients(d_r: float, d_c: float) -> np.ndarray:
                      d_c * d_c * (3.0 * d_r - d_c) / D])
 
 
-def field_np(r, v, goal, nbrs, geo, p, coef, dcoef, swirl=0.0):
-    """F*_i of (19) at r, its direction φ and φ̇ along ṙ = v."""
+def field_np(r, v, goal, nbrs, geo, p, coef, dcoef, swirl=0.0, attract=True):
+    """F*_i of (19) at r, its direction φ and φ̇ along ṙ = v (without the goal
+    term if not ``attract``)."""
     delta = r - goal.r
     pg = goal.p
     pr = np.dot(pg, delta)
@@ -104,6 +111,10 @@ def field_np(r, v, goal, nbrs, geo, p, coef, dcoef, swirl=0.0):
     else:
         G = np.zeros(2)
         Gd = np.zeros(2)
+    if not attract:
+        G = np.zeros(2)
+        Gd = np.zeros(2)
+        n = 0.0
     if not nbrs:
         if n <= TINY:
             return np.zeros(2), 0.0, 0.0
@@ -174,7 +185,7 @@ def max_min(bounds, low, high):
 
 
 def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
-    """One control step: returns (u, ω, b, nc)."""
+    """One control step: returns (u, ω, b, nc, jam)."""
     u_max = p.u_max
     d_m, d_c = p.d_m, p.d_c
     d_eps = p.d_r - p.epsilon
@@ -198,14 +209,16 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.in_conflict = False
         mem.u_eps = None
         mem.band = set()
+        mem.jammed = False
+        mem.yield_t = 0.0
         if u_c == 0.0:
-            return 0.0, 0.0, False, False
+            return 0.0, 0.0, False, False, False
         F, phi, phi_dot = field_np(r, u_c * eta, goal, [], [], p, coef, dcoef)
         if np.dot(F, F) > TINY:
             omega = np.clip(-p.k_omega * wrap(theta - phi) + phi_dot, -p.omega_max, p.omega_max)
         else:
             omega = 0.0
-        return u_c, omega, False, False
+        return u_c, omega, False, False, False
 
     geo = []
     d_min = np.inf
@@ -241,6 +254,23 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             mem.jam += mem.period
     else:
         mem.jam = 0.0
+    mem.jammed = mem.in_conflict and not mem.arrived and (mem.jammed or mem.jam >= p.jam_time)
+
+    # stepping aside for a jammed class-A neighbour within d_c (as decide)
+    jammed_near = [nb.name for nb, (_r, _d, de) in zip(nbrs, geo, strict=True)
+                   if not nb.is_b and nb.jam and de <= d_c]
+    yielding = False
+    if (mem.yield_t > 0.0 or mem.arrived or dist_g < 0.3
+            or (mem.jam >= 2.0 * p.jam_time and jammed_near and min(jammed_near) < mem.owner)):
+        if jammed_near and not b_flag and p.yield_speed > 0.0:
+            mem.yield_t = 1.0
+            yielding = True
+        elif mem.yield_t > 0.0:
+            mem.yield_t -= mem.period
+            yielding = mem.yield_t > 0.0
+        if yielding:
+            mem.jam = 0.0
+            mem.jammed = False
 
     bounds = []
     new_band = set()
@@ -279,6 +309,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     else:
         case = "a"
     nominal = u_eps if mem.in_conflict else u_c
+    if yielding:
+        nominal = p.yield_speed if jammed_near else 0.0
     nc = case == "b"
     if bounds:
         uppers = [v for up, v, _l, _w in bounds if up]
@@ -298,7 +330,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     u = np.clip(u, -u_max, u_max)
 
     swirl = p.swirl if mem.jam >= p.jam_time and not (b_flag or mu) else 0.0
-    F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl)
+    F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl, not yielding)
     if u == 0.0 and mem.arrived and not mem.in_conflict:
         omega = 0.0
     elif np.dot(F, F) > TINY:
@@ -308,7 +340,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     else:
         omega = 0.0
     omega = np.clip(omega, -p.omega_max, p.omega_max)
-    return u, omega, b_flag, nc
+    return u, omega, b_flag, nc, mem.jammed
 
 
 def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
@@ -337,7 +369,7 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
         if a.cls == "B":
             ctrl[k] = (a.speed, a.turn_rate)
     goals = {k: make_goal(*agents[k].goal) for k in a_idx}
-    mems = {k: MemNp(period=sc.sim.control_period) for k in a_idx}
+    mems = {k: MemNp(period=sc.sim.control_period, owner=agents[k].id) for k in a_idx}
     coef = bump_coefficients(p.d_r, p.d_c)
     dcoef = np.polyder(coef)
     dt = sc.sim.dt
@@ -383,7 +415,7 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                 if h is not None and age_h <= rb.stale_timeout:
                     # speed sensed, flags from the message (as build_neighbours)
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], max(age_h, 0.0),
-                                       False, h[2], h[3], p.u_max, h[3]))
+                                       False, h[2], h[3], p.u_max, h[3], h[4], agents[j].id))
                     continue
                 since = mem.seen.get(j, now)
                 seen_now[j] = since
@@ -395,15 +427,16 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], silent, False,
                                        False, False, p.u_max))
             mem.seen = seen_now
-            u, omega, b, nc = decide_np(pos[i], th[i], goals[i], nbrs, p, rb, mem, coef, dcoef)
-            decided.append((i, u, omega, b, nc, near))
+            u, omega, b, nc, jam = decide_np(pos[i], th[i], goals[i], nbrs, p, rb, mem, coef,
+                                             dcoef)
+            decided.append((i, u, omega, b, nc, jam, near))
         steps += len(decided)
-        for i, u, omega, b, nc, near in decided:
+        for i, u, omega, b, nc, jam, near in decided:
             ctrl[i, 0] = np.clip(u, -p.u_max, p.u_max)
             ctrl[i, 1] = np.clip(omega, -p.omega_max, p.omega_max)
             for j in near:
                 if is_a[j]:
-                    inbox.append((j, i, (now, u, b, nc)))
+                    inbox.append((j, i, (now, u, b, nc, jam)))
         for _ in range(n_sub):
             u = ctrl[:, 0]
             dth = ctrl[:, 1] * dt

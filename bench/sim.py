@@ -80,7 +80,7 @@ def agreement(n_sets: int = 200) -> dict:
         m1, m2 = Memory(), MemNp()
         for _ in range(5):
             d = decide(0.0, 0.0, theta, goal, nbrs, p, rb, m1, (), bump)
-            u, w, _b, _nc = decide_np(np.zeros(2), theta, g, nps, p, rb, m2, coef, dcoef)
+            u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, p, rb, m2, coef, dcoef)
             du = max(du, abs(d.u - u))
             dw = max(dw, abs(d.omega - w))
             calls += 1

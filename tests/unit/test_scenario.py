@@ -200,6 +200,8 @@ RULES = [
     ("params-k_omega_b", {"params.k_omega_b": -1.0}, ["params.k_omega_b"], ">= 0"),
     ("params-swirl", {"params.swirl": 2.0}, ["params.swirl"], "(-pi/2, pi/2)"),
     ("params-jam_time", {"params.jam_time": -1.0}, ["params.jam_time"], ">= 0"),
+    ("params-yield_speed", {"params.yield_speed": -0.1}, ["params.yield_speed"], "[0, u_max"),
+    ("params-yield_speed-fast", {"params.yield_speed": 1.5}, ["params.yield_speed"], "m/s"),
     ("params-rho_eps", {"params.rho_eps": -0.1}, ["params.rho_eps"], ">= 0"),
     ("params-phi_dot_fade", {"params.phi_dot_fade": -0.5}, ["params.phi_dot_fade"], ">= 0"),
     ("params-goal_radius", {"params.goal_radius": -0.01}, ["params.goal_radius"], ">= 0"),
