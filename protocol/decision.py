@@ -397,7 +397,6 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         u_eps = held if in_conflict and held is not None else u_c
     else:
         u_eps = _held_u_eps(x, y, neighbours, margin, inflate, memory, d_c, hyst, u_c)
-    n_a = 0
     n_b = 0
     mu = False
     d_min = math.inf
@@ -471,7 +470,6 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 n_sat += 1
             b_bound = True
         else:
-            n_a += 1
             if nbb:
                 mu = True
             if njam and de <= d_c:
@@ -564,19 +562,19 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # the last jammed neighbour left d_c it drives back to its goal. Never with a
     # class-B within R_c: that crowd has no room to spare.
     yielding = False
-    if (memory.yield_t > 0.0 or memory.arrived or dist_g < _YIELD_NEAR
+    if jam_near and not b_flag and params.yield_speed > 0.0 and (
+            memory.yield_t > 0.0 or memory.arrived or dist_g < _YIELD_NEAR
             or (memory.jam >= _YIELD_JAMMED * params.jam_time and jam_first < memory.owner)):
-        if jam_near and not b_flag and params.yield_speed > 0.0:
-            memory.yield_t = _YIELD_HOLD
-            yielding = True
-        elif memory.yield_t > 0.0:
-            memory.yield_t -= memory.period
-            yielding = memory.yield_t > 0.0
-        if yielding:
-            # not jammed itself: stepping aside must not ask others to step aside
-            memory.jam = 0.0
-            memory.jammed = False
-            memory.n_yield += 1
+        memory.yield_t = _YIELD_HOLD
+        yielding = True
+    elif memory.yield_t > 0.0:
+        memory.yield_t -= memory.period
+        yielding = memory.yield_t > 0.0
+    if yielding:
+        # not jammed itself: stepping aside must not ask others to step aside
+        memory.jam = 0.0
+        memory.jammed = False
+        memory.n_yield += 1
 
     if b_flag:
         case = _D if mu else _B
@@ -677,7 +675,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if omega > om or omega < -om:
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
-    return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, n_a, n_b, d_min,
+    return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
+                                 n_b, d_min,
                                  memory.jammed))
 
 
