@@ -560,9 +560,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # Stepping aside, the agent drives away from its neighbours (the field without
     # its goal term) at yield_speed under the same speed law, and _YIELD_HOLD after
     # the last jammed neighbour left d_c it drives back to its goal. Never with a
-    # class-B within R_c: that crowd has no room to spare.
+    # class-B within R_c: that crowd has no room to spare. (A class-A that fell silent
+    # does not count, as for the swirl: a dead robot does not move, and in dense
+    # crossings with a kill the others arrived more often.)
     yielding = False
-    if jam_near and not b_flag and params.yield_speed > 0.0 and (
+    if jam_near and not true_b and params.yield_speed > 0.0 and (
             memory.yield_t > 0.0 or memory.arrived or dist_g < _YIELD_NEAR
             or (memory.jam >= _YIELD_JAMMED * params.jam_time and jam_first < memory.owner)):
         memory.yield_t = _YIELD_HOLD

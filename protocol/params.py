@@ -53,7 +53,8 @@ class Params:
     jam_time: float = 5.0
     # m/s, a parked agent with a jammed class-A neighbour within d_c drives away from
     # its neighbours at this speed, to let it through (0 = parked agents never move
-    # on their own, the paper). Not with a class-B within R_c.
+    # on their own, the paper). Not with a class-B within R_c (a silent class-A does
+    # not count).
     yield_speed: float = 0.25
 
     @property

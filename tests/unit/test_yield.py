@@ -86,6 +86,10 @@ def test_a_parked_agent_keeps_its_place_when_a_class_b_is_near():
     d = step([nb(1.0, 0.2, jam=True), b], m, theta=math.pi)
     assert m.yield_t == 0.0 and m.n_yield == 0
     assert d.u == 0.0 or d.u != P.yield_speed
+    # a class-A that fell silent (a dead robot) is no reason to keep still
+    m = parked()
+    step([nb(1.0, 0.2, jam=True), b._replace(silent=True, u=0.0)], m, theta=math.pi)
+    assert m.yield_t > 0.0 and m.n_yield == 1
 
 
 def test_yield_speed_zero_is_the_paper_parked_agents_never_move_on_their_own():
