@@ -631,15 +631,32 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if esc is None:
             memory.escape = False
     if esc is None:
-        # Jammed among class-A only (no class-B sensed by us, none reported by a
-        # neighbour: µ), the nodes swirl (Params.swirl). Measured on perturbed circle
-        # swaps of 16-30 agents (36 runs, ideal and impaired channels): 90 % arrived
-        # without, 100 % with, mean time to converge 108 s -> 73 s. Without the µ
-        # gate it cost on paper-20-classB (docs/protocol.md §8).
-        fx, fy, phi, phi_dot = field_and_rate(
-            x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
-            0.0 if true_b or mu or memory.jam < params.jam_time else params.swirl,
-            not yielding)
+        # Homing (ours): the blend (19) switches the goal term off within d_r of any
+        # neighbour, so a goal nearer than d_r to a parked neighbour's could never be
+        # reached (20 agents in 10 m, goals 0.9 m apart: 145 of 160 arrived). Near a
+        # clear goal, steer by the goal term alone; the speed law (23)-(25) is
+        # unchanged, and it is what keeps the distances (docs/protocol.md §8).
+        home = (dist_g < _HOME and not yielding and not true_b and not memory.arrived
+                and not obstacles)
+        if home:
+            gx0, gy0 = goal.x, goal.y
+            lim2 = (d_m + _HOME_CLEAR) ** 2
+            for _nid, nbx, nby, *_rest in neighbours:
+                if (nbx - gx0) ** 2 + (nby - gy0) ** 2 < lim2:
+                    home = False
+                    break
+        if home:
+            fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, (), params)
+        else:
+            # Jammed among class-A only (no class-B sensed by us, none reported by a
+            # neighbour: µ), the nodes swirl (Params.swirl). Measured on perturbed circle
+            # swaps of 16-30 agents (36 runs, ideal and impaired channels): 90 % arrived
+            # without, 100 % with, mean time to converge 108 s -> 73 s. Without the µ
+            # gate it cost on paper-20-classB (docs/protocol.md §8).
+            fx, fy, phi, phi_dot = field_and_rate(
+                x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
+                0.0 if true_b or mu or memory.jam < params.jam_time else params.swirl,
+                not yielding)
     else:
         if math.cos(theta - esc) < 0.0:
             esc = wrap(esc + math.pi)
@@ -685,6 +702,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _JAM_PROGRESS = 0.1  # m nearer the goal that counts as progress (Params.jam_time)
+# m, within this of its goal, with the goal itself clear (no neighbour nearer to it than
+# d_m + _HOME_CLEAR) and no class-B within R_c, an agent steers by its goal term alone
+_HOME = 0.3
+_HOME_CLEAR = 0.05  # m
 _YIELD_HOLD = 1.0  # s, stepping aside lasts this long after the last jammed neighbour
 _YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
 # Of two jammed agents the one with the larger id steps aside, once its own jam has

@@ -200,3 +200,48 @@ def test_dense_crossings_arrive_with_parked_agents_making_way(seed, n, size, gap
     s = simulate(dense_crossing(seed, n=n, size=size, goal_gap=gap, channel=channel)).summary
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == n
+
+
+# ---------------------------------------------------------------- homing
+
+
+def test_near_a_clear_goal_the_agent_steers_by_its_goal_term_alone():
+    from protocol.decision import field_and_rate
+
+    goal = Goal.make(0.0, 0.0, 0.0)
+    # 0.1 m short of the goal; a parked neighbour 0.88 m beyond it, within d_r of us
+    k = nb(0.88, 0.0, nid="k")
+    x = -0.1
+    blended = field_and_rate(x, 0.0, 0.1, 0.0, goal, [k], P)
+    assert blended[0] < 0.0  # the paper's field (19): the goal term is off, pushed back
+    d = step([k], Memory(0.05, "i"), x=x, goal=goal)
+    alone = field_and_rate(x, 0.0, d.u, 0.0, goal, (), P)
+    assert d.phi == pytest.approx(alone[2]) and math.cos(d.phi) > 0.99
+    # the speed law still holds it: moving towards a standing k inside d_ε it may
+    # not close faster than its bound allows
+    assert 0.0 <= d.u <= P.k_u * math.tanh(0.1) + 1e-12
+
+
+def test_homing_not_onto_an_occupied_goal_nor_far_from_it_nor_near_a_class_b():
+    from protocol.decision import field_and_rate
+
+    goal = Goal.make(0.0, 0.0, 0.0)
+    sit = nb(P.d_m + 0.04, 0.0, nid="k")  # nearer the goal than d_m + 5 cm: occupied
+    d = step([sit], Memory(0.05, "i"), x=-0.2, goal=goal)
+    assert d.phi == pytest.approx(field_and_rate(-0.2, 0.0, d.u, 0.0, goal, [sit], P)[2])
+    k = nb(0.9, 0.0, nid="k")
+    far = step([k], Memory(0.05, "i"), x=-0.35, goal=goal)  # beyond 0.3 m: the blend
+    assert far.phi == pytest.approx(field_and_rate(-0.35, 0.0, far.u, 0.0, goal, [k], P)[2])
+    b = Neighbour("o", -0.2, 1.1, 0.0, 0.3, 0.0, True, False, False, 0.3)
+    with_b = step([k, b], Memory(0.05, "i"), x=-0.2, goal=goal)
+    assert math.cos(with_b.phi) < 0.99  # the class-B's node still bends the field
+
+
+@pytest.mark.slow
+def test_goals_nearer_than_d_r_are_reached():
+    from tests.support.gen import dense_crossing
+
+    # goals only 0.9 m apart (d_m < 0.9 < d_r): with the paper's field 17 of 20 arrive
+    s = simulate(dense_crossing(1001, n=20, size=10.0, goal_gap=0.9)).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 20
