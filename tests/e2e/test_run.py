@@ -113,3 +113,28 @@ def test_alive_helper_sees_zombies_as_gone():
     time.sleep(0.3)
     assert not alive(p.pid)  # exited, not yet reaped: a zombie counts as gone
     p.wait()
+
+
+def test_parked_agents_step_aside_for_a_jammed_one_over_zenoh(tmp_path):
+    # tests/unit/test_yield.py's wall, with real processes: five agents parked 1.7 m
+    # apart in a line, one that must cross it. Without stepping aside it never does
+    # (the unit test shows that in zfleet sim); here the jam flag has to travel
+    # agent -> world -> parked agents over Zenoh for it to get through.
+    lines = ['name = "wall"', "[sim]", "duration = 60.0", "control_period = 0.05",
+             "dt = 0.01", "seed = 1", "goal_tolerance = 0.1"]
+    for k in range(5):
+        y = 1.7 * (k - 2)
+        lines += ["[[agents]]", f'id = "p{k}"', 'class = "A"',
+                  f"start = [0.0, {y + 0.01}, 1.5707963]", f"goal = [0.0, {y}, 1.5707963]"]
+    lines += ["[[agents]]", 'id = "a0"', 'class = "A"', "start = [-4.0, 0.4, 0.0]",
+              "goal = [4.0, 0.3, 0.0]"]
+    scenario = tmp_path / "wall.toml"
+    scenario.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    r = subprocess.run([ZFLEET, "run", str(scenario), "--speed", "4", "--no-plots", "--out",
+                        str(out)], capture_output=True, text=True, env=ENV, timeout=240)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["per_agent"]["a0"]["final_distance_to_goal"] <= 0.1, s["per_agent"]["a0"]
+    assert s["converged"] == 6
