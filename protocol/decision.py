@@ -369,6 +369,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             phi = theta
             omega = 0.0
+        if obstacles and omega:
+            # The heading turns by ω·period within the period: cap for where it ends too.
+            th1 = theta + omega * memory.period
+            u_c = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_c, obstacles)
         return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf,
                                      False))
 
@@ -694,6 +698,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if omega > om or omega < -om:
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
+    if obstacles and omega:
+        # The heading turns by ω·period within the period: cap for where it ends too.
+        # Capped for the start heading only, agents pushed along obstacles by their
+        # neighbours touched them by up to 9.5 mm (docs/protocol.md §16).
+        th1 = theta + omega * memory.period
+        u = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u, obstacles)
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
                                  memory.jammed))

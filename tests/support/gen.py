@@ -98,6 +98,36 @@ def perturbed_circle(seed: int, n: int = 10, radius: float = 6.0, duration: floa
     return parse_scenario(data, source=f"circle:{seed}")
 
 
+def obstacle_crossing(seed: int, n: int = 8, n_obstacles: int = 4, tries: int = 200,
+                      channel: dict | None = None) -> Scenario:
+    """``n`` class-A agents on a 7 m circle crossing to the far side (goals ± 0.3 m)
+    through ``n_obstacles`` obstacles of radius 0.3-0.8 m (blend 0.3 m) drawn within
+    3 m of the centre, where they all meet; fields breaking (16) are drawn again."""
+    from protocol.scenario import ScenarioError
+
+    rng = np.random.default_rng(seed)
+    for _ in range(tries):
+        obstacles = [{"center": [float(v) for v in rng.uniform(-3, 3, 2)],
+                      "radius": float(rng.uniform(0.3, 0.8)), "blend": 0.3}
+                     for _ in range(n_obstacles)]
+        agents = []
+        for k in range(n):
+            a = 2 * math.pi * k / n + rng.normal(0, 0.05)
+            s = (7 * math.cos(a), 7 * math.sin(a))
+            g = (-7 * math.cos(a) + rng.normal(0, 0.3), -7 * math.sin(a) + rng.normal(0, 0.3))
+            agents.append({"id": f"a{k:02d}", "class": "A", "start": [s[0], s[1], a + math.pi],
+                           "goal": [g[0], g[1]]})
+        data = {"name": f"obstacle-crossing-{seed}", "params": dict(PARAMS),
+                "sim": {"dt": 0.01, "control_period": 0.05, "duration": 200.0, "seed": seed,
+                        "goal_tolerance": 0.1},
+                "channel": channel or {}, "agents": agents, "obstacles": obstacles}
+        try:
+            return parse_scenario(data, source=f"obstacle-crossing:{seed}")
+        except ScenarioError:
+            continue
+    raise RuntimeError(f"no feasible obstacle crossing for seed {seed} in {tries} tries")
+
+
 def random_obstacle_field(seed: int, tries: int = 200) -> Scenario:
     """One class-A agent crossing a field of 4-9 static obstacles at the scale of
     the bundled paper-static (ϱ = 2 cm), with a random goal heading; fields

@@ -149,3 +149,19 @@ def test_random_obstacle_fields_are_never_touched():
         if s["converged"] != 1:
             missed.append(seed)
     assert set(missed) <= {50, 111}, missed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [6, 8])
+def test_agents_pushed_along_obstacles_by_a_crowd_do_not_touch_them(seed):
+    """Eight agents crossing through four large obstacles where they all meet: their
+    neighbours push them along the obstacles while the heading turns. With the
+    obstacle speed cap applied to the start heading of a control period only, these
+    fields had 5 and 2 touches (up to 9.5 mm) and 3 of 8 arrived in each; the cap now
+    holds for the heading at the period's end too (docs/protocol.md §16)."""
+    from tests.support.gen import obstacle_crossing
+
+    s = simulate(obstacle_crossing(seed)).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["min_distance"]["obstacle"] >= 0.0
+    assert s["converged"] == 8
