@@ -668,6 +668,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         phi_dot = 0.0
         fx, fy = math.cos(esc), math.sin(esc)
         memory.n_escape += 1
+    if obstacles and esc is None:
+        # Neighbours' repelling nodes (19) can point the field into an obstacle, where
+        # the speed cap then holds the agent still: a ring of agents, each pressed
+        # against an obstacle by the next, stalled for good (docs/protocol.md §16).
+        fx, fy, phi = _slide(x, y, fx, fy, phi, obstacles)
     if u == 0.0 and memory.arrived and not memory.in_conflict:
         phi = theta  # parked at the goal: keep the heading the approach gave
         omega = 0.0
@@ -784,6 +789,35 @@ def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,
                 best, best_a = m, a
         step *= 0.5
     return wrap(best_a)
+
+
+def _slide(x: float, y: float, fx: float, fy: float, phi: float,
+           obstacles: Sequence[ObstacleGeom]) -> tuple[float, float, float]:
+    """Inside an obstacle's blending zone, take away the share (1 − w) of the field's
+    component pointing into it (all of it at ϱ_Z): slide along, do not press in.
+    Returns (F_x, F_y, φ); φ̇ stays the unslid field's."""
+    changed = False
+    for ob in obstacles:
+        rx = x - ob.ox
+        ry = y - ob.oy
+        d2 = rx * rx + ry * ry
+        if d2 >= ob.rho_f2 or d2 <= TINY:
+            continue
+        d = math.sqrt(d2)
+        nx, ny = rx / d, ry / d
+        dot = fx * nx + fy * ny
+        if dot >= 0.0:
+            continue
+        rho_z = math.sqrt(ob.radius * ob.radius - ob.beta_z)
+        rho_f = math.sqrt(ob.rho_f2)
+        w = (d - rho_z) / (rho_f - rho_z)
+        k = 1.0 - (w if w > 0.0 else 0.0)
+        fx -= k * dot * nx
+        fy -= k * dot * ny
+        changed = True
+    if changed and fx * fx + fy * fy > TINY:
+        phi = math.atan2(fy, fx)
+    return fx, fy, phi
 
 
 def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,

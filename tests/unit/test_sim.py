@@ -165,3 +165,16 @@ def test_agents_pushed_along_obstacles_by_a_crowd_do_not_touch_them(seed):
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["min_distance"]["obstacle"] >= 0.0
     assert s["converged"] == 8
+
+
+@pytest.mark.slow
+def test_a_ring_of_agents_pressed_against_obstacles_slides_free():
+    """With delay and loss, five of eight agents each ended pressed against an obstacle
+    by the next one's repelling node, stalled for good (2 of 8 arrived). Inside an
+    obstacle's blending zone the field's inward component is now taken away."""
+    from tests.support.gen import obstacle_crossing
+
+    mid = {"delay": 0.2, "jitter": 0.05, "loss": 0.3}
+    s = simulate(obstacle_crossing(1, channel=mid)).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 8
