@@ -8,6 +8,7 @@ examples) and a ``slow`` one (10 000). Plus round-trip properties.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import hypothesis
@@ -162,7 +163,11 @@ def field_swapped(draw) -> list:
                 targets.append(field)
                 targets.extend(b for b in field if isinstance(b, list))
         target = draw(st.sampled_from([t for t in targets if t]))
-        target[draw(st.integers(0, len(target) - 1))] = draw(edge_values | scalars | trees)
+        # A copy: edge_values hands out the same list objects every time, and a second
+        # swap may land inside the one the first put in. Mutating the shared constant
+        # changed what later draws produced (hypothesis: FlakyStrategyDefinition).
+        value = copy.deepcopy(draw(edge_values | scalars | trees))
+        target[draw(st.integers(0, len(target) - 1))] = value
     return raw
 
 
