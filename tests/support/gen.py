@@ -26,6 +26,17 @@ def _spread(rng, n, lo, hi, min_gap, tries=20000):
     return pts
 
 
+def _towards_goals(rng, starts, goals) -> list[dict]:
+    """Class-A agents a00, a01, ... from ``starts`` to ``goals``, each start heading
+    at its goal ± 0.2 rad (normal, drawn from ``rng`` in agent order)."""
+    agents = []
+    for k, (s, g) in enumerate(zip(starts, goals, strict=True)):
+        th = math.atan2(g[1] - s[1], g[0] - s[0]) + rng.normal(0, 0.2)
+        agents.append({"id": f"a{k:02d}", "class": "A", "start": [float(s[0]), float(s[1]), th],
+                       "goal": [float(g[0]), float(g[1])]})
+    return agents
+
+
 def random_crossing(seed: int, n: int = 12, size: float = 10.0, n_b: int = 0,
                     duration: float = 120.0, control_period: float = 0.05,
                     channel: dict | None = None) -> Scenario:
@@ -35,13 +46,7 @@ def random_crossing(seed: int, n: int = 12, size: float = 10.0, n_b: int = 0,
     size = max(size, 2.6 * math.sqrt(n) * 1.25)
     starts = _spread(rng, n, -size / 2, size / 2, 1.3)
     goals = _spread(rng, n, -size / 2, size / 2, 2.6)
-    agents = []
-    for k in range(n):
-        s = starts[k]
-        g = goals[k]
-        th = math.atan2(g[1] - s[1], g[0] - s[0]) + rng.normal(0, 0.2)
-        agents.append({"id": f"a{k:02d}", "class": "A", "start": [float(s[0]), float(s[1]), th],
-                       "goal": [float(g[0]), float(g[1])]})
+    agents = _towards_goals(rng, starts, goals)
     for k in range(n_b):
         # Class-B traffic enters from outside the crowd and drives through it,
         # each on its own line (not all through one point).
@@ -68,12 +73,7 @@ def dense_crossing(seed: int, n: int = 20, size: float = 10.0, goal_gap: float =
     rng = np.random.default_rng(seed)
     starts = _spread(rng, n, -size / 2, size / 2, 1.3)
     goals = _spread(rng, n, -size / 2, size / 2, goal_gap)
-    agents = []
-    for k in range(n):
-        s, g = starts[k], goals[k]
-        th = math.atan2(g[1] - s[1], g[0] - s[0]) + rng.normal(0, 0.2)
-        agents.append({"id": f"a{k:02d}", "class": "A", "start": [float(s[0]), float(s[1]), th],
-                       "goal": [float(g[0]), float(g[1])]})
+    agents = _towards_goals(rng, starts, goals)
     data = {"name": f"dense-{seed}", "params": dict(PARAMS),
             "sim": {"dt": 0.01, "control_period": 0.05, "duration": duration, "seed": seed,
                     "goal_tolerance": 0.1},
