@@ -2,7 +2,7 @@
 its own "host", real TCP over veth links and a bridge, impaired with nftables.
 
 Each test runs the 4-agent crossing (plus one class-B) for 60 simulated
-seconds at --speed 3 (20 s of wall clock; the 20 % loss test in real time),
+seconds at --speed 3 (20 s of wall clock; the 20 % loss test 45 s in real time),
 real-time pacing, and checks the world's summary.json. A diagnosed failure of
 the runtime is raised as a named KnownRuntimeIssue so that its message says
 what went wrong; docs/multihost.md has the measurements.
@@ -19,6 +19,7 @@ from netns_harness import (
     AGENTS,
     LEASE_MS,
     ROUTER_IP,
+    SCENARIO,
     ZENOH_TUNING,
     check_run,
     figures,
@@ -95,10 +96,12 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     clock, shorter than TCP's retransmission backoff under 20 % loss, and the world
     brakes robots whose controls stall (measured: 20-35 % of periods missed, and
     class-B b01 then drives into a stopped robot); in real time 15 % are missed,
-    each held over by the world, and the run is safe."""
+    each held over by the world, and the run is safe. Real time costs wall clock, so
+    that run is 45 simulated seconds: it converged at 21.75 s (2026-12-15)."""
     fab = fleet.fab
     if percent >= 20:
         fleet.speed = 1.0
+        fleet.scenario.write_text(SCENARIO.format(duration=45.0))
     fleet.start_router()
     for aid in AGENTS:
         fab.add_loss(aid, percent)
