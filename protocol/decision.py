@@ -339,6 +339,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         perp = abs(goal.px * dgy - goal.py * dgx)
         if dist_g > _LOOP * perp or (dist_g < _OVERSHOOT and not obstacles):
             memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
+    elif memory.aim is not None and memory.aim.px * dgx + memory.aim.py * dgy > 0.0:
+        # Gone past the re-approach's own goal line (pushed aside on the way in, it
+        # passed beside the goal): on that line's axis the dipole points straight
+        # away, for good (measured: an agent 12 cm past its goal in a dense crossing
+        # drove 22 m off). Re-approach from where it is.
+        memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
     if memory.aim is not None:
         goal = memory.aim
     u_c = 0.0 if memory.arrived else params.k_u * math.tanh(dist_g)

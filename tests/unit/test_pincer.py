@@ -100,3 +100,26 @@ def test_an_agent_that_overshoots_its_goal_re_approaches_straight():
         if mem.arrived:
             break
     assert mem.arrived and math.hypot(x, y - 12.0) <= p.goal_radius + 1e-9
+
+
+def test_an_agent_that_goes_past_its_re_approach_re_aims_and_arrives():
+    """Re-approaching straight, an agent pushed aside on the way in can pass beside
+    its goal. Beyond the re-approach's own goal line the dipole points straight
+    away along its axis: measured in a dense crossing (30 agents, 0.2 s / 30 %),
+    an agent 12 cm past its goal drove 22 m off. It re-aims from where it is."""
+    p, rb = Params(), Robust()
+    goal = Goal.make(0.0, 0.0, math.pi / 2)
+    mem = Memory()
+    mem.aim = Goal.make(0.0, 0.0, 0.0)  # the re-approach it took: eastwards
+    x, y, th = 0.12, 0.01, 0.0  # and it has just gone by, heading on east
+    dt = 0.05
+    far = 0.0
+    for _ in range(600):
+        d = decide(x, y, th, goal, (), p, rb, mem)
+        x += d.u * math.cos(th) * dt
+        y += d.u * math.sin(th) * dt
+        th += d.omega * dt
+        far = max(far, math.hypot(x, y))
+        if mem.arrived:
+            break
+    assert mem.arrived and far < 0.5, (x, y, far)
