@@ -76,6 +76,9 @@ class MemNp:
     best: float = np.inf  # m, nearest to the goal in this conflict
     jam: float = 0.0  # s, in this conflict without progress
     jammed: bool = False  # jam reached jam_time in this conflict (broadcast)
+    stall: float = 0.0  # s without progress, kept for 2 s out of d_c (the id rule)
+    stall_best: float = np.inf  # m, nearest to the goal since the stall began
+    stall_out: float = 0.0  # s since the last neighbour left d_c
     yield_t: float = 0.0  # s, left of stepping aside
     owner: str = ""  # own agent id
 
@@ -201,6 +204,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
                 mem.aim = make_goal(goal.r[0], goal.r[1], np.arctan2(-delta[1], -delta[0]))
     elif dist_g <= p.goal_radius:
         mem.arrived = True
+    elif mem.aim is not None and np.dot(mem.aim.p, delta) > 0.0:
+        mem.aim = make_goal(goal.r[0], goal.r[1], np.arctan2(-delta[1], -delta[0]))
     if mem.aim is not None:
         goal = mem.aim
     u_c = 0.0 if mem.arrived else p.k_u * np.tanh(dist_g)
@@ -210,6 +215,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.u_eps = None
         mem.band = set()
         mem.jammed = False
+        mem.stall = 0.0
         mem.yield_t = 0.0
         if u_c == 0.0:
             return 0.0, 0.0, False, False, False
@@ -255,13 +261,29 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     else:
         mem.jam = 0.0
     mem.jammed = mem.in_conflict and not mem.arrived and (mem.jammed or mem.jam >= p.jam_time)
+    # the stall clock, through 2 s out of d_c (as decide)
+    if mem.arrived:
+        mem.stall = 0.0
+    elif mem.in_conflict:
+        mem.stall_out = 0.0
+        if mem.stall == 0.0 or dist_g < mem.stall_best - 0.1:
+            mem.stall_best = dist_g
+            mem.stall = mem.period if mem.stall == 0.0 else 0.0
+        else:
+            mem.stall += mem.period
+    elif mem.stall > 0.0:
+        mem.stall_out += mem.period
+        if mem.stall_out > 2.0 or dist_g < mem.stall_best - 0.1:
+            mem.stall = 0.0
+        else:
+            mem.stall += mem.period
 
     # stepping aside for a jammed class-A neighbour within d_c (as decide)
     jammed_near = [nb.name for nb, (_r, _d, de) in zip(nbrs, geo, strict=True)
                    if not nb.is_b and nb.jam and de <= d_c]
     yielding = False
     if (mem.yield_t > 0.0 or mem.arrived or dist_g < 0.3
-            or (mem.jam >= 2.0 * p.jam_time and jammed_near and min(jammed_near) < mem.owner)):
+            or (mem.stall >= 2.0 * p.jam_time and jammed_near and min(jammed_near) < mem.owner)):
         if jammed_near and not b_flag and p.yield_speed > 0.0:
             mem.yield_t = 1.0
             yielding = True
@@ -271,6 +293,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if yielding:
             mem.jam = 0.0
             mem.jammed = False
+            mem.stall = 0.0
 
     bounds = []
     new_band = set()

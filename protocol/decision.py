@@ -123,7 +123,8 @@ class Memory:
 
     __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
                  "n_dropped", "n_escape", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield",
-                 "owner", "period", "seen", "u_eps", "yield_t")
+                 "owner", "period", "seen", "stall", "stall_best", "stall_out", "u_eps",
+                 "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -147,6 +148,12 @@ class Memory:
         self.best = math.inf  # m, nearest to the goal so far in this conflict
         self.jam = 0.0  # s, in this conflict without progress (Params.jam_time)
         self.jammed = False  # jam reached jam_time in this conflict: broadcast until it ends
+        # s without progress, like jam, but kept for _JAM_GRACE out of d_c: an agent
+        # wobbling across a neighbour's d_c is stalled all along (the id rule of
+        # stepping aside reads it)
+        self.stall = 0.0
+        self.stall_best = math.inf  # m, nearest to the goal since the stall began
+        self.stall_out = 0.0  # s, since the last neighbour left d_c
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
 
@@ -356,6 +363,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.u_eps = None
             memory.jam = 0.0
             memory.jammed = False
+        memory.stall = 0.0
         memory.yield_t = 0.0
         if memory.band:
             memory.band = set()
@@ -556,6 +564,28 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.u_eps = u_c
         memory.best = dist_g
         memory.jam = 0.0 if memory.arrived else memory.period
+    # The stall clock goes on through _JAM_GRACE out of d_c: an agent stalled at the
+    # edge of a neighbour's d_c crosses it every second or so, and its jam restarted
+    # each time never reached the id rule's 2 × jam_time below (8 agents crossing 4
+    # obstacles: a pair circling each other for 60 s, the one that should step aside
+    # never jammed long enough). (Keeping jam itself, and so the broadcast flag, through
+    # the grace had parked agents step aside for each other in turn: 20 agents, goals
+    # 0.9 m apart, 4 of 20 did not arrive.)
+    if memory.arrived:
+        memory.stall = 0.0
+    elif memory.in_conflict:
+        memory.stall_out = 0.0
+        if memory.stall == 0.0 or dist_g < memory.stall_best - _JAM_PROGRESS:
+            memory.stall_best = dist_g
+            memory.stall = memory.period if memory.stall == 0.0 else 0.0
+        else:
+            memory.stall += memory.period
+    elif memory.stall > 0.0:
+        memory.stall_out += memory.period
+        if memory.stall_out > _JAM_GRACE or dist_g < memory.stall_best - _JAM_PROGRESS:
+            memory.stall = 0.0
+        else:
+            memory.stall += memory.period
     u_eps = memory.u_eps if memory.u_eps is not None else u_c
 
     # --- stepping aside (our addition): make way for a jammed class-A neighbour
@@ -576,7 +606,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     yielding = False
     if jam_near and not true_b and params.yield_speed > 0.0 and (
             memory.yield_t > 0.0 or memory.arrived or dist_g < _YIELD_NEAR
-            or (memory.jam >= _YIELD_JAMMED * params.jam_time and jam_first < memory.owner)):
+            or (memory.stall >= _YIELD_JAMMED * params.jam_time and jam_first < memory.owner)):
         memory.yield_t = _YIELD_HOLD
         yielding = True
     elif memory.yield_t > 0.0:
@@ -586,6 +616,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # not jammed itself: stepping aside must not ask others to step aside
         memory.jam = 0.0
         memory.jammed = False
+        memory.stall = 0.0
         memory.n_yield += 1
 
     if b_flag:
@@ -723,6 +754,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _JAM_PROGRESS = 0.1  # m nearer the goal that counts as progress (Params.jam_time)
+_JAM_GRACE = 2.0  # s out of every neighbour's d_c before a stall is forgotten
 # m, within this of its goal, with the goal itself clear (no neighbour nearer to it than
 # d_m + _HOME_CLEAR) and no class-B within R_c, an agent steers by its goal term alone
 _HOME = 0.3

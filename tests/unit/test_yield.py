@@ -8,7 +8,17 @@ import math
 
 import pytest
 
-from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
+from protocol.decision import (
+    _JAM_GRACE,
+    _YIELD_JAMMED,
+    Goal,
+    Heard,
+    Memory,
+    Neighbour,
+    Sensed,
+    build_neighbours,
+    decide,
+)
 from protocol.params import Params, Robust
 from protocol.scenario import parse_scenario
 from tests.support.gen import PARAMS
@@ -46,6 +56,38 @@ def test_a_stuck_agent_says_it_is_jammed_until_its_conflict_ends():
     # and goes when nobody is within d_c any more
     assert not step([nb(1.3, 0.0)], m, goal=FAR).jam and not m.jammed
     assert not step([], m, goal=FAR).jam
+
+
+def test_a_stall_survives_wobbling_across_d_c_but_not_progress_or_time():
+    """Stalled at the edge of a neighbour's d_c, an agent crosses it every second or
+    so, and its jam restarts each time (8 agents crossing 4 obstacles: the one that
+    should step aside for a jammed neighbour never jammed for 2 × jam_time). The
+    stall clock that the id rule reads goes on through _JAM_GRACE out of d_c."""
+    m = Memory(0.05, "a")
+    for k in range(80):  # 0.75 s within d_c, 0.25 s just outside, over and over
+        step([nb(0.95 if k % 20 < 15 else 1.25, 0.05)], m, goal=FAR)
+    assert m.jam < P.jam_time and m.stall >= 3.9
+    # progress out of d_c ends it
+    step([nb(1.45, 0.0)], m, x=0.2, goal=FAR)
+    assert m.stall == 0.0
+    # and so does staying out of d_c for longer than _JAM_GRACE
+    m = Memory(0.05, "a")
+    for _ in range(30):
+        step([nb(0.95, 0.05)], m, goal=FAR)
+    grace = round(_JAM_GRACE / 0.05)
+    stalls = [step([nb(1.25, 0.05)], m, goal=FAR) and m.stall for _ in range(grace + 2)]
+    assert all(v > 0.0 for v in stalls[:grace - 1]) and stalls[-1] == 0.0
+
+
+def test_a_stalled_agent_with_the_larger_id_steps_aside_though_its_jam_restarts():
+    m = Memory(0.05, "z")
+    jammed = [nb(0.95, 0.05, jam=True, nid="a")]
+    out = [nb(1.25, 0.05, jam=True, nid="a")]
+    yielded = False
+    for k in range(int(2.5 * _YIELD_JAMMED * P.jam_time / 0.05)):
+        step(jammed if k % 20 < 15 else out, m, goal=FAR)
+        yielded = yielded or m.n_yield > 0
+    assert m.jam < _YIELD_JAMMED * P.jam_time and yielded
 
 
 def test_a_parked_agent_stays_put_for_a_neighbour_that_is_not_jammed():
