@@ -370,10 +370,14 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if u_c == 0.0:
             return _tuple_new(Decision, (0.0, 0.0, False, False, False, theta, _FREE, 0, 0,
                                          math.inf, False))
+        u_free = u_c
         if obstacles:
             u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles)
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
                                               obstacles, bump)
+        if obstacles:
+            fx, fy, phi, keep = _slide(x, y, fx, fy, phi, obstacles)
+            phi_dot *= keep
         if fx * fx + fy * fy > TINY:
             omega = -params.k_omega * wrap(theta - phi) + phi_dot
             om = params.omega_max
@@ -385,8 +389,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             omega = 0.0
         if obstacles and omega:
             # The heading turns by ω·period within the period: cap for where it ends too.
+            # (The smaller of the two caps of the same speed: applied one after the
+            # other they compounded, and an agent on ϱ_Z crept at f² of its speed.)
             th1 = theta + omega * memory.period
-            u_c = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_c, obstacles)
+            u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles)
+            if abs(u_end) < abs(u_c):
+                u_c = u_end
         return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf,
                                      False))
 
@@ -656,6 +664,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if u > u_max or u < -u_max:
         u = u_max if u > 0 else -u_max
         memory.n_sat_u += 1
+    u_free = u
     if obstacles:
         u = _obstacle_cap(x, y, ct, st, u, obstacles)
 
@@ -709,7 +718,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # Neighbours' repelling nodes (19) can point the field into an obstacle, where
         # the speed cap then holds the agent still: a ring of agents, each pressed
         # against an obstacle by the next, stalled for good (docs/protocol.md §16).
-        fx, fy, phi = _slide(x, y, fx, fy, phi, obstacles)
+        fx, fy, phi, keep = _slide(x, y, fx, fy, phi, obstacles)
+        phi_dot *= keep
     if u == 0.0 and memory.arrived and not memory.in_conflict:
         phi = theta  # parked at the goal: keep the heading the approach gave
         omega = 0.0
@@ -744,8 +754,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # The heading turns by ω·period within the period: cap for where it ends too.
         # Capped for the start heading only, agents pushed along obstacles by their
         # neighbours touched them by up to 9.5 mm (docs/protocol.md §16).
+        # The smaller of the two caps of the same speed, not one after the other.
         th1 = theta + omega * memory.period
-        u = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u, obstacles)
+        u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles)
+        if abs(u_end) < abs(u):
+            u = u_end
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
                                  memory.jammed))
@@ -754,6 +767,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _JAM_PROGRESS = 0.1  # m nearer the goal that counts as progress (Params.jam_time)
+_CAP_MARGIN = 0.001  # share of an obstacle's blend the speed cap stops short of ϱ_Z
+_PUSH_MIN = 0.02  # inside that margin the slid field points out by at least this (≈ 1°)
 _JAM_GRACE = 2.0  # s out of every neighbour's d_c before a stall is forgotten
 # m, within this of its goal, with the goal itself clear (no neighbour nearer to it than
 # d_m + _HOME_CLEAR) and no class-B within R_c, an agent steers by its goal term alone
@@ -830,11 +845,15 @@ def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,
 
 
 def _slide(x: float, y: float, fx: float, fy: float, phi: float,
-           obstacles: Sequence[ObstacleGeom]) -> tuple[float, float, float]:
+           obstacles: Sequence[ObstacleGeom]) -> tuple[float, float, float, float]:
     """Inside an obstacle's blending zone, take away the share (1 − w) of the field's
     component pointing into it (all of it at ϱ_Z): slide along, do not press in.
-    Returns (F_x, F_y, φ); φ̇ stays the unslid field's."""
-    changed = False
+    Returns (F_x, F_y, φ, the share of φ̇ to keep): the unslid field's φ̇ turns with
+    its inward part, so it is scaled by the smallest w of the obstacles that slid
+    it. (Kept whole, it held the heading a hair inside the tangent on ϱ_Z, where
+    the speed cap let the agent creep at 1 mm/s for good; without it the heading
+    lags the tangent outwards.)"""
+    near = []
     for ob in obstacles:
         rx = x - ob.ox
         ry = y - ob.oy
@@ -842,20 +861,45 @@ def _slide(x: float, y: float, fx: float, fy: float, phi: float,
         if d2 >= ob.rho_f2 or d2 <= TINY:
             continue
         d = math.sqrt(d2)
-        nx, ny = rx / d, ry / d
-        dot = fx * nx + fy * ny
-        if dot >= 0.0:
-            continue
         rho_z = math.sqrt(ob.radius * ob.radius - ob.beta_z)
         rho_f = math.sqrt(ob.rho_f2)
-        w = (d - rho_z) / (rho_f - rho_z)
-        k = 1.0 - (w if w > 0.0 else 0.0)
+        # (with the speed cap's margin: where the cap stops the agent, nothing is left
+        # of the inward part)
+        w = ((d - rho_z) / (rho_f - rho_z) - _CAP_MARGIN) / (1.0 - _CAP_MARGIN)
+        near.append((w, rx / d, ry / d))
+    if not near:
+        return fx, fy, phi, 1.0
+    # The nearest obstacle last, so that its slide is the one that holds: in a narrow
+    # gap, sliding along the far one after the near one pointed the field back into
+    # the near one, where the cap held the agent still.
+    near.sort(reverse=True)
+    changed = False
+    keep = 1.0
+    for w, nx, ny in near:
+        dot = fx * nx + fy * ny
+        if w < 0.0:
+            # Inside the margin the cap lets no inward heading move at all, and a
+            # heading turning onto the tangent from inside only reaches it in the
+            # limit: point the field out, by the depth and at least _PUSH_MIN (an
+            # agent 2 nm inside, its heading on the tangent, stood still for good).
+            depth = -w if -w > _PUSH_MIN else _PUSH_MIN
+            push = depth * math.sqrt(fx * fx + fy * fy) - (dot if dot < 0.0 else 0.0)
+            fx += push * nx
+            fy += push * ny
+            changed = True
+            keep = 0.0
+            continue
+        if dot >= 0.0:
+            continue
+        k = 1.0 - w
         fx -= k * dot * nx
         fy -= k * dot * ny
         changed = True
+        if w < keep:
+            keep = w
     if changed and fx * fx + fy * fy > TINY:
         phi = math.atan2(fy, fx)
-    return fx, fy, phi
+    return fx, fy, phi, keep
 
 
 def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,
@@ -878,7 +922,11 @@ def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,
         rho_z = math.sqrt(r2 - ob.beta_z)
         rho_f = math.sqrt(ob.rho_f2)
         d = math.sqrt(d2)
-        w = (d - rho_z) / (rho_f - rho_z)
+        # A hair short of ϱ_Z (_CAP_MARGIN of the blend): the closing speed decays
+        # exponentially, and an agent held against an obstacle for long enough (by its
+        # neighbours) came to rest at a clearance of exactly 0.0 after rounding, one
+        # ulp from a collision.
+        w = ((d - rho_z) / (rho_f - rho_z) - _CAP_MARGIN) / (1.0 - _CAP_MARGIN)
         # The closing speed |u|·|J|/d may be at most w·|u|: a glancing approach
         # keeps its speed, a head-on one stops at ϱ_Z.
         f = 0.0 if w <= 0.0 else w * d / abs(j)

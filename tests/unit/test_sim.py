@@ -133,22 +133,22 @@ def test_random_generator_is_feasible_and_seeded():
 @pytest.mark.slow
 def test_random_obstacle_fields_are_never_touched():
     """Seeded random obstacle fields (random goal headings, some pointing back at
-    the start): no obstacle is ever touched, and all but two converge. Seeds 50,
-    64 and 111 are the fields among 0-129 where the agent touched an obstacle
-    before the obstacle speed cap; in 50 and 111 it arrives on an obstacle's
-    rear axis, where the plan (17) points into it, and the cap now stops it at
-    ϱ_Z instead of letting it collide (docs/protocol.md §16)."""
+    the start): no obstacle is ever touched, every agent converges, and each keeps
+    off the touch circle by the speed cap's margin. Seeds 50, 64 and 111 are the
+    fields among 0-129 where the agent touched an obstacle before the obstacle speed
+    cap; in 50 and 111 it then stopped for good on an obstacle's rear axis, where the
+    plan (17) points into it, and in a 4 cm gap between two obstacles, until the
+    field slid along both, the nearest last (docs/protocol.md §16)."""
+    from protocol.decision import _CAP_MARGIN
     from tests.support.gen import random_obstacle_field
 
-    missed = []
     for seed in [*range(16), 50, 64, 111]:
         sc = random_obstacle_field(seed)
         s = simulate(sc).summary
         assert s["collisions"] == 0 and s["violations"] == 0, (seed, s["min_distance"])
-        assert s["min_distance"]["obstacle"] >= -1e-9, seed
-        if s["converged"] != 1:
-            missed.append(seed)
-    assert set(missed) <= {50, 111}, missed
+        margin = _CAP_MARGIN * min(o.blend for o in sc.obstacles)
+        assert s["min_distance"]["obstacle"] >= margin * 0.99, (seed, s["min_distance"])
+        assert s["converged"] == 1, seed
 
 
 @pytest.mark.slow
@@ -165,6 +165,55 @@ def test_agents_pushed_along_obstacles_by_a_crowd_do_not_touch_them(seed):
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["min_distance"]["obstacle"] >= 0.0
     assert s["converged"] == 8
+
+
+def test_an_agent_on_an_obstacles_touch_circle_slides_on():
+    """A state measured in an 8-agent obstacle crossing (seed 9, a03, alone): on ϱ_Z
+    with the heading a hair inside the tangent. The unslid field's φ̇ cancelled the
+    heading's correction and the two speed caps (start and end heading) compounded,
+    so it crept at 2e-5 m/s for the rest of the run. It now drives on at once,
+    without touching."""
+    from protocol.decision import Goal, Memory, decide
+    from protocol.fields import AgentBump
+    from protocol.params import Robust
+    from tests.support.gen import obstacle_crossing
+    from world.sim import _goal_obstacles
+
+    sc = obstacle_crossing(9)
+    p = sc.params
+    (a,) = [a for a in sc.agents if a.id == "a03"]
+    goal = Goal.make(*a.goal)
+    obs = _goal_obstacles(sc, goal)
+    ox, oy = sc.obstacles[0].center
+    touch = sc.obstacles[0].radius + p.rho
+    x, y, th = -0.01516005, 0.62806007, -0.27858368
+    assert abs(math.hypot(x - ox, y - oy) - touch) < 1e-5  # on the touch circle
+    mem, bump, rb = Memory(0.05, "a03"), AgentBump(p.d_r, p.d_c), Robust()
+    moved = 0.0
+    for _ in range(40):  # 2 s
+        d = decide(x, y, th, goal, [], p, rb, mem, obs, bump)
+        for _ in range(5):
+            th += d.omega * 0.01
+            x += d.u * math.cos(th) * 0.01
+            y += d.u * math.sin(th) * 0.01
+            moved += abs(d.u) * 0.01
+            assert math.hypot(x - ox, y - oy) - touch >= 0.0
+    assert moved > 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [4, 9])
+def test_agents_left_alone_on_an_obstacle_all_arrive_and_keep_clear(seed):
+    """Of these 8-agent obstacle crossings, 7 and 5 of 8 arrived: the others each
+    stalled alone on an obstacle's touch circle. All arrive now, and the cap's margin
+    keeps every agent off the touch circle (pressed against it by neighbours for
+    long, the clearance had decayed to exactly 0.0)."""
+    from tests.support.gen import obstacle_crossing
+
+    s = simulate(obstacle_crossing(seed)).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 8
+    assert s["min_distance"]["obstacle"] >= 1e-4
 
 
 @pytest.mark.slow
