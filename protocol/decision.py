@@ -373,8 +373,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         u_free = u_c
         if obstacles:
             u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles)
+        # Homing among obstacles (as below with neighbours): near the goal, the goal
+        # term alone. Inside an obstacle's blending zone the plan (17) swung round
+        # a goal there, and a lone agent orbited it 0.2 m off for good.
+        home = obstacles and dist_g < _home_radius(params)
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
-                                              obstacles, bump)
+                                              () if home else obstacles, bump)
         if obstacles:
             fx, fy, phi, keep = _slide(x, y, fx, fy, phi, obstacles)
             phi_dot *= keep
@@ -686,8 +690,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # reached (20 agents in 10 m, goals 0.9 m apart: 145 of 160 arrived). Near a
         # clear goal, steer by the goal term alone; the speed law (23)-(25) is
         # unchanged, and it is what keeps the distances (docs/protocol.md §8).
-        home = (dist_g < _HOME and not yielding and not true_b and not memory.arrived
-                and not obstacles)
+        home = (dist_g < (_home_radius(params) if obstacles else _HOME) and not yielding
+                and not true_b and not memory.arrived)
         if home:
             gx0, gy0 = goal.x, goal.y
             lim2 = (d_m + _HOME_CLEAR) ** 2
@@ -842,6 +846,14 @@ def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,
                 best, best_a = m, a
         step *= 0.5
     return wrap(best_a)
+
+
+def _home_radius(params: Params) -> float:
+    """Homing's reach among obstacles: _HOME, or 3/4 of the agent's radius where that
+    is less (paper-static's agents are 2 cm: its whole final approach is within 0.3 m,
+    and there the plan (17) keeps the obstacles)."""
+    r = 0.75 * params.rho
+    return r if r < _HOME else _HOME
 
 
 def _slide(x: float, y: float, fx: float, fy: float, phi: float,

@@ -128,6 +128,41 @@ def obstacle_crossing(seed: int, n: int = 8, n_obstacles: int = 4, tries: int = 
     raise RuntimeError(f"no feasible obstacle crossing for seed {seed} in {tries} tries")
 
 
+def obstacle_field(seed: int, n: int = 6, n_obstacles: int = 6,
+                   radius: tuple[float, float] = (0.2, 0.5), spread: float = 4.0,
+                   ring: float = 6.0, tries: int = 500,
+                   channel: dict | None = None) -> Scenario:
+    """``n`` class-A agents on a circle of radius ``ring`` crossing to the far side
+    (goals ± 0.5 m, start headings ± 0.3 rad) through ``n_obstacles`` obstacles of
+    the given radius range (blend 0.3 m) scattered over the square ±``spread``, so
+    that some goals lie in an obstacle's blending zone; fields breaking (16) are
+    drawn again."""
+    from protocol.scenario import ScenarioError
+
+    rng = np.random.default_rng(5000 + seed)
+    for _ in range(tries):
+        obstacles = [{"center": [float(v) for v in rng.uniform(-spread, spread, 2)],
+                      "radius": float(rng.uniform(*radius)), "blend": 0.3}
+                     for _ in range(n_obstacles)]
+        agents = []
+        for k in range(n):
+            a = 2 * math.pi * k / n + rng.normal(0, 0.1)
+            s = (ring * math.cos(a), ring * math.sin(a))
+            g = (-ring * math.cos(a) + rng.normal(0, 0.5), -ring * math.sin(a) + rng.normal(0, 0.5))
+            agents.append({"id": f"a{k:02d}", "class": "A",
+                           "start": [s[0], s[1], a + math.pi + rng.normal(0, 0.3)],
+                           "goal": [g[0], g[1]]})
+        data = {"name": f"obstacle-field-{seed}", "params": dict(PARAMS),
+                "sim": {"dt": 0.01, "control_period": 0.05, "duration": 200.0, "seed": seed,
+                        "goal_tolerance": 0.1},
+                "channel": channel or {}, "agents": agents, "obstacles": obstacles}
+        try:
+            return parse_scenario(data, source=f"obstacle-field:{seed}")
+        except ScenarioError:
+            continue
+    raise RuntimeError(f"no feasible obstacle field for seed {seed} in {tries} tries")
+
+
 def random_obstacle_field(seed: int, tries: int = 200) -> Scenario:
     """One class-A agent crossing a field of 4-9 static obstacles at the scale of
     the bundled paper-static (ϱ = 2 cm), with a random goal heading; fields

@@ -217,6 +217,21 @@ def test_agents_left_alone_on_an_obstacle_all_arrive_and_keep_clear(seed):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [7, 20])
+def test_a_goal_in_an_obstacles_blending_zone_is_reached(seed):
+    """6 agents crossing 6 scattered obstacles; in these fields a goal lies inside an
+    obstacle's blending zone, where the plan (17) swung round it and its agent
+    orbited the goal 0.2-0.45 m off for good. Near the goal the agent now steers by
+    its goal term alone (homing), still under the obstacle cap and slide."""
+    from tests.support.gen import obstacle_field
+
+    s = simulate(obstacle_field(seed)).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 6, s["per_agent"]
+    assert s["min_distance"]["obstacle"] >= 1e-4
+
+
+@pytest.mark.slow
 def test_a_ring_of_agents_pressed_against_obstacles_slides_free():
     """With delay and loss, five of eight agents each ended pressed against an obstacle
     by the next one's repelling node, stalled for good (2 of 8 arrived). Inside an
