@@ -863,7 +863,7 @@ def _slide(x: float, y: float, fx: float, fy: float, phi: float,
     Returns (F_x, F_y, φ, the share of φ̇ to keep): the unslid field's φ̇ turns with
     its inward part, so it is scaled by the smallest w of the obstacles that slid
     it. (Kept whole, it held the heading a hair inside the tangent on ϱ_Z, where
-    the speed cap let the agent creep at 1 mm/s for good; without it the heading
+    the speed cap let the agent creep at a few µm/s for good; without it the heading
     lags the tangent outwards.)"""
     near = []
     for ob in obstacles:
