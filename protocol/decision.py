@@ -372,7 +372,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                                          math.inf, False))
         u_free = u_c
         if obstacles:
-            u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles)
+            u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles, memory.period)
         # Homing among obstacles (as below with neighbours): near the goal, the goal
         # term alone. Inside an obstacle's blending zone the plan (17) swung round
         # a goal there, and a lone agent orbited it 0.2 m off for good.
@@ -396,7 +396,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             # (The smaller of the two caps of the same speed: applied one after the
             # other they compounded, and an agent on ϱ_Z crept at f² of its speed.)
             th1 = theta + omega * memory.period
-            u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles)
+            u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles,
+                                  memory.period)
             if abs(u_end) < abs(u_c):
                 u_c = u_end
         return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf,
@@ -670,7 +671,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.n_sat_u += 1
     u_free = u
     if obstacles:
-        u = _obstacle_cap(x, y, ct, st, u, obstacles)
+        u = _obstacle_cap(x, y, ct, st, u, obstacles, memory.period)
 
     # --- field (19) with the obstacles' plan (17) as attractive term; φ̇ ------
     esc = None
@@ -760,7 +761,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # neighbours touched them by up to 9.5 mm (docs/protocol.md §16).
         # The smaller of the two caps of the same speed, not one after the other.
         th1 = theta + omega * memory.period
-        u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles)
+        u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles,
+                              memory.period)
         if abs(u_end) < abs(u):
             u = u_end
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
@@ -772,6 +774,8 @@ _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approache
 _LOOP = 2.0  # the dipole's loop back, as a multiple of the direct distance, worth avoiding
 _JAM_PROGRESS = 0.1  # m nearer the goal that counts as progress (Params.jam_time)
 _CAP_MARGIN = 0.001  # share of an obstacle's blend the speed cap stops short of ϱ_Z
+# of the clearance left to ϱ_Z, the most an agent may close on an obstacle in one period
+_CAP_PERIOD = 0.5
 _PUSH_MIN = 0.02  # inside that margin the slid field points out by at least this (≈ 1°)
 _JAM_GRACE = 2.0  # s out of every neighbour's d_c before a stall is forgotten
 # m, within this of its goal, with the goal itself clear (no neighbour nearer to it than
@@ -915,18 +919,25 @@ def _slide(x: float, y: float, fx: float, fy: float, phi: float,
 
 
 def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,
-                  obstacles: Sequence[ObstacleGeom]) -> float:
+                  obstacles: Sequence[ObstacleGeom], period: float) -> float:
     """(25) for a static obstacle (a class-B of speed 0): moving towards an
     obstacle inside its blending zone, the closing speed scales down with the
     clearance left, to 0 at ϱ_Z. The plan (17) alone only steers: an agent arriving
     head-on, near the obstacle's rear axis where its field turns slowly, was
-    measured grazing an obstacle by 3 mm before it had turned."""
+    measured grazing an obstacle by 3 mm before it had turned. And within one
+    control period (``period``, s) it may close at most _CAP_PERIOD of the clearance
+    left, whatever the blend: with a blending zone thinner than a period's travel
+    (the 2 cm default under 0.4 m agents at 0.5 m/s) agents crossed it in one period
+    and hit the obstacle."""
+    reach = (u if u > 0.0 else -u) * period / _CAP_PERIOD
     for ob in obstacles:
         rx = x - ob.ox
         ry = y - ob.oy
         d2 = rx * rx + ry * ry
         if d2 >= ob.rho_f2:
-            continue
+            lim = ob.rho_z + reach
+            if d2 >= lim * lim:
+                continue  # beyond the blending zone and out of a period's reach
         j = rx * ct + ry * st  # > 0: heading away from the obstacle
         if u * j >= 0.0:
             continue  # moving away (or tangentially)
@@ -941,7 +952,13 @@ def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,
         w = ((d - rho_z) / (rho_f - rho_z) - _CAP_MARGIN) / (1.0 - _CAP_MARGIN)
         # The closing speed |u|·|J|/d may be at most w·|u|: a glancing approach
         # keeps its speed, a head-on one stops at ϱ_Z.
-        f = 0.0 if w <= 0.0 else w * d / abs(j)
+        aj = abs(j)
+        f = 0.0 if w <= 0.0 else w * d / aj
+        # ... and |u|·|J|/d·period at most _CAP_PERIOD of the clearance left
+        clear = d - rho_z - _CAP_MARGIN * (rho_f - rho_z)
+        fp = 0.0 if clear <= 0.0 else clear * d * _CAP_PERIOD / (aj * period * abs(u))
+        if fp < f:
+            f = fp
         if f < 1.0:
             u *= f
     return u

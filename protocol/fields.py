@@ -197,6 +197,7 @@ class ObstacleGeom:
     beta_f: float  # m², β at ϱ_F (outer edge of the blending zone)
     beta_z: float  # m², β at ϱ_Z = ϱ_oi + ϱ + ϱ_ε
     rho_f2: float  # m², ϱ_F², below which the obstacle matters at all
+    rho_z: float = 0.0  # m, ϱ_Z
 
     @staticmethod
     def make(ox: float, oy: float, radius: float, blend: float, rho: float, rho_eps: float,
@@ -205,7 +206,7 @@ class ObstacleGeom:
         rho_f = rho_z + blend
         px, py = obstacle_axis(ox, oy, gx, gy)
         return ObstacleGeom(ox, oy, radius, px, py, radius * radius - rho_f * rho_f,
-                            radius * radius - rho_z * rho_z, rho_f * rho_f)
+                            radius * radius - rho_z * rho_z, rho_f * rho_f, rho_z)
 
 
 def zones_overlap(obstacles: Sequence[tuple[float, float, float]], rho: float,

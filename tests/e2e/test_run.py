@@ -75,6 +75,29 @@ def test_lockstep_twice_identical_and_equal_to_sim(small_scenario, tmp_path):
     assert a["per_agent"] == sim["per_agent"]
 
 
+def test_agents_among_obstacles_over_zenoh_match_the_simulator(tmp_path):
+    """Static obstacles for real: each agent process builds the plan (17) for its own
+    goal and applies the obstacle cap and slide. Four agents swap places round three
+    obstacles (the default 2 cm blend); lock-step gives the simulator's run exactly."""
+    from tests.support.scenarios import obstacle_four_way
+
+    scen = tmp_path / "o4.toml"
+    scen.write_text(obstacle_four_way("o4", 40.0))
+    out = tmp_path / "run"
+    r = subprocess.run([ZFLEET, "run", str(scen), "--lockstep", "--no-plots", "--out",
+                        str(out)], capture_output=True, text=True, env=ENV, timeout=180)
+    assert r.returncode == 0, r.stderr
+    run = json.loads((out / "summary.json").read_text())
+    r = subprocess.run([ZFLEET, "sim", str(scen), "--no-plots", "--out", str(tmp_path / "sim")],
+                       capture_output=True, text=True, env=ENV, timeout=180)
+    assert r.returncode == 0, r.stderr
+    sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    assert run["collisions"] == 0 and run["violations"] == 0 and run["converged"] == 4
+    assert run["min_distance"]["obstacle"] > 0.0
+    assert run["per_agent"] == sim["per_agent"]
+    assert run["min_distance"] == sim["min_distance"]
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_stopping_the_launcher_stops_every_child(small_scenario, tmp_path, sig):
     p = _start(str(small_scenario), "--set", "sim.duration=300", "--out", str(tmp_path / "o"))

@@ -40,3 +40,44 @@ class = "B"
 start = [-4.0, -4.0, 0.7854]
 speed = 0.3
 '''
+
+
+def obstacle_four_way(name: str, duration: float) -> str:
+    """Four class-A agents swapping places across an obstacle at the origin, with two
+    more beside their paths, as TOML text: the plan (17) takes each round the middle
+    one while its neighbours' nodes (19) push it along the others."""
+    return f'''
+name = "{name}"
+[sim]
+duration = {duration}
+control_period = 0.05
+[[agents]]
+id = "a01"
+class = "A"
+start = [-4.0, 0.1, 0.0]
+goal = [4.0, 0.0]
+[[agents]]
+id = "a02"
+class = "A"
+start = [4.0, -0.1, 3.1416]
+goal = [-4.0, 0.0]
+[[agents]]
+id = "a03"
+class = "A"
+start = [0.1, -4.5, 1.5708]
+goal = [0.0, 4.5]
+[[agents]]
+id = "a04"
+class = "A"
+start = [-0.1, 4.5, -1.5708]
+goal = [0.0, -4.5]
+[[obstacles]]
+center = [0.0, 0.0]
+radius = 0.5
+[[obstacles]]
+center = [1.8, 1.7]
+radius = 0.4
+[[obstacles]]
+center = [-1.7, -1.8]
+radius = 0.4
+'''

@@ -231,6 +231,35 @@ def test_a_goal_in_an_obstacles_blending_zone_is_reached(seed):
     assert s["min_distance"]["obstacle"] >= 1e-4
 
 
+def test_a_thin_blending_zone_is_not_crossed_in_one_control_period():
+    """The obstacle cap acted inside the blending zone only. With the default 2 cm
+    blend under 0.4 m agents at 0.5 m/s (2.5 cm per 50 ms period) an agent could
+    start a period outside the zone and end it inside the obstacle: four agents
+    swapping places round three obstacles all touched the middle one, by up to 0.6 mm.
+    Within a period it now closes at most half the clearance left."""
+    import tomllib
+
+    from protocol.decision import _CAP_PERIOD, _obstacle_cap
+    from protocol.fields import ObstacleGeom
+    from protocol.scenario import parse_scenario
+    from tests.support.scenarios import obstacle_four_way
+
+    ob = ObstacleGeom.make(0.0, 0.0, 0.5, 0.02, 0.4, 0.0, 5.0, 0.0)
+    for gap in (0.1, 0.03, 0.025, 0.01, 0.001):  # clearance to ϱ_Z, head-on
+        x = -(ob.rho_z + gap)
+        u = _obstacle_cap(x, 0.0, 1.0, 0.0, 0.5, [ob], 0.05)
+        assert 0.0 <= u * 0.05 <= _CAP_PERIOD * gap + 1e-12, (gap, u)
+    # far off, or heading away, nothing changes
+    assert _obstacle_cap(-2.0, 0.0, 1.0, 0.0, 0.5, [ob], 0.05) == 0.5
+    assert _obstacle_cap(-(ob.rho_z + 0.01), 0.0, -1.0, 0.0, 0.5, [ob], 0.05) == 0.5
+
+    sc = parse_scenario(tomllib.loads(obstacle_four_way("o4", 60.0)), "o4")
+    assert all(o.blend == 0.02 for o in sc.obstacles)  # the default
+    s = simulate(sc).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 4 and s["min_distance"]["obstacle"] > 0.0
+
+
 @pytest.mark.slow
 def test_a_ring_of_agents_pressed_against_obstacles_slides_free():
     """With delay and loss, five of eight agents each ended pressed against an obstacle
