@@ -51,8 +51,12 @@ def test_pause_then_resume_rejoins(small_scenario, tmp_path):
 
 @pytest.mark.slow
 def test_restart_with_the_same_id_rejoins(small_scenario, tmp_path):
-    s = _run(small_scenario, tmp_path, 'faults=[{at = 5.0, kind = "restart", targets = ["a03"]}]')
+    # 60 s, not the fixture's 45: with the restart the four-way meeting takes 23-41 s
+    # to resolve (12 runs, before and after 2026-12-15's changes), and one make test
+    # run ended at 45 s with an agent still on its way.
+    s = _run(small_scenario, tmp_path, "sim.duration=60",
+             'faults=[{at = 5.0, kind = "restart", targets = ["a03"]}]')
     assert len(s["processes"]["agents"]["a03"]) == 2  # a new process, a new incarnation
     assert [e["event"] for e in s["presence"] if e["id"] == "a03"] == ["left", "joined"]
     assert s["collisions"] == 0 and s["violations"] == 0
-    assert s["converged"] == 4
+    assert s["converged"] == 4, s["per_agent"]
