@@ -40,12 +40,14 @@ def test_killed_agent_is_avoided_by_the_others(tmp_path):
 
 
 def test_pause_then_resume_rejoins(small_scenario, tmp_path):
-    s = _run(small_scenario, tmp_path,
+    # 55 s: with the pause the meeting resolves at 28-37 s (5 runs), close to the
+    # fixture's 45
+    s = _run(small_scenario, tmp_path, "sim.duration=55",
              'faults=[{at = 3.0, kind = "pause", targets = ["a02"], duration = 3.0}]')
     kinds = [f["kind"] for f in s["faults"]]
     assert kinds == ["pause", "resume"]
     assert s["collisions"] == 0 and s["violations"] == 0
-    assert s["converged"] == 4  # a02 too: it picked up where the world is now
+    assert s["converged"] == 4, s["per_agent"]  # a02 too: it picked up where the world is now
     assert s["runtime"]["deadline_misses"] > 0
 
 
