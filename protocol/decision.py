@@ -392,14 +392,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             phi = theta
             omega = 0.0
         if obstacles and omega:
-            # The heading turns by ω·period within the period: cap for where it ends too.
-            # (The smaller of the two caps of the same speed: applied one after the
-            # other they compounded, and an agent on ϱ_Z crept at f² of its speed.)
-            th1 = theta + omega * memory.period
-            u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles,
-                                  memory.period)
-            if abs(u_end) < abs(u_c):
-                u_c = u_end
+            u_c = _end_heading_cap(x, y, theta, omega, memory.period, u_c, u_free, obstacles)
         return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf,
                                      False))
 
@@ -756,15 +749,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
     if obstacles and omega:
-        # The heading turns by ω·period within the period: cap for where it ends too.
-        # Capped for the start heading only, agents pushed along obstacles by their
-        # neighbours touched them by up to 9.5 mm (docs/protocol.md §16).
-        # The smaller of the two caps of the same speed, not one after the other.
-        th1 = theta + omega * memory.period
-        u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles,
-                              memory.period)
-        if abs(u_end) < abs(u):
-            u = u_end
+        u = _end_heading_cap(x, y, theta, omega, memory.period, u, u_free, obstacles)
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
                                  memory.jammed))
@@ -962,6 +947,19 @@ def _obstacle_cap(x: float, y: float, ct: float, st: float, u: float,
         if f < 1.0:
             u *= f
     return u
+
+
+def _end_heading_cap(x: float, y: float, theta: float, omega: float, period: float,
+                     u: float, u_free: float, obstacles: Sequence[ObstacleGeom]) -> float:
+    """The heading turns by ω·period within the period: the obstacle cap for where it
+    ends too. Capped for the start heading only, agents pushed along obstacles by
+    their neighbours touched them by up to 9.5 mm (docs/protocol.md §16). ``u`` is
+    the speed capped for the start heading, ``u_free`` the same before any cap; the
+    result is the smaller of the two caps of ``u_free`` (applied one after the other
+    they compounded, and an agent on ϱ_Z crept at f² of its speed)."""
+    th1 = theta + omega * period
+    u_end = _obstacle_cap(x, y, math.cos(th1), math.sin(th1), u_free, obstacles, period)
+    return u_end if abs(u_end) < abs(u) else u
 
 
 def _held_u_eps(x: float, y: float, neighbours: Sequence[Neighbour], margin: float,
