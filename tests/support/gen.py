@@ -103,29 +103,8 @@ def obstacle_crossing(seed: int, n: int = 8, n_obstacles: int = 4, tries: int = 
     """``n`` class-A agents on a 7 m circle crossing to the far side (goals ± 0.3 m)
     through ``n_obstacles`` obstacles of radius 0.3-0.8 m (blend 0.3 m) drawn within
     3 m of the centre, where they all meet; fields breaking (16) are drawn again."""
-    from protocol.scenario import ScenarioError
-
-    rng = np.random.default_rng(seed)
-    for _ in range(tries):
-        obstacles = [{"center": [float(v) for v in rng.uniform(-3, 3, 2)],
-                      "radius": float(rng.uniform(0.3, 0.8)), "blend": 0.3}
-                     for _ in range(n_obstacles)]
-        agents = []
-        for k in range(n):
-            a = 2 * math.pi * k / n + rng.normal(0, 0.05)
-            s = (7 * math.cos(a), 7 * math.sin(a))
-            g = (-7 * math.cos(a) + rng.normal(0, 0.3), -7 * math.sin(a) + rng.normal(0, 0.3))
-            agents.append({"id": f"a{k:02d}", "class": "A", "start": [s[0], s[1], a + math.pi],
-                           "goal": [g[0], g[1]]})
-        data = {"name": f"obstacle-crossing-{seed}", "params": dict(PARAMS),
-                "sim": {"dt": 0.01, "control_period": 0.05, "duration": 200.0, "seed": seed,
-                        "goal_tolerance": 0.1},
-                "channel": channel or {}, "agents": agents, "obstacles": obstacles}
-        try:
-            return parse_scenario(data, source=f"obstacle-crossing:{seed}")
-        except ScenarioError:
-            continue
-    raise RuntimeError(f"no feasible obstacle crossing for seed {seed} in {tries} tries")
+    return _through_obstacles(np.random.default_rng(seed), "obstacle-crossing", seed, n,
+                              n_obstacles, (0.3, 0.8), 3.0, 7.0, 0.05, 0.3, 0.0, tries, channel)
 
 
 def obstacle_field(seed: int, n: int = 6, n_obstacles: int = 6,
@@ -137,30 +116,44 @@ def obstacle_field(seed: int, n: int = 6, n_obstacles: int = 6,
     the given radius range (blend 0.3 m) scattered over the square ±``spread``, so
     that some goals lie in an obstacle's blending zone; fields breaking (16) are
     drawn again."""
+    return _through_obstacles(np.random.default_rng(5000 + seed), "obstacle-field", seed, n,
+                              n_obstacles, radius, spread, ring, 0.1, 0.5, 0.3, tries, channel)
+
+
+def _through_obstacles(rng: np.random.Generator, name: str, seed: int, n: int,
+                       n_obstacles: int, radius: tuple[float, float], spread: float,
+                       ring: float, bearing_sd: float, goal_sd: float, heading_sd: float,
+                       tries: int, channel: dict | None) -> Scenario:
+    """Agents on a circle of radius ``ring`` crossing to the far side through
+    obstacles (blend 0.3 m) drawn over the square ±``spread``: the first draw that
+    the validator accepts. Bearings, goals and start headings get normal noise of
+    the given spreads (no draw at all for a spread of 0)."""
     from protocol.scenario import ScenarioError
 
-    rng = np.random.default_rng(5000 + seed)
     for _ in range(tries):
         obstacles = [{"center": [float(v) for v in rng.uniform(-spread, spread, 2)],
                       "radius": float(rng.uniform(*radius)), "blend": 0.3}
                      for _ in range(n_obstacles)]
         agents = []
         for k in range(n):
-            a = 2 * math.pi * k / n + rng.normal(0, 0.1)
+            a = 2 * math.pi * k / n + rng.normal(0, bearing_sd)
             s = (ring * math.cos(a), ring * math.sin(a))
-            g = (-ring * math.cos(a) + rng.normal(0, 0.5), -ring * math.sin(a) + rng.normal(0, 0.5))
-            agents.append({"id": f"a{k:02d}", "class": "A",
-                           "start": [s[0], s[1], a + math.pi + rng.normal(0, 0.3)],
+            g = (-ring * math.cos(a) + rng.normal(0, goal_sd),
+                 -ring * math.sin(a) + rng.normal(0, goal_sd))
+            th = a + math.pi
+            if heading_sd:
+                th += rng.normal(0, heading_sd)
+            agents.append({"id": f"a{k:02d}", "class": "A", "start": [s[0], s[1], th],
                            "goal": [g[0], g[1]]})
-        data = {"name": f"obstacle-field-{seed}", "params": dict(PARAMS),
+        data = {"name": f"{name}-{seed}", "params": dict(PARAMS),
                 "sim": {"dt": 0.01, "control_period": 0.05, "duration": 200.0, "seed": seed,
                         "goal_tolerance": 0.1},
                 "channel": channel or {}, "agents": agents, "obstacles": obstacles}
         try:
-            return parse_scenario(data, source=f"obstacle-field:{seed}")
+            return parse_scenario(data, source=f"{name}:{seed}")
         except ScenarioError:
             continue
-    raise RuntimeError(f"no feasible obstacle field for seed {seed} in {tries} tries")
+    raise RuntimeError(f"no feasible {name.replace('-', ' ')} for seed {seed} in {tries} tries")
 
 
 def random_obstacle_field(seed: int, tries: int = 200) -> Scenario:

@@ -3,37 +3,41 @@
 from __future__ import annotations
 
 
+def _four_agents(ew: float, ns: float) -> str:
+    """a01/a02 swapping places along x at ±``ew``, a03/a04 along y at ±``ns``."""
+    return f'''
+[[agents]]
+id = "a01"
+class = "A"
+start = [-{ew}, 0.1, 0.0]
+goal = [{ew}, 0.0]
+[[agents]]
+id = "a02"
+class = "A"
+start = [{ew}, -0.1, 3.1416]
+goal = [-{ew}, 0.0]
+[[agents]]
+id = "a03"
+class = "A"
+start = [0.1, -{ns}, 1.5708]
+goal = [0.0, {ns}]
+[[agents]]
+id = "a04"
+class = "A"
+start = [-0.1, {ns}, -1.5708]
+goal = [0.0, -{ns}]'''
+
+
 def four_way(name: str, duration: float, stagger: float = 0.0) -> str:
     """Four class-A agents swapping places across the origin while a class-B
     drives diagonally through the middle, as TOML text. ``stagger`` (m) moves
     the north-south pair's starts and goals that much further out, so that it
     reaches the centre after the east-west pair instead of with it."""
-    s = 3.0 + stagger
     return f'''
 name = "{name}"
 [sim]
 duration = {duration}
-control_period = 0.05
-[[agents]]
-id = "a01"
-class = "A"
-start = [-3.0, 0.1, 0.0]
-goal = [3.0, 0.0]
-[[agents]]
-id = "a02"
-class = "A"
-start = [3.0, -0.1, 3.1416]
-goal = [-3.0, 0.0]
-[[agents]]
-id = "a03"
-class = "A"
-start = [0.1, -{s}, 1.5708]
-goal = [0.0, {s}]
-[[agents]]
-id = "a04"
-class = "A"
-start = [-0.1, {s}, -1.5708]
-goal = [0.0, -{s}]
+control_period = 0.05{_four_agents(3.0, 3.0 + stagger)}
 [[agents]]
 id = "b01"
 class = "B"
@@ -50,27 +54,7 @@ def obstacle_four_way(name: str, duration: float) -> str:
 name = "{name}"
 [sim]
 duration = {duration}
-control_period = 0.05
-[[agents]]
-id = "a01"
-class = "A"
-start = [-4.0, 0.1, 0.0]
-goal = [4.0, 0.0]
-[[agents]]
-id = "a02"
-class = "A"
-start = [4.0, -0.1, 3.1416]
-goal = [-4.0, 0.0]
-[[agents]]
-id = "a03"
-class = "A"
-start = [0.1, -4.5, 1.5708]
-goal = [0.0, 4.5]
-[[agents]]
-id = "a04"
-class = "A"
-start = [-0.1, 4.5, -1.5708]
-goal = [0.0, -4.5]
+control_period = 0.05{_four_agents(4.0, 4.5)}
 [[obstacles]]
 center = [0.0, 0.0]
 radius = 0.5

@@ -87,19 +87,26 @@ def test_an_agent_that_overshoots_its_goal_re_approaches_straight():
     through a circle of diameter |δ|²/|δ⊥| (here 6.4 m and growing); instead
     the agent aims straight at the goal and arrives (measured: crossing at
     0.3 s / 50 % loss, seed 2, drove 40 m away before this rule)."""
-    p, rb = Params(), Robust()
-    goal = Goal.make(0.0, 12.0, math.pi / 2)
+    p = Params()
     mem = Memory()
-    x, y, th = 0.1, 12.8, math.pi / 2
-    dt = 0.05
-    for _ in range(600):
+    x, y, _far = _drive_alone(0.1, 12.8, math.pi / 2, Goal.make(0.0, 12.0, math.pi / 2), mem)
+    assert mem.arrived and math.hypot(x, y - 12.0) <= p.goal_radius + 1e-9
+
+
+def _drive_alone(x, y, th, goal, mem, steps=600, dt=0.05):
+    """Drive one agent with no neighbours until it arrives; return where it ended
+    and the farthest it got from the goal."""
+    p, rb = Params(), Robust()
+    far = 0.0
+    for _ in range(steps):
         d = decide(x, y, th, goal, (), p, rb, mem)
         x += d.u * math.cos(th) * dt
         y += d.u * math.sin(th) * dt
         th += d.omega * dt
+        far = max(far, math.hypot(x - goal.x, y - goal.y))
         if mem.arrived:
             break
-    assert mem.arrived and math.hypot(x, y - 12.0) <= p.goal_radius + 1e-9
+    return x, y, far
 
 
 def test_an_agent_that_goes_past_its_re_approach_re_aims_and_arrives():
@@ -107,19 +114,8 @@ def test_an_agent_that_goes_past_its_re_approach_re_aims_and_arrives():
     its goal. Beyond the re-approach's own goal line the dipole points straight
     away along its axis: measured in a dense crossing (30 agents, 0.2 s / 30 %),
     an agent 12 cm past its goal drove 22 m off. It re-aims from where it is."""
-    p, rb = Params(), Robust()
-    goal = Goal.make(0.0, 0.0, math.pi / 2)
     mem = Memory()
     mem.aim = Goal.make(0.0, 0.0, 0.0)  # the re-approach it took: eastwards
-    x, y, th = 0.12, 0.01, 0.0  # and it has just gone by, heading on east
-    dt = 0.05
-    far = 0.0
-    for _ in range(600):
-        d = decide(x, y, th, goal, (), p, rb, mem)
-        x += d.u * math.cos(th) * dt
-        y += d.u * math.sin(th) * dt
-        th += d.omega * dt
-        far = max(far, math.hypot(x, y))
-        if mem.arrived:
-            break
+    # and it has just gone by, heading on east
+    x, y, far = _drive_alone(0.12, 0.01, 0.0, Goal.make(0.0, 0.0, math.pi / 2), mem)
     assert mem.arrived and far < 0.5, (x, y, far)
