@@ -197,7 +197,7 @@ class ObstacleGeom:
     beta_f: float  # m², β at ϱ_F (outer edge of the blending zone)
     beta_z: float  # m², β at ϱ_Z = ϱ_oi + ϱ + ϱ_ε
     rho_f2: float  # m², ϱ_F², below which the obstacle matters at all
-    rho_z: float = 0.0  # m, ϱ_Z
+    rho_z: float  # m, ϱ_Z (the speed cap's reach check; no default: 0 would silently skip it)
 
     @staticmethod
     def make(ox: float, oy: float, radius: float, blend: float, rho: float, rho_eps: float,
