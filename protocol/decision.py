@@ -1142,111 +1142,115 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     turns class-A nodes counter-clockwise; decide passes ``params.swirl`` only while
     jammed. ``attract=False`` drops the goal term (an agent stepping aside).
     """
-    if obstacles:
-        fx, fy, fdx, fdy = static_plan(x, y, goal.x, goal.y, goal.px, goal.py, obstacles,
-                                       vx, vy)
-        # (19) blends unit fields; (17) is not unit length in blending zones.
-        n = math.sqrt(fx * fx + fy * fy)
-        if n > TINY:
-            gx = fx / n
-            gy = fy / n
-            proj = gx * fdx + gy * fdy
-            fx, fy, fdx, fdy = gx, gy, (fdx - gx * proj) / n, (fdy - gy * proj) / n
-    else:
-        # (8) inlined (this is the hot path of every simulation): the unit dipole
-        # G = F/‖F‖, F = 2(pᵀδ)δ − p‖δ‖², and Ġ = (Ḟ − G(GᵀḞ))/‖F‖.
-        px = goal.px
-        py = goal.py
-        dx = x - goal.x
-        dy = y - goal.y
-        pr = px * dx + py * dy
-        rr = dx * dx + dy * dy
-        fx = 2.0 * pr * dx - px * rr
-        fy = 2.0 * pr * dy - py * rr
-        n = math.sqrt(fx * fx + fy * fy)
-        if n > TINY:
-            pv = px * vx + py * vy
-            rv = dx * vx + dy * vy
-            fdx = 2.0 * (pv * dx + pr * vx) - 2.0 * px * rv
-            fdy = 2.0 * (pv * dy + pr * vy) - 2.0 * py * rv
-            fx /= n
-            fy /= n
-            proj = fx * fdx + fy * fdy
-            fdx = (fdx - fx * proj) / n
-            fdy = (fdy - fy * proj) / n
-        else:
-            fx = fy = fdx = fdy = 0.0
-        if not neighbours and attract:
-            if n <= TINY:
-                return 0.0, 0.0, 0.0, 0.0
-            return fx, fy, math.atan2(fy, fx), fx * fdy - fy * fdx
-    if not attract:
-        fx = fy = fdx = fdy = 0.0
-    if bump is None:
-        bump = AgentBump(params.d_r, params.d_c)
-    d_r = bump.d_r
-    d_c = bump.d_c
-    ba, bb, bc, be = bump.a, bump.b, bump.c, bump.e
-    k_b = params.k_b
     prod = 1.0
     prod_dot_sum = 0.0  # Σ σ̇_j / (1 − σ_j), so that d/dt Π(1 − σ_j) = −Π · Σ
     saturated = False
     rep_x = rep_y = rep_dx = rep_dy = 0.0
-    if geo is None:
-        geo = []
-        for nb in neighbours:
-            rx = x - nb.x
-            ry = y - nb.y
-            geo.append((rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, nb.u * math.cos(nb.theta),
-                        nb.u * math.sin(nb.theta), nb.is_b or nb.busy, nb.is_b))
-    if swirl:
-        sw_c = math.cos(swirl)
-        sw_s = math.sin(swirl)
-    for rx, ry, d, _de, kvx, kvy, heavy, is_b in geo:
-        if d > d_c or d < TINY:
-            continue
-        nx = rx / d
-        ny = ry / d
-        wx = vx - kvx  # relative velocity ṙ_i − ṙ_j
-        wy = vy - kvy
-        ddot = nx * wx + ny * wy
-        if d < d_r:
-            s = 1.0
-            sdot = 0.0
-            saturated = True
+    if neighbours:
+        if bump is None:
+            bump = AgentBump(params.d_r, params.d_c)
+        d_r = bump.d_r
+        d_c = bump.d_c
+        ba, bb, bc, be = bump.a, bump.b, bump.c, bump.e
+        k_b = params.k_b
+        if geo is None:
+            geo = []
+            for nb in neighbours:
+                rx = x - nb.x
+                ry = y - nb.y
+                geo.append((rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, nb.u * math.cos(nb.theta),
+                            nb.u * math.sin(nb.theta), nb.is_b or nb.busy, nb.is_b))
+        if swirl:
+            sw_c = math.cos(swirl)
+            sw_s = math.sin(swirl)
+        for rx, ry, d, _de, kvx, kvy, heavy, is_b in geo:
+            if d > d_c or d < TINY:
+                continue
+            nx = rx / d
+            ny = ry / d
+            wx = vx - kvx  # relative velocity ṙ_i − ṙ_j
+            wy = vy - kvy
+            ddot = nx * wx + ny * wy
+            if d < d_r:
+                s = 1.0
+                sdot = 0.0
+                saturated = True
+            else:
+                s = ((ba * d + bb) * d + bc) * d + be
+                sdot = ((3.0 * ba * d + 2.0 * bb) * d + bc) * ddot
+                free = 1.0 - s
+                prod *= free
+                if s < 1.0:
+                    prod_dot_sum += sdot / free
+            if heavy:
+                # A class-B will not turn away: its repelling node weighs k_b. Nor will
+                # a class-A whose own message said nc (busy with a class-B, or
+                # squeezed): it weighs the same. Measured on paper-20-classB, 144
+                # ideal-channel variants with perturbed starts plus 80 impaired runs:
+                # 40 + 24 violating runs without this, 22 + 14 with it
+                # (docs/reliability.md §4.2). Only the message's own flag counts, not
+                # the nc we assume for an old message or a class-B near it: with
+                # every assumed nc too it was 27 + 31.
+                s *= k_b
+                sdot *= k_b
+            if swirl and not is_b:
+                # Turned by the swirl angle (the same for both of a pair, so they circle)
+                tx = (wx - nx * ddot) / d
+                ty = (wy - ny * ddot) / d
+                mx = sw_c * nx - sw_s * ny
+                my = sw_s * nx + sw_c * ny
+                rep_x += s * mx
+                rep_y += s * my
+                rep_dx += sdot * mx + s * (sw_c * tx - sw_s * ty)
+                rep_dy += sdot * my + s * (sw_s * tx + sw_c * ty)
+                continue
+            rep_x += s * nx
+            rep_y += s * ny
+            rep_dx += sdot * nx + s * (wx - nx * ddot) / d
+            rep_dy += sdot * ny + s * (wy - ny * ddot) / d
+    if saturated or not attract:
+        # Within d_r of a neighbour the blend (19) weighs the goal term by
+        # Π(1 − σ_j) = 0: it is not computed (the static plan is the costly part).
+        fx = fy = fdx = fdy = 0.0
+    else:
+        if obstacles:
+            fx, fy, fdx, fdy = static_plan(x, y, goal.x, goal.y, goal.px, goal.py, obstacles,
+                                           vx, vy)
+            # (19) blends unit fields; (17) is not unit length in blending zones.
+            n = math.sqrt(fx * fx + fy * fy)
+            if n > TINY:
+                gx = fx / n
+                gy = fy / n
+                proj = gx * fdx + gy * fdy
+                fx, fy, fdx, fdy = gx, gy, (fdx - gx * proj) / n, (fdy - gy * proj) / n
         else:
-            s = ((ba * d + bb) * d + bc) * d + be
-            sdot = ((3.0 * ba * d + 2.0 * bb) * d + bc) * ddot
-            free = 1.0 - s
-            prod *= free
-            if s < 1.0:
-                prod_dot_sum += sdot / free
-        if heavy:
-            # A class-B will not turn away: its repelling node weighs k_b. Nor will
-            # a class-A whose own message said nc (busy with a class-B, or
-            # squeezed): it weighs the same. Measured on paper-20-classB, 144
-            # ideal-channel variants with perturbed starts plus 80 impaired runs:
-            # 40 + 24 violating runs without this, 22 + 14 with it
-            # (docs/reliability.md §4.2). Only the message's own flag counts, not
-            # the nc we assume for an old message or a class-B near it: with
-            # every assumed nc too it was 27 + 31.
-            s *= k_b
-            sdot *= k_b
-        if swirl and not is_b:
-            # Turned by the swirl angle (the same for both of a pair, so they circle)
-            tx = (wx - nx * ddot) / d
-            ty = (wy - ny * ddot) / d
-            mx = sw_c * nx - sw_s * ny
-            my = sw_s * nx + sw_c * ny
-            rep_x += s * mx
-            rep_y += s * my
-            rep_dx += sdot * mx + s * (sw_c * tx - sw_s * ty)
-            rep_dy += sdot * my + s * (sw_s * tx + sw_c * ty)
-            continue
-        rep_x += s * nx
-        rep_y += s * ny
-        rep_dx += sdot * nx + s * (wx - nx * ddot) / d
-        rep_dy += sdot * ny + s * (wy - ny * ddot) / d
+            # (8) inlined (this is the hot path of every simulation): the unit dipole
+            # G = F/‖F‖, F = 2(pᵀδ)δ − p‖δ‖², and Ġ = (Ḟ − G(GᵀḞ))/‖F‖.
+            px = goal.px
+            py = goal.py
+            dx = x - goal.x
+            dy = y - goal.y
+            pr = px * dx + py * dy
+            rr = dx * dx + dy * dy
+            fx = 2.0 * pr * dx - px * rr
+            fy = 2.0 * pr * dy - py * rr
+            n = math.sqrt(fx * fx + fy * fy)
+            if n > TINY:
+                pv = px * vx + py * vy
+                rv = dx * vx + dy * vy
+                fdx = 2.0 * (pv * dx + pr * vx) - 2.0 * px * rv
+                fdy = 2.0 * (pv * dy + pr * vy) - 2.0 * py * rv
+                fx /= n
+                fy /= n
+                proj = fx * fdx + fy * fdy
+                fdx = (fdx - fx * proj) / n
+                fdy = (fdy - fy * proj) / n
+            else:
+                fx = fy = fdx = fdy = 0.0
+            if not neighbours:
+                if n <= TINY:
+                    return 0.0, 0.0, 0.0, 0.0
+                return fx, fy, math.atan2(fy, fx), fx * fdy - fy * fdx
     if saturated:
         prod = 0.0
         pdot = 0.0
