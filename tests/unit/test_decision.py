@@ -253,6 +253,26 @@ def test_phi_dot_matches_finite_difference(obstacles, swirl):
     assert phi_dot == pytest.approx(fd, rel=1e-4, abs=1e-6)
 
 
+@pytest.mark.parametrize("obstacles", [False, True])
+def test_within_d_r_of_a_neighbour_the_field_does_not_depend_on_the_goal(obstacles):
+    # (19): the goal term is weighed by the product of (1 - sigma_j), which is 0 when
+    # some neighbour is within d_r; field_and_rate then skips computing it at all.
+    nbrs = [nb_a(0.5 + 0.9, 0.2, 2.0, 0.4, nid="n1"), nb_b(0.2, 1.3, -1.5, u=0.25)]
+    out = set()
+    for gx, gy, gth in ((4.0, 1.0, 0.3), (-3.0, 2.0, 2.5), (0.6, -0.5, -1.0)):
+        goal = Goal.make(gx, gy, gth)
+        obs = ((ObstacleGeom.make(1.6, -0.9, 0.3, 0.5, 0.4, 0.0, gx, gy),) if obstacles
+               else ())
+        out.add(field_and_rate(0.5, 0.2, 0.35, 0.1, goal, nbrs, P, obs))
+    assert len(out) == 1
+    fx, fy, phi, _ = out.pop()
+    assert math.hypot(fx, fy) > 0.5 and phi == pytest.approx(math.atan2(fy, fx))
+    # outside d_r of everyone the goal term is back: the goals give different fields
+    far = [nb_a(0.5 + 1.1, 0.2, 2.0, 0.4, nid="n1")]
+    assert len({field_and_rate(0.5, 0.2, 0.35, 0.1, Goal.make(gx, gy, 0.0), far, P)
+                for gx, gy in ((4.0, 1.0), (-3.0, 2.0))}) == 2
+
+
 def test_swirl_turns_class_a_nodes_so_a_pair_circles_its_midpoint():
     # Two agents inside each other's d_r (the goal term is off): with the paper's
     # radial node (20) each field points straight away from the other; with swirl
