@@ -54,8 +54,9 @@ class Params:
     # m/s, a parked agent with a jammed class-A neighbour within d_c drives away from
     # its neighbours at this speed, to let it through (0 = parked agents never move
     # on their own, the paper). Not with a class-B within R_c (a silent class-A does
-    # not count).
-    yield_speed: float = 0.25
+    # not count). 0.5, not 0.25: 30 agents in a 10 m square (goals 1.3 m apart, 192
+    # seeds, 200 s), everyone arrived in 191 runs against 183 (docs/protocol.md §8).
+    yield_speed: float = 0.5
 
     @property
     def d_eps(self) -> float:

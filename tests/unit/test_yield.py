@@ -235,6 +235,9 @@ MID = {"delay": 0.2, "jitter": 0.05, "loss": 0.3}
     (1004, 20, 10.0, 1.3, None),
     (1002, 20, 10.0, 1.3, MID),
     (1000, 30, 12.0, 1.6, None),
+    # stepping aside at 0.25 m/s (the default before 0.5): 12 and 26 of 30 arrived
+    (1037, 30, 10.0, 1.3, None),
+    (1007, 30, 10.0, 1.3, None),
 ])
 def test_dense_crossings_arrive_with_parked_agents_making_way(seed, n, size, gap, channel):
     from tests.support.gen import dense_crossing
