@@ -24,15 +24,19 @@ def test_killed_agent_is_avoided_by_the_others(tmp_path):
     # The bundled four-way crossing: w1 dies in the middle of it, w2 follows it
     # in the same lane and the cross traffic passes; a class-B would not avoid
     # the body, so this scenario has none.
-    s = _run("crossing", tmp_path, "sim.duration=80",
+    # 100 s: in zfleet sim everyone else arrives by 65 s in 17 of 18 kill times
+    # between 13.8 and 14.2 s; a real-time run under the load of the whole suite
+    # once had one agent short of its goal at 80 s.
+    s = _run("crossing", tmp_path, "sim.duration=100",
              'faults=[{at = 14.0, kind = "kill", targets = ["w1"]}]', speed="5")
     (kill,) = [f for f in s["faults"] if f["kind"] == "kill"]
     assert kill["targets"] == ["w1"] and kill["by"] == "launcher"
     (pid,) = s["processes"]["agents"]["w1"]
     assert not alive(pid)
     assert s["collisions"] == 0 and s["violations"] == 0
-    others = {k: v for k, v in s["per_agent"].items() if k != "w1"}
-    assert all(v["final_distance_to_goal"] <= 0.1 for v in others.values()), others
+    short = {k: v for k, v in s["per_agent"].items()
+             if k != "w1" and v["final_distance_to_goal"] > 0.1}
+    assert not short, short
     # The world saw w1 go: its liveliness token died with the process. (Whether a
     # control period also went unanswered first is a race with that news.)
     (left,) = [e for e in s["presence"] if e["id"] == "w1"]
