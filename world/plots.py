@@ -28,7 +28,7 @@ from matplotlib.patches import Patch
 
 from world.record import Trajectory
 
-__all__ = ["plot_min_distance", "plot_trajectories"]
+__all__ = ["plot_min_distance", "plot_trajectories", "view_box"]
 
 LEGEND_MAX_AGENTS = 12
 LABEL_MAX_AGENTS = 30
@@ -38,6 +38,7 @@ _PATH_POINT_BUDGET = 400_000
 _PATH_POINTS_MIN, _PATH_POINTS_MAX = 200, 4000
 # Min-distance series above this many points are reduced to per-bin (min, max) pairs.
 _SERIES_POINTS_MAX = 4000
+_ARROWS_MAX = 50  # class-B paths that get a direction arrow (more would clutter)
 _DPI = 120
 
 Obstacle = tuple[float, float, float]
@@ -173,7 +174,12 @@ def plot_trajectories(
             handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False
         )
 
-    _set_limits(ax, [xy.reshape(-1, 2), starts, goals[has_goal], final[:, :2]], obs, rho or 0.0)
+    lo, hi = view_box(xy, starts, goals, final[:, :2], is_a, obs, rho or 0.0)
+    if lo is not None:
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        if xy.shape[0] >= 2 and 0 < int((~is_a).sum()) <= _ARROWS_MAX:
+            _class_b_arrows(ax, xy[:, ~is_a], lo, hi)
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -317,22 +323,61 @@ def _decimate_min_max(t: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndar
     return tt, dd
 
 
-def _set_limits(ax, point_sets: list[np.ndarray], obs: np.ndarray, pad: float) -> None:
-    pts = [p for p in point_sets if p.size]
+def view_box(xy: np.ndarray, starts: np.ndarray, goals: np.ndarray, final: np.ndarray,
+             is_a: np.ndarray, obs: np.ndarray, pad: float
+             ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    """The plotted area (lo, hi), each (x, y) in metres: what the class-A agents
+    did (their paths, starts, goals and final poses) and the obstacles, with a
+    margin. Class-B agents drive on regardless of the crowd (the bundled
+    paper-20-classB's cross 45 m in 150 s) and would shrink the crowd to a corner;
+    their paths are clipped at the edge instead. Only with no class-A agent do
+    they set the area. ``xy`` is (T, N, 2), the others (N, 2); NaN goals are
+    skipped."""
+    sel = is_a if is_a.any() else np.ones_like(is_a)
+    pts = [xy[:, sel].reshape(-1, 2), starts[sel], goals[sel], final[sel]]
     if obs.shape[0]:
         r = obs[:, 2:3]
         pts += [obs[:, :2] - r, obs[:, :2] + r]
-    if not pts:
-        return
-    allp = np.concatenate(pts, axis=0)
+    allp = np.concatenate([p for p in pts if p.size], axis=0) if any(p.size for p in pts) \
+        else np.empty((0, 2))
     allp = allp[np.all(np.isfinite(allp), axis=1)]
     if allp.shape[0] == 0:
-        return
+        return None, None
     lo = allp.min(axis=0) - pad
     hi = allp.max(axis=0) + pad
     margin = np.maximum(0.05 * (hi - lo), 0.5)
-    ax.set_xlim(lo[0] - margin[0], hi[0] + margin[0])
-    ax.set_ylim(lo[1] - margin[1], hi[1] + margin[1])
+    return lo - margin, hi + margin
+
+
+def _class_b_arrows(ax, xy_b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """An arrowhead on each class-B path where it passes nearest the middle of the
+    view: with the path clipped, its start marker may be out of sight. ``xy_b`` is
+    (T, N_B, 2)."""
+    mid = 0.5 * (lo + hi)
+    for k in range(xy_b.shape[1]):
+        p = xy_b[:, k]
+        ok = np.all(np.isfinite(p), axis=1)
+        if ok.sum() < 2:
+            continue
+        d2 = np.where(ok, ((p - mid) ** 2).sum(axis=1), np.inf)
+        i = int(np.argmin(d2))
+        if not np.all((p[i] >= lo) & (p[i] <= hi)):
+            continue  # it never crosses the view
+        step = np.abs(p - p[i]).max(axis=1)
+        later = np.nonzero(ok & (step > 1e-9) & (np.arange(p.shape[0]) > i))[0]
+        earlier = np.nonzero(ok & (step > 1e-9) & (np.arange(p.shape[0]) < i))[0]
+        if later.size:
+            a, b = p[i], p[later[0]]
+        elif earlier.size:
+            a, b = p[earlier[-1]], p[i]
+        else:
+            continue  # a class-B standing still: no direction to show
+        # a short arrow along the path, its head at the nearest point to the middle
+        u = (b - a) / np.linalg.norm(b - a)
+        tail = p[i] - 1e-3 * (hi - lo).max() * u
+        ax.annotate("", xy=(p[i, 0], p[i, 1]), xytext=(tail[0], tail[1]),
+                    arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.2,
+                                "mutation_scale": 14}, zorder=4)
 
 
 def _save(fig: Figure, path: str | os.PathLike[str]) -> Path:

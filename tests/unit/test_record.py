@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from world.plots import _decimate_min_max, plot_min_distance, plot_trajectories
+from world.plots import (
+    _class_b_arrows,
+    _decimate_min_max,
+    plot_min_distance,
+    plot_trajectories,
+    view_box,
+)
 from world.record import (
     Trajectory,
     TrajectoryRecorder,
@@ -253,6 +259,54 @@ def test_many_agents_long_series_decimated(tmp_path):
     tt, dd = _decimate_min_max(t, d)
     assert tt.shape[0] < steps and np.nanmin(dd) == 0.123 and np.all(np.diff(tt) >= 0)
 
+
+
+def _box_inputs(b_far: bool):
+    """Two class-A agents in [0, 4] x [0, 2] and one class-B driving 40 m (or 1 m)."""
+    T = 11
+    xy = np.zeros((T, 3, 2))
+    xy[:, 0] = np.column_stack((np.linspace(0, 4, T), np.zeros(T)))
+    xy[:, 1] = np.column_stack((np.linspace(4, 0, T), np.full(T, 2.0)))
+    reach = 40.0 if b_far else 1.0
+    xy[:, 2] = np.column_stack((np.linspace(2 - reach, 2 + reach, T), np.ones(T)))
+    starts = xy[0]
+    goals = np.array([[4.0, 0.0], [0.0, 2.0], [math.nan, math.nan]])
+    is_a = np.array([True, True, False])
+    return xy, starts, goals, xy[-1], is_a
+
+
+def test_the_view_is_the_crowd_not_the_class_b_traffic_crossing_it():
+    xy, starts, goals, final, is_a = _box_inputs(b_far=True)
+    lo, hi = view_box(xy, starts, goals, final, is_a, np.empty((0, 3)), 0.4)
+    # the class-A extent [0, 4] x [0, 2], padded by ρ and a margin of at least 0.5 m
+    assert np.allclose(lo, [-0.9, -0.9]) and np.allclose(hi, [4.9, 2.9])
+    # obstacles are part of the scene
+    lo, hi = view_box(xy, starts, goals, final, is_a, np.array([[10.0, 1.0, 1.0]]), 0.4)
+    assert hi[0] > 11.0
+    # with no class-A agent the class-B paths set it
+    lo, hi = view_box(xy, starts, goals, final, np.zeros(3, dtype=bool), np.empty((0, 3)), 0.0)
+    assert lo[0] < -37.0 and hi[0] > 41.0
+
+
+def test_class_b_paths_leaving_the_view_get_an_arrow_inside_it(tmp_path):
+    from matplotlib.figure import Figure
+
+    xy, starts, goals, final, is_a = _box_inputs(b_far=True)
+    lo, hi = view_box(xy, starts, goals, final, is_a, np.empty((0, 3)), 0.4)
+    xy_b = np.concatenate((xy[:, 2:], np.full((xy.shape[0], 1, 2), 1.5)), axis=1)  # + one parked
+    ax = Figure().add_subplot()
+    _class_b_arrows(ax, xy_b, lo, hi)
+    (arrow,) = ax.texts  # the parked class-B has no direction: no arrow
+    (x0, y0), (x1, y1) = arrow.xyann, arrow.xy
+    # at the path's point nearest the middle of the view (x = 2), pointing along +x
+    assert x0 < x1 == 2.0 and y0 == y1 == 1.0 and lo[0] <= x0
+    # and the whole picture draws with the class-B clipped
+    traj = _filled(3, 1, steps=100)
+    poses = traj.poses.copy()
+    poses[:, 3, 0] = np.linspace(-50.0, 50.0, poses.shape[0])
+    traj = Trajectory(ids=traj.ids, classes=traj.classes, goals=traj.goals, starts=poses[0],
+                      t=traj.t, poses=poses, t_min=traj.t_min, d_aa=traj.d_aa, d_ab=traj.d_ab)
+    _assert_png(plot_trajectories(traj, tmp_path / "tr.png", rho=0.4))
 
 def test_plot_argument_errors(tmp_path):
     traj = _filled(2, 0, steps=5)
