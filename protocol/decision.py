@@ -122,9 +122,9 @@ class Memory:
     """What an agent carries from one control period to the next."""
 
     __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
-                 "n_dropped", "n_escape", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield",
-                 "owner", "period", "seen", "stall", "stall_best", "stall_out", "u_eps",
-                 "yield_t")
+                 "n_dropped", "n_escape", "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u",
+                 "n_yield", "owner", "period", "seen", "stall", "stall_best", "stall_out",
+                 "u_eps", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -145,6 +145,7 @@ class Memory:
         self.seen: dict[str, float] = {}  # class-A bodies sensed but not heard: since when
         self.escape = False  # squeezed by two or more closing class-B: steering out (decide)
         self.n_escape = 0  # control periods spent escaping
+        self.n_plane = 0  # control periods steered by the plane choice (Robust.plane_gamma)
         self.best = math.inf  # m, nearest to the goal so far in this conflict
         self.jam = 0.0  # s, in this conflict without progress (Params.jam_time)
         self.jammed = False  # jam reached jam_time in this conflict: broadcast until it ends
@@ -712,6 +713,32 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         phi_dot = 0.0
         fx, fy = math.cos(esc), math.sin(esc)
         memory.n_escape += 1
+    gamma = robust.plane_gamma
+    if gamma > 0.0 and b_bound and not obstacles and fx * fx + fy * fy > TINY:
+        # The plane choice (Robust.plane_gamma, off by default): a heading and a speed
+        # chosen together. The speed law (23) sets u along a heading the field chose
+        # without it; squeezed between a class-B and a class-A, the two fight, and an
+        # agent escaping a pincer crawled at the law's compromise (docs/reliability.md
+        # §3). Take the velocity nearest the nominal one along the field or escape
+        # heading that meets every bound as a half-plane; where none does, the class-B
+        # ones alone. Steer to it; u is its component along the heading now, within
+        # the law's bounds when they fit (when squeezed, the law's compromise stays).
+        vdx = nominal * math.cos(phi)
+        vdy = nominal * math.sin(phi)
+        v = _plane_velocity(vdx, vdy, neighbours, geo, params, gamma, False)
+        if v is None:
+            v = _plane_velocity(vdx, vdy, neighbours, geo, params, gamma, True)
+        if v is not None:
+            vx, vy = v
+            sp = math.sqrt(vx * vx + vy * vy)
+            if sp > 1e-6:
+                phi = math.atan2(vy, vx)
+                phi_dot = 0.0
+                fx, fy = vx / sp, vy / sp
+                if low <= high:
+                    uq = vx * ct + vy * st
+                    u = low if uq < low else (high if uq > high else uq)
+                memory.n_plane += 1
     if obstacles and esc is None:
         # Neighbours' repelling nodes (19) can point the field into an obstacle, where
         # the speed cap then holds the agent still: a ring of agents, each pressed
@@ -835,6 +862,84 @@ def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,
                 best, best_a = m, a
         step *= 0.5
     return wrap(best_a)
+
+
+def _plane_velocity(vdx: float, vdy: float, neighbours: Sequence[Neighbour],
+                    geo: Sequence[tuple], params: Params, gamma: float,
+                    only_b: bool) -> tuple[float, float] | None:
+    """The velocity v nearest (vdx, vdy) (m/s) with |v| ≤ u_max that meets, for each
+    neighbour, n·v ≥ b, n the unit vector from it to us and d̃ its shrunk distance:
+    a class-B within d_c, b = u_o − γ (d̃ − d_m) (a barrier: some opening rate is
+    asked for already at d_c); a class-A within d_ε (unless ``only_b``), b = (1 − w)
+    s (n·v_k) − w u_max, the bound (24) as a half-plane, with its blend weight w and
+    share s. None if no velocity meets them all. ``geo`` is decide's per-neighbour
+    tuple, in neighbour order.
+
+    Incremental (RVO2's linearProgram2): the optimum for the first k half-planes
+    that violates the next lies on that half-plane's line, a 1-D problem."""
+    d_m = params.d_m
+    d_c = params.d_c
+    d_eps = params.d_r - params.epsilon
+    u_max = params.u_max
+    eps_i = params.epsilon_i
+    w_a = d_eps - d_m
+    cons = []
+    for nb, (rx, ry, d, de, kvx, kvy, _heavy, is_b) in zip(neighbours, geo, strict=True):
+        if d < TINY:
+            continue
+        if is_b:
+            if de > d_c:
+                continue
+            b = nb.ubound - gamma * (de - d_m)
+        else:
+            if only_b or de > d_eps:
+                continue
+            w = (de - d_m) / w_a
+            if w < 0.0:
+                w = 0.0
+            b = (1.0 - w) * (1.0 if nb.nc else eps_i) * (rx * kvx + ry * kvy) / d - w * u_max
+        cons.append((rx / d, ry / d, b))
+    r2 = u_max * u_max
+    vx, vy = vdx, vdy
+    n2 = vx * vx + vy * vy
+    if n2 > r2:
+        k = u_max / math.sqrt(n2)
+        vx *= k
+        vy *= k
+    for i, (nx, ny, b) in enumerate(cons):
+        if nx * vx + ny * vy >= b - 1e-9:
+            continue
+        # On this half-plane's line v = b n + t τ: within the disc, and the earlier ones.
+        h2 = r2 - b * b
+        if h2 < 0.0:
+            return None
+        h = math.sqrt(h2)
+        tl = -h
+        tr = h
+        tx = -ny
+        ty = nx
+        px = b * nx
+        py = b * ny
+        for mx, my, bj in cons[:i]:
+            den = mx * tx + my * ty
+            num = bj - (mx * px + my * py)
+            if -1e-12 < den < 1e-12:
+                if num > 1e-9:
+                    return None  # parallel, and this line lies outside it
+                continue
+            t = num / den
+            if den > 0.0:
+                if t > tl:
+                    tl = t
+            elif t < tr:
+                tr = t
+            if tl > tr:
+                return None
+        t = tx * vdx + ty * vdy
+        t = tl if t < tl else (tr if t > tr else t)
+        vx = px + t * tx
+        vy = py + t * ty
+    return vx, vy
 
 
 def _home_radius(params: Params) -> float:

@@ -209,6 +209,7 @@ RULES = [
     ("params-epsilon_i", {"params.epsilon_i": 1.0}, ["params.epsilon_i"], "(0, 1)"),
     ("params-d_m-touch", {"params.d_m": 0.7}, ["params.d_m"], "2*rho"),
     ("robust-negative", {"robust.stale_timeout": -1}, ["robust.stale_timeout"], ">= 0"),
+    ("robust-plane-gamma", {"robust.plane_gamma": -0.5}, ["robust.plane_gamma"], ">= 0"),
     ("robust-bool", {"robust.inflate": 1}, ["robust.inflate"], "true or false"),
     ("sim-dt", {"sim.dt": 0}, ["sim.dt"], "> 0"),
     ("sim-control-period-short", {"sim.control_period": 0.005}, ["sim.control_period"],
