@@ -873,7 +873,8 @@ def _plane_velocity(vdx: float, vdy: float, neighbours: Sequence[Neighbour],
     asked for already at d_c); a class-A within d_ε (unless ``only_b``), b = (1 − w)
     s (n·v_k) − w u_max, the bound (24) as a half-plane, with its blend weight w and
     share s. None if no velocity meets them all. ``geo`` is decide's per-neighbour
-    tuple, in neighbour order.
+    tuple, in neighbour order. (With Params.hysteresis, a class-A still counts only
+    within d_ε here, not within the speed law's wider band.)
 
     Incremental (RVO2's linearProgram2): the optimum for the first k half-planes
     that violates the next lies on that half-plane's line, a 1-D problem."""
