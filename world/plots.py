@@ -338,8 +338,10 @@ def view_box(xy: np.ndarray, starts: np.ndarray, goals: np.ndarray, final: np.nd
     if obs.shape[0]:
         r = obs[:, 2:3]
         pts += [obs[:, :2] - r, obs[:, :2] + r]
-    allp = np.concatenate([p for p in pts if p.size], axis=0) if any(p.size for p in pts) \
-        else np.empty((0, 2))
+    pts = [p for p in pts if p.size]
+    if not pts:
+        return None, None
+    allp = np.concatenate(pts, axis=0)
     allp = allp[np.all(np.isfinite(allp), axis=1)]
     if allp.shape[0] == 0:
         return None, None
