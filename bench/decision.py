@@ -63,7 +63,9 @@ def _situation(rng: np.random.Generator, n: int, params: Params):
             u = float(rng.uniform(0.0, params.k_u))
             b = bool(rng.random() < 0.2)
             nc = bool(rng.random() < 0.1)
-            nbrs.append(Neighbour(f"a{k:02d}", x, y, th, u, age, False, b, nc, u_max, busy=nc))
+            # infl as build_neighbours gives it (field mode: u_max × age)
+            nbrs.append(Neighbour(f"a{k:02d}", x, y, th, u, age, False, b, nc, u_max,
+                                  u_max * age, busy=nc))
     return theta, goal, nbrs
 
 

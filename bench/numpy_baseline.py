@@ -80,6 +80,7 @@ class MemNp:
     stall_best: float = np.inf  # m, nearest to the goal since the stall began
     stall_out: float = 0.0  # s since the last neighbour left d_c
     yield_t: float = 0.0  # s, left of stepping aside
+    escape: bool = False  # escaping a pincer of class-B
     owner: str = ""  # own agent id
 
 
@@ -185,6 +186,43 @@ def max_min(bounds, low, high):
             best = worst
             best_u = u
     return best_u
+
+
+def escape_np(nbrs, geo, p):
+    """The pincer escape heading (as decide's _escape_heading): the direction of
+    travel at u_max that maximises the smallest weighted opening rate over the
+    threats, None unless two or more class-B within d_c are closing in."""
+    d_eps = p.d_r - p.epsilon
+    w, e, c = [], [], []
+    n_closing = 0
+    for nb, (r_ki, d, de) in zip(nbrs, geo, strict=True):
+        if d <= TINY or de > (p.d_c if nb.is_b else d_eps):
+            continue
+        ev = r_ki / d
+        closing = np.dot(ev, nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)]))
+        n_closing += bool(nb.is_b and closing > 0.02)
+        w.append(1.0 / (max(de, 0.0) + 0.05))
+        e.append(ev)
+        c.append(closing)
+    if n_closing < 2:
+        return None
+    w, e, c = np.array(w), np.array(e), np.array(c)
+
+    def score(a):
+        return np.min(w * (e @ (p.u_max * np.array([np.cos(a), np.sin(a)])) - c))
+
+    angles = 2.0 * np.pi * np.arange(16) / 16
+    scores = [score(a) for a in angles]
+    k = int(np.argmax(scores))
+    best_a, best = angles[k], scores[k]
+    step = 2.0 * np.pi / 32
+    for _ in range(3):
+        for a in (best_a - step, best_a + step):
+            sc = score(a)
+            if sc > best:
+                best, best_a = sc, a
+        step *= 0.5
+    return wrap(best_a)
 
 
 def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
@@ -297,12 +335,20 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
 
     bounds = []
     new_band = set()
+    n_closing_b = 0
+    b_bound = False
     for nb, (r_ki, d, de) in zip(nbrs, geo, strict=True):
         jk = np.dot(r_ki, eta)
         if nb.is_b:
-            if de > d_c or abs(jk) < TINY:
+            if de > d_c:
                 continue
-            u_s = nb.ubound * d_c / jk  # (25)
+            eta_k = np.array([np.cos(nb.theta), np.sin(nb.theta)])
+            if np.dot(r_ki, nb.u * eta_k) > 0.02 * d:
+                n_closing_b += 1
+            if abs(jk) < TINY:
+                continue
+            b_bound = True
+            u_s = np.clip(nb.ubound * d_c / jk, -u_max, u_max)  # (25), saturated first
             w = max((de - d_m) / (d_c - d_m), 0.0)
             v = u_c * w + u_s * (1.0 - w)
             lev = 0
@@ -345,6 +391,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             for up, v, lev, _w in bounds:
                 if lev > 0 and ((low > v + 1e-9) if up else (low < v - 1e-9)):
                     nc = True
+            if n_closing_b >= 2 and b_bound:
+                mem.escape = True
         u = np.clip(nominal, low, high)
         if case == "a" and u < 0.0:
             u = 0.0
@@ -353,12 +401,24 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     u = np.clip(u, -u_max, u_max)
 
     swirl = p.swirl if mem.jam >= p.jam_time and not (b_flag or mu) else 0.0
-    F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl, not yielding)
+    esc = escape_np(nbrs, geo, p) if mem.escape and n_closing_b >= 2 else None
+    if esc is None:
+        mem.escape = False
+        F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl,
+                                   not yielding)
+    else:
+        if np.cos(theta - esc) < 0.0:
+            esc = wrap(esc + np.pi)
+        phi, phi_dot = esc, 0.0
+        F = np.array([np.cos(esc), np.sin(esc)])
     if u == 0.0 and mem.arrived and not mem.in_conflict:
         omega = 0.0
     elif np.dot(F, F) > TINY:
         b_near = any(nb.is_b and de <= d_c for nb, (_r, _d, de) in zip(nbrs, geo, strict=True))
         k_w = max(p.k_omega, p.k_omega_b) if b_near else p.k_omega
+        nf = np.linalg.norm(F)
+        if p.phi_dot_fade > 0.0 and nf < p.phi_dot_fade:
+            phi_dot *= nf / p.phi_dot_fade  # φ̇ faded where the blend nearly cancels
         omega = -k_w * wrap(theta - phi) + phi_dot
     else:
         omega = 0.0

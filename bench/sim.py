@@ -75,7 +75,7 @@ def agreement(n_sets: int = 200) -> dict:
         n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
         theta, goal, nbrs = _situation(rng, n, p)
         nps = [NbInfo(nb.id, np.array([nb.x, nb.y]), nb.theta, nb.u, nb.age, nb.is_b, nb.b,
-                      nb.nc, nb.ubound) for nb in nbrs]
+                      nb.nc, nb.ubound, busy=nb.busy, jam=nb.jam, name=nb.id) for nb in nbrs]
         g = make_goal(goal.x, goal.y, goal.theta)
         m1, m2 = Memory(), MemNp()
         for _ in range(5):

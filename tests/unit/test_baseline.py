@@ -1,0 +1,21 @@
+"""The numpy baseline that `make bench` times `zfleet sim` against computes the same
+controls as decide(): otherwise the speed ratio compares two different protocols.
+
+(Found by this test's absence: the baseline had drifted, leaving out the pincer
+escape and the saturation of (25), and the benchmark's own situations gave decide
+no inflation while giving the baseline u_max × age, so the two differed by 0.5 m/s
+and 20 rad/s while docs/benchmarks.md said "same math".)
+"""
+
+from __future__ import annotations
+
+from bench.sim import agreement
+
+
+def test_the_baseline_and_decide_give_the_same_controls():
+    # 0-8 neighbours in their bands, class-B among them from 4 up (pincers and the
+    # escape included), five calls each with memory carried over
+    ag = agreement(n_sets=140)
+    assert ag["calls"] == 700
+    assert ag["du"] < 1e-9
+    assert ag["domega"] < 1e-9
