@@ -8,17 +8,19 @@ whole fleet at every integration step. ``python -m bench`` times it against
 ``world.sim.simulate`` on the same scenario (the acceptance check asks ours to
 be at least twice as fast), and checks that the two give similar results.
 
-It does the same math as ``protocol.decision.decide`` + ``field_and_rate``:
-the speed law (23)–(25) applied as bounds (priority levels, max-min
-compromise when squeezed, held u_iε, hysteresis band, arrival latch and
-re-approach), the field (19)–(21) with the dipole (8) and class-B nodes
-weighted by k_b, the swirl of jammed class-A nodes, parked agents stepping aside for
-jammed ones, φ̇ analytic, steering (26) with
-saturation; and the same
-knowledge model as the simulator with a perfect channel: poses sensed within
-R_c with their speeds, flags from the message each class-A neighbour sent the
-period before (age one control period, distances inflated by u_max × age), the
-stale-information rules of ``build_neighbours``. Kinematics are the exact
+It does the same math as ``protocol.decision.decide`` + ``field_and_rate``
+(``tests/unit/test_baseline.py`` holds the two to the same controls): the speed
+law (23)–(25) applied as bounds (max-min compromise when squeezed, held u_iε,
+hysteresis band, arrival latch and re-approach), the field (19)–(21) with the
+dipole (8) and class-B and busy nodes weighted by k_b, homing near a clear goal,
+the swirl of jammed class-A nodes, parked agents stepping aside for jammed ones,
+the pincer escape, the plane choice, φ̇ analytic and faded, steering (26) with
+saturation; and the same knowledge model as the simulator with a perfect
+channel: poses sensed within R_c with their speeds, flags from the message each
+class-A neighbour sent the period before (age one control period, distances
+inflated by u_max × age), the stale-information rules of ``build_neighbours``
+(silent bodies as class-B at their sensed speed + silent_margin, trust_age, a
+class-A with a class-B in its range assumed busy). Kinematics are the exact
 unicycle arcs of ``world.kinematics``, vectorised, controls held for a control
 period (Jacobi: everybody decides from the same snapshot).
 
@@ -55,6 +57,7 @@ class NbInfo:
     busy: bool = False  # its own message said nc (build_neighbours' Neighbour.busy)
     jam: bool = False  # its own message said it is jammed
     name: str = ""  # its agent id (who steps aside for whom)
+    silent: bool = False  # a class-A treated as class-B because it fell silent
 
 
 @dataclass
@@ -81,6 +84,7 @@ class MemNp:
     stall_out: float = 0.0  # s since the last neighbour left d_c
     yield_t: float = 0.0  # s, left of stepping aside
     escape: bool = False  # escaping a pincer of class-B
+    stale: bool = False  # stale information seen while class-B are near (plane choice)
     owner: str = ""  # own agent id
 
 
@@ -225,6 +229,59 @@ def escape_np(nbrs, geo, p):
     return wrap(best_a)
 
 
+def nearest_np(vd, planes, u_max):
+    """The point of the disc |v| ≤ u_max nearest ``vd`` with n·v ≥ b for every (n, b)
+    of ``planes``; None if there is none (incremental, as RVO2's linearProgram2)."""
+    v = vd if np.linalg.norm(vd) <= u_max else vd * (u_max / np.linalg.norm(vd))
+    for i, (n, b) in enumerate(planes):
+        if np.dot(n, v) >= b - 1e-9:
+            continue
+        if b * b > u_max * u_max:
+            return None
+        h = np.sqrt(u_max * u_max - b * b)
+        tau = np.array([-n[1], n[0]])
+        pt = b * n
+        tl, tr = -h, h
+        for m, bj in planes[:i]:
+            den = np.dot(m, tau)
+            num = bj - np.dot(m, pt)
+            if abs(den) < 1e-12:
+                if num > 1e-9:
+                    return None
+                continue
+            if den > 0.0:
+                tl = max(tl, num / den)
+            else:
+                tr = min(tr, num / den)
+            if tl > tr:
+                return None
+        v = pt + np.clip(np.dot(tau, vd), tl, tr) * tau
+    return v
+
+
+def plane_np(vd, nbrs, geo, p, gamma):
+    """decide's _plane_velocity: the velocity nearest ``vd`` meeting every neighbour's
+    bound as a half-plane, else the class-B ones alone, else None."""
+    d_eps = p.d_r - p.epsilon
+    pb, pa = [], []
+    for nb, (r_ki, d, de) in zip(nbrs, geo, strict=True):
+        if d < TINY:
+            continue
+        n = r_ki / d
+        if nb.is_b:
+            if de <= p.d_c:
+                pb.append((n, nb.ubound - gamma * (de - p.d_m)))
+        elif de <= d_eps:
+            w = max((de - p.d_m) / (d_eps - p.d_m), 0.0)
+            share = 1.0 if nb.nc else p.epsilon_i
+            v_k = nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)])
+            pa.append((n, (1.0 - w) * share * np.dot(n, v_k) - w * p.u_max))
+    v = nearest_np(vd, pb + pa, p.u_max)
+    if v is None and pa:
+        v = nearest_np(vd, pb, p.u_max)
+    return v
+
+
 def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     """One control step: returns (u, ω, b, nc, jam)."""
     u_max = p.u_max
@@ -242,6 +299,13 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
                 mem.aim = make_goal(goal.r[0], goal.r[1], np.arctan2(-delta[1], -delta[0]))
     elif dist_g <= p.goal_radius:
         mem.arrived = True
+        mem.aim = None
+    elif mem.aim is None and np.dot(goal.p, delta) > 0.0:
+        # ahead of the goal line: re-approach straight where the dipole's loop back is
+        # long, or just past the goal (as decide)
+        perp = abs(goal.p[0] * delta[1] - goal.p[1] * delta[0])
+        if dist_g > 2.0 * perp or dist_g < 1.5:
+            mem.aim = make_goal(goal.r[0], goal.r[1], np.arctan2(-delta[1], -delta[0]))
     elif mem.aim is not None and np.dot(mem.aim.p, delta) > 0.0:
         mem.aim = make_goal(goal.r[0], goal.r[1], np.arctan2(-delta[1], -delta[0]))
     if mem.aim is not None:
@@ -267,6 +331,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     geo = []
     d_min = np.inf
     n_b = 0
+    true_b = False  # a class-B that is not a silent class-A
     mu = False
     for nb in nbrs:
         r_ki = r - nb.r
@@ -275,6 +340,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         d_min = min(d_min, de)
         if nb.is_b:
             n_b += 1
+            true_b = true_b or not nb.silent
         elif nb.b:
             mu = True
         geo.append((r_ki, d, de))
@@ -322,7 +388,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     yielding = False
     if (mem.yield_t > 0.0 or mem.arrived or dist_g < 0.3
             or (mem.stall >= 2.0 * p.jam_time and jammed_near and min(jammed_near) < mem.owner)):
-        if jammed_near and not b_flag and p.yield_speed > 0.0:
+        if jammed_near and not true_b and p.yield_speed > 0.0:
             mem.yield_t = 1.0
             yielding = True
         elif mem.yield_t > 0.0:
@@ -377,7 +443,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         case = "c"
     else:
         case = "a"
-    nominal = u_eps if mem.in_conflict else u_c
+    nominal = 0.0 if mem.arrived else (u_eps if mem.in_conflict else u_c)
     if yielding:
         nominal = p.yield_speed if jammed_near else 0.0
     nc = case == "b"
@@ -400,17 +466,37 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         u = nominal
     u = np.clip(u, -u_max, u_max)
 
-    swirl = p.swirl if mem.jam >= p.jam_time and not (b_flag or mu) else 0.0
+    swirl = p.swirl if mem.jam >= p.jam_time and not (true_b or mu) else 0.0
     esc = escape_np(nbrs, geo, p) if mem.escape and n_closing_b >= 2 else None
     if esc is None:
         mem.escape = False
-        F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl,
-                                   not yielding)
+        # homing: near a clear goal, the goal term alone (as decide)
+        home = (dist_g < 0.3 and not yielding and not true_b and not mem.arrived
+                and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs))
+        if home:
+            F, phi, phi_dot = field_np(r, u * eta, goal, [], [], p, coef, dcoef)
+        else:
+            F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl,
+                                       not yielding)
     else:
         if np.cos(theta - esc) < 0.0:
             esc = wrap(esc + np.pi)
         phi, phi_dot = esc, 0.0
         F = np.array([np.cos(esc), np.sin(esc)])
+    # the plane choice (as decide), once information older than plane_age was seen
+    # while class-B are near
+    if not n_b:
+        mem.stale = False
+    elif rb.plane_gamma > 0.0 and b_bound and not mem.stale:
+        mem.stale = any(nb.age >= rb.plane_age for nb in nbrs)
+    if rb.plane_gamma > 0.0 and b_bound and mem.stale and np.dot(F, F) > TINY:
+        v = plane_np(nominal * F / np.linalg.norm(F), nbrs, geo, p, rb.plane_gamma)
+        sp = np.linalg.norm(v) if v is not None else 0.0
+        if sp > 1e-6:
+            phi, phi_dot = np.arctan2(v[1], v[0]), 0.0
+            F = v / sp
+            if low <= high:
+                u = np.clip(np.dot(v, eta), low, high)
     if u == 0.0 and mem.arrived and not mem.in_conflict:
         omega = 0.0
     elif np.dot(F, F) > TINY:
@@ -496,20 +582,30 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                 h = mem.heard.get(j)
                 age_h = now - h[0] if h is not None else np.inf
                 if h is not None and age_h <= rb.stale_timeout:
-                    # speed sensed, flags from the message (as build_neighbours)
+                    # speed sensed, flags from the message (as build_neighbours); past
+                    # trust_age its cooperation is not counted on
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], max(age_h, 0.0),
-                                       False, h[2], h[3], p.u_max, h[3], h[4], agents[j].id))
+                                       False, h[2], h[3] or age_h > rb.trust_age, p.u_max,
+                                       h[3], h[4], agents[j].id))
                     continue
                 since = mem.seen.get(j, now)
                 seen_now[j] = since
                 silent = now - since
                 if silent > rb.stale_timeout:
+                    ub = min(p.u_max, abs(ctrl[j, 0]) + rb.silent_margin)
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], 0.0, True, False,
-                                       False, p.u_max))
+                                       False, ub, silent=True))
                 else:
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], silent, False,
                                        False, False, p.u_max))
             mem.seen = seen_now
+            if rb.infer_nc:
+                # a class-A with a class-B within its own R_c is busy with it
+                bs = [nb.r for nb in nbrs if nb.is_b]
+                for nb in nbrs:
+                    if not nb.is_b and not nb.nc and any(
+                            np.linalg.norm(nb.r - rb_) <= p.R_c for rb_ in bs):
+                        nb.nc = True
             u, omega, b, nc, jam = decide_np(pos[i], th[i], goals[i], nbrs, p, rb, mem, coef,
                                              dcoef)
             decided.append((i, u, omega, b, nc, jam, near))

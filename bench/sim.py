@@ -57,7 +57,8 @@ def _dist(v: float | None) -> str:
 def agreement(n_sets: int = 200) -> dict:
     """Largest difference between ``decide`` and the baseline's ``decide_np`` on the
     random in-band situations of the decision benchmark, five calls each with a
-    memory carried between calls."""
+    memory carried between calls; in every other situation the class-A information
+    is 0.2 s old, so that the plane choice (Robust.plane_age) is exercised too."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol.decision import Memory, decide
@@ -70,10 +71,13 @@ def agreement(n_sets: int = 200) -> dict:
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
     du = dw = 0.0
-    calls = 0
+    calls = plane = 0
     for k in range(n_sets):
         n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
         theta, goal, nbrs = _situation(rng, n, p)
+        if k % 2:
+            nbrs = [nb if nb.is_b else nb._replace(age=0.2, infl=nb.ubound * 0.2)
+                    for nb in nbrs]
         nps = [NbInfo(nb.id, np.array([nb.x, nb.y]), nb.theta, nb.u, nb.age, nb.is_b, nb.b,
                       nb.nc, nb.ubound, busy=nb.busy, jam=nb.jam, name=nb.id) for nb in nbrs]
         g = make_goal(goal.x, goal.y, goal.theta)
@@ -84,7 +88,8 @@ def agreement(n_sets: int = 200) -> dict:
             du = max(du, abs(d.u - u))
             dw = max(dw, abs(d.omega - w))
             calls += 1
-    return {"calls": calls, "du": du, "domega": dw}
+        plane += m1.n_plane
+    return {"calls": calls, "du": du, "domega": dw, "plane": plane}
 
 
 def divergence(horizon: float = 10.0) -> dict:
@@ -204,11 +209,13 @@ def section(m: dict, quick: bool) -> str:
         "simulator as a typical numpy user would write it: a per-agent loop over "
         "`np.array` 2-vectors with `np.linalg.norm`, `np.dot` and `np.arctan2` per "
         "neighbour, and all-pairs distances of the fleet with numpy at every dt. It does the "
-        "same math as `decide()` + `field_and_rate()` (speed law as bounds with priorities and "
-        "the max-min compromise, field with class-B nodes weighted by k_b, analytic φ̇) and "
-        "the same knowledge model (sensing within R_c, one-period-old messages, stale "
-        "rules). It does less than `zfleet sim` around it: no trajectory recorder, link "
-        "model, message heap or age statistics. Acceptance: ours at least "
+        "same math as `decide()` + `field_and_rate()` (speed law as bounds with the max-min "
+        "compromise, field with class-B and busy nodes weighted by k_b, homing, swirl, "
+        "stepping aside, pincer escape, plane choice, analytic φ̇) and the same knowledge "
+        "model (sensing within R_c, one-period-old messages, stale rules); "
+        "`tests/unit/test_baseline.py` holds its controls to `decide()`'s. It does less "
+        "than `zfleet sim` around it: no trajectory recorder, link model, message heap or "
+        "age statistics. Acceptance: ours at least "
         f"{TARGET_RATIO:g}× faster.",
         "",
         "| scenario | `simulate()` wall | numpy baseline wall | ratio | min A–A m (ours / "
@@ -235,8 +242,9 @@ def section(m: dict, quick: bool) -> str:
         f"{_runs(m['baseline'][0][2])} (baseline), each in a fresh process.",
         "",
         f"Same math: on {ag['calls']} `decide()` calls over random in-band situations "
-        "(0–8 neighbours, memory carried over five calls each) the baseline's controls agree "
-        f"with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
+        "(0–8 neighbours, memory carried over five calls each; half of them with 0.2 s old "
+        f"information, {ag['plane']} calls steered by the plane choice) the baseline's "
+        f"controls agree with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
         f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
     ]
     return "\n".join(lines)
