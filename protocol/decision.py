@@ -123,8 +123,8 @@ class Memory:
 
     __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
                  "n_dropped", "n_escape", "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u",
-                 "n_yield", "owner", "period", "seen", "stall", "stall_best", "stall_out",
-                 "u_eps", "yield_t")
+                 "n_yield", "owner", "period", "seen", "stale", "stall", "stall_best",
+                 "stall_out", "u_eps", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -146,6 +146,8 @@ class Memory:
         self.escape = False  # squeezed by two or more closing class-B: steering out (decide)
         self.n_escape = 0  # control periods spent escaping
         self.n_plane = 0  # control periods steered by the plane choice (Robust.plane_gamma)
+        # information older than Robust.plane_age seen since a class-B came within R_c
+        self.stale = False
         self.best = math.inf  # m, nearest to the goal so far in this conflict
         self.jam = 0.0  # s, in this conflict without progress (Params.jam_time)
         self.jammed = False  # jam reached jam_time in this conflict: broadcast until it ends
@@ -425,8 +427,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     n_b = 0
     mu = False
     d_min = math.inf
-    # per neighbour (r_x, r_y, d, d_e, v_x, v_y, weighs k_b, is class-B): the field and
-    # the escape need it
+    # per neighbour (r_x, r_y, d, d_e, v_x, v_y, weighs k_b, is class-B, its speed bound
+    # if class-B else the share of (24) i takes): the field, the escape and the plane
+    # choice need it
     geo = []
     ups: list[tuple[float, float]] = []  # upper bounds (value, weight), in neighbour order
     los: list[tuple[float, float]] = []  # lower bounds
@@ -465,7 +468,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # Its velocity, once: the bounds, the field and the escape all need it.
         kvx = nu * cos(th)
         kvy = nu * sin(th)
-        geo_add((rx, ry, d, de, kvx, kvy, is_b or busy, is_b))
+        geo_add((rx, ry, d, de, kvx, kvy, is_b or busy, is_b,
+                 ubound if is_b else (1.0 if nnc else eps_i)))
         if is_b:
             n_b += 1
             if not silent:
@@ -714,20 +718,32 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         fx, fy = math.cos(esc), math.sin(esc)
         memory.n_escape += 1
     gamma = robust.plane_gamma
-    if gamma > 0.0 and b_bound and not obstacles and fx * fx + fy * fy > TINY:
-        # The plane choice (Robust.plane_gamma, off by default): a heading and a speed
-        # chosen together. The speed law (23) sets u along a heading the field chose
-        # without it; squeezed between a class-B and a class-A, the two fight, and an
-        # agent escaping a pincer crawled at the law's compromise (docs/reliability.md
-        # §3). Take the velocity nearest the nominal one along the field or escape
-        # heading that meets every bound as a half-plane; where none does, the class-B
-        # ones alone. Steer to it; u is its component along the heading now, within
-        # the law's bounds when they fit (when squeezed, the law's compromise stays).
-        vdx = nominal * math.cos(phi)
-        vdy = nominal * math.sin(phi)
-        v = _plane_velocity(vdx, vdy, neighbours, geo, params, gamma, False)
-        if v is None:
-            v = _plane_velocity(vdx, vdy, neighbours, geo, params, gamma, True)
+    # Latched for the encounter: switching the plane choice on and off with each lost
+    # message did worse (per period: 15 of 288 delayed runs violating, latched: 9).
+    if not n_b:
+        memory.stale = False
+    elif gamma > 0.0 and b_bound and not memory.stale:
+        old = robust.plane_age
+        for nb in neighbours:
+            if nb[5] >= old:  # Neighbour.age, by index (this runs on every call near a class-B)
+                memory.stale = True
+                break
+    if gamma > 0.0 and b_bound and memory.stale and not obstacles and fx * fx + fy * fy > TINY:
+        # The plane choice (Robust.plane_gamma): a heading and a speed chosen together.
+        # The speed law (23) sets u along a heading the field chose without it;
+        # squeezed between a class-B and a class-A, the two fight, and an agent
+        # escaping a pincer crawled at the law's compromise (docs/reliability.md §3).
+        # Take the velocity nearest the nominal one along the field or escape heading
+        # that meets every bound as a half-plane; where none does, the class-B ones
+        # alone. Steer to it; u is its component along the heading now, within the
+        # law's bounds when they fit (when squeezed, the law's compromise stays).
+        # Only once some neighbour's information is older than Robust.plane_age: with
+        # fresh information it changed nothing measurable (paper-20-classB perturbed,
+        # 432 ideal-channel runs: 21 violating with it, 20 without) and it costs a
+        # quarter of decide's time, while on 0.2 s delay / 30 % loss it cut the
+        # violating runs from 39 to 9 of 288.
+        k = nominal / math.sqrt(fx * fx + fy * fy)  # along φ = atan2(F_y, F_x)
+        v = _plane_velocity(k * fx, k * fy, geo, params, gamma)
         if v is not None:
             vx, vy = v
             sp = math.sqrt(vx * vx + vy * vy)
@@ -815,7 +831,7 @@ def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,
     more in the dense paper-20-classB crowd than it saved."""
     threats = []
     n_closing = 0
-    for rx, ry, d, de, kvx, kvy, _heavy, is_b in geo:
+    for rx, ry, d, de, kvx, kvy, _heavy, is_b, _s in geo:
         if d <= TINY or de > (d_c if is_b else d_eps):
             continue
         ex, ey = rx / d, ry / d
@@ -864,42 +880,50 @@ def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,
     return wrap(best_a)
 
 
-def _plane_velocity(vdx: float, vdy: float, neighbours: Sequence[Neighbour],
-                    geo: Sequence[tuple], params: Params, gamma: float,
-                    only_b: bool) -> tuple[float, float] | None:
+def _plane_velocity(vdx: float, vdy: float, geo: Sequence[tuple], params: Params,
+                    gamma: float) -> tuple[float, float] | None:
     """The velocity v nearest (vdx, vdy) (m/s) with |v| ≤ u_max that meets, for each
     neighbour, n·v ≥ b, n the unit vector from it to us and d̃ its shrunk distance:
     a class-B within d_c, b = u_o − γ (d̃ − d_m) (a barrier: some opening rate is
-    asked for already at d_c); a class-A within d_ε (unless ``only_b``), b = (1 − w)
-    s (n·v_k) − w u_max, the bound (24) as a half-plane, with its blend weight w and
-    share s. None if no velocity meets them all. ``geo`` is decide's per-neighbour
-    tuple, in neighbour order. (With Params.hysteresis, a class-A still counts only
-    within d_ε here, not within the speed law's wider band.)
-
-    Incremental (RVO2's linearProgram2): the optimum for the first k half-planes
-    that violates the next lies on that half-plane's line, a 1-D problem."""
+    asked for already at d_c); a class-A within d_ε, b = (1 − w) s (n·v_k) − w u_max,
+    the bound (24) as a half-plane, with its blend weight w and share s. Where no
+    velocity meets them all, the nearest that meets the class-B ones; None if none
+    does. ``geo`` is decide's per-neighbour tuple. (With Params.hysteresis, a class-A
+    still counts only within d_ε here, not within the speed law's wider band.)"""
     d_m = params.d_m
     d_c = params.d_c
     d_eps = params.d_r - params.epsilon
     u_max = params.u_max
-    eps_i = params.epsilon_i
     w_a = d_eps - d_m
-    cons = []
-    for nb, (rx, ry, d, de, kvx, kvy, _heavy, is_b) in zip(neighbours, geo, strict=True):
+    cons_b = []
+    cons_a = []
+    for rx, ry, d, de, kvx, kvy, _heavy, is_b, s in geo:
         if d < TINY:
             continue
         if is_b:
-            if de > d_c:
-                continue
-            b = nb.ubound - gamma * (de - d_m)
-        else:
-            if only_b or de > d_eps:
-                continue
+            if de <= d_c:
+                cons_b.append((rx / d, ry / d, s - gamma * (de - d_m)))
+        elif de <= d_eps:
             w = (de - d_m) / w_a
             if w < 0.0:
                 w = 0.0
-            b = (1.0 - w) * (1.0 if nb.nc else eps_i) * (rx * kvx + ry * kvy) / d - w * u_max
-        cons.append((rx / d, ry / d, b))
+            cons_a.append((rx / d, ry / d, (1.0 - w) * s * (rx * kvx + ry * kvy) / d - w * u_max))
+    if not cons_a:
+        return _nearest_velocity(vdx, vdy, cons_b, u_max)
+    # class-B first (their lines are the likeliest to hold the optimum)
+    v = _nearest_velocity(vdx, vdy, cons_b + cons_a, u_max)
+    if v is None:
+        v = _nearest_velocity(vdx, vdy, cons_b, u_max)
+    return v
+
+
+def _nearest_velocity(vdx: float, vdy: float, cons: Sequence[tuple[float, float, float]],
+                      u_max: float) -> tuple[float, float] | None:
+    """The point of the disc |v| ≤ u_max nearest (vdx, vdy) with n·v ≥ b for every
+    (n_x, n_y, b) of ``cons`` (n unit vectors); None if there is none.
+
+    Incremental (RVO2's linearProgram2): the optimum for the first k half-planes
+    that violates the next lies on that half-plane's line, a 1-D problem."""
     r2 = u_max * u_max
     vx, vy = vdx, vdy
     n2 = vx * vx + vy * vy
@@ -917,12 +941,11 @@ def _plane_velocity(vdx: float, vdy: float, neighbours: Sequence[Neighbour],
         h = math.sqrt(h2)
         tl = -h
         tr = h
-        tx = -ny
-        ty = nx
         px = b * nx
         py = b * ny
-        for mx, my, bj in cons[:i]:
-            den = mx * tx + my * ty
+        for k in range(i):
+            mx, my, bj = cons[k]
+            den = my * nx - mx * ny  # m·τ, τ = (−n_y, n_x)
             num = bj - (mx * px + my * py)
             if -1e-12 < den < 1e-12:
                 if num > 1e-9:
@@ -936,10 +959,10 @@ def _plane_velocity(vdx: float, vdy: float, neighbours: Sequence[Neighbour],
                 tr = t
             if tl > tr:
                 return None
-        t = tx * vdx + ty * vdy
+        t = nx * vdy - ny * vdx
         t = tl if t < tl else (tr if t > tr else t)
-        vx = px + t * tx
-        vy = py + t * ty
+        vx = px - t * ny
+        vy = py + t * nx
     return vx, vy
 
 
@@ -1244,7 +1267,7 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     obstacles); neighbours move with their known speed along their heading.
     φ̇ is analytic: (F* × Ḟ*) / ‖F*‖². Returns (F*_x, F*_y, φ, φ̇); φ is 0 and
     φ̇ 0 where F* vanishes. ``geo`` may carry (r_x, r_y, d, ·, v_x, v_y, weighs k_b,
-    class-B) per neighbour, already computed by the caller (decide). ``swirl`` (rad)
+    class-B, ·) per neighbour, already computed by the caller (decide). ``swirl`` (rad)
     turns class-A nodes counter-clockwise; decide passes ``params.swirl`` only while
     jammed. ``attract=False`` drops the goal term (an agent stepping aside).
     """
@@ -1265,11 +1288,11 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
                 rx = x - nb.x
                 ry = y - nb.y
                 geo.append((rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, nb.u * math.cos(nb.theta),
-                            nb.u * math.sin(nb.theta), nb.is_b or nb.busy, nb.is_b))
+                            nb.u * math.sin(nb.theta), nb.is_b or nb.busy, nb.is_b, 0.0))
         if swirl:
             sw_c = math.cos(swirl)
             sw_s = math.sin(swirl)
-        for rx, ry, d, _de, kvx, kvy, heavy, is_b in geo:
+        for rx, ry, d, _de, kvx, kvy, heavy, is_b, _s in geo:
             if d > d_c or d < TINY:
                 continue
             nx = rx / d

@@ -126,16 +126,21 @@ class Robust:
     predict: bool = True  # dead-reckon neighbours forward by the age of their information
     margin: float = 0.0  # m, extra margin added to d_m inside the decision function
     brake_on_miss: bool = True  # an agent that misses its own control deadline commands u = 0
-    # 1/s, > 0: while a class-B bound is active, choose heading and speed together as
-    # the velocity nearest the nominal one that meets every bound as a half-plane, a
-    # class-B's as a barrier u_o − γ (d̃ − d_m); 0 = off, the paper's speed law alone
-    # (docs/reliability.md §2)
-    plane_gamma: float = 0.0
+    # 1/s, > 0: while a class-B bound is active (and see plane_age), choose heading and
+    # speed together as the velocity nearest the nominal one that meets every bound as
+    # a half-plane, a class-B's as a barrier u_o − γ (d̃ − d_m); 0 = off, the paper's
+    # speed law alone (docs/reliability.md §2)
+    plane_gamma: float = 1.0
+    # s, the plane choice starts once some neighbour's information is this old while a
+    # class-B is within R_c, and stays on until none is; 0 = always. On a
+    # perfect channel a message is one control period old (0.05 s in the bundled
+    # scenarios), and there the plane choice made no measurable difference.
+    plane_age: float = 0.075
 
     def problems(self) -> list[tuple[str, str]]:
         out: list[tuple[str, str]] = []
         for name in ("stale_timeout", "margin", "comm_inflation", "trust_age", "silent_margin",
-                     "plane_gamma"):
+                     "plane_gamma", "plane_age"):
             v = getattr(self, name)
             if (not isinstance(v, (int, float)) or isinstance(v, bool)
                     or not math.isfinite(v) or v < 0):

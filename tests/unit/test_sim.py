@@ -64,10 +64,13 @@ def test_paper_20_classB_survives_most_start_perturbations():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="class-B through the converging paper-20-classB crowd "
-                   "still pins agents in some start perturbations (docs/reliability.md §4.2)")
 def test_paper_20_classB_is_clean_under_a_start_perturbation():
-    _safe_and_arrived(simulate(perturbed_starts(load_scenario("paper-20-classB"), 0)).summary)
+    """Variant 0 violated d_m until the plane choice became the default: a neighbour
+    just come into view, not yet heard, starts it in that encounter (Robust.plane_age).
+    Other variants still violate (the rate test above)."""
+    s = simulate(perturbed_starts(load_scenario("paper-20-classB"), 0)).summary
+    _safe_and_arrived(s)
+    assert s["rules"]["plane"] > 0
 
 
 def test_summary_contract_and_determinism():
