@@ -475,7 +475,8 @@ def summary_line(h: dict[str, Any]) -> str:
             f"({_cells(h['viol_cells'], h['cells'])})")
     if h.get("dead_b"):
         viol += (f", {h['dead_b']} of them a class-B driving into the killed robot "
-                 f"({h['viol_runs_protocol']} runs with any other violation)")
+                 f"({h['viol_runs_protocol']} run{'' if h['viol_runs_protocol'] == 1 else 's'} "
+                 "with any other violation)")
     if h.get("viol_by_instance"):
         viol += "; violating runs by crowd: " + ", ".join(
             f"#{k}: {v}" for k, v in sorted(h["viol_by_instance"].items(), key=lambda kv: -kv[1]))
