@@ -447,6 +447,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if yielding:
         nominal = p.yield_speed if jammed_near else 0.0
     nc = case == "b"
+    low, high = -u_max, u_max
     if bounds:
         uppers = [v for up, v, _l, _w in bounds if up]
         lowers = [v for up, v, _l, _w in bounds if not up]
@@ -479,8 +480,11 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl,
                                        not yielding)
     else:
-        if np.cos(theta - esc) < 0.0:
+        back = np.cos(theta - esc) < 0.0
+        if back:
             esc = wrap(esc + np.pi)
+        if low < high:
+            u = np.clip(-nominal if back else nominal, low, high)  # the speed follows it
         phi, phi_dot = esc, 0.0
         F = np.array([np.cos(esc), np.sin(esc)])
     # the plane choice (as decide), once information older than plane_age was seen

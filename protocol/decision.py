@@ -711,8 +711,16 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 0.0 if true_b or mu or memory.jam < params.jam_time else params.swirl,
                 not yielding)
     else:
-        if math.cos(theta - esc) < 0.0:
+        back = math.cos(theta - esc) < 0.0
+        if back:
             esc = wrap(esc + math.pi)
+        if low < high and not obstacles:
+            # The speed follows the escape: backwards when the escape is behind us. The
+            # nominal speed is forwards, and with the bounds met it drove an agent
+            # towards one of the class-B while its heading turned to back away from
+            # both (perturbed paper-20-classB variant 24; 13 -> 11 of 288 variants).
+            un = -nominal if back else nominal
+            u = low if un < low else (high if un > high else un)
         phi = esc
         phi_dot = 0.0
         fx, fy = math.cos(esc), math.sin(esc)

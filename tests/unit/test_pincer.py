@@ -71,6 +71,24 @@ def test_squeeze_by_closing_class_b_turns_the_agent_out_of_it():
     assert not mem.escape
 
 
+def test_escaping_backwards_the_speed_is_backwards_too():
+    """Escaping two class-B that close in from ahead-left and ahead-right, the way out
+    is behind: the agent keeps facing them and backs off. Its bounds allow up to
+    0.25 m/s forwards, and the nominal speed is forwards, which drove an agent into
+    one of them while it turned (perturbed paper-20-classB variant 24)."""
+    p, rb, mem = Params(), Robust(), Memory()
+    mem.escape = True  # squeezed by them the period before
+    goal = Goal.make(10.0, 0.0, 0.0)
+    nbrs = [Neighbour("b0", 0.5, 1.0, math.atan2(-1.0, -0.5), 0.3, 0.0, True, False, False,
+                      0.3),
+            Neighbour("b1", 0.5, -1.0, math.atan2(1.0, -0.5), 0.3, 0.0, True, False, False,
+                      0.3)]
+    d = decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)
+    assert mem.escape and mem.n_escape == 1 and mem.n_dropped == 0  # bounds met
+    assert math.cos(d.phi) > 0.99  # still facing them: the escape is straight behind
+    assert d.u == pytest.approx(-0.5 * math.tanh(10.0))
+
+
 def test_a_standing_class_b_is_left_to_the_field():
     """A dead robot (silent, standing) cannot close a pincer: no escape mode, so
     the agent goes round it as the field says instead of backing off for ever."""
