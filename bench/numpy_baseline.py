@@ -469,6 +469,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
 
     swirl = p.swirl if mem.jam >= p.jam_time and not (true_b or mu) else 0.0
     esc = escape_np(nbrs, geo, p) if mem.escape and n_closing_b >= 2 else None
+    back = False
     if esc is None:
         mem.escape = False
         # homing: near a clear goal, the goal term alone (as decide)
@@ -494,13 +495,17 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     elif rb.plane_gamma > 0.0 and b_bound and not mem.stale:
         mem.stale = any(nb.age >= rb.plane_age for nb in nbrs)
     if rb.plane_gamma > 0.0 and b_bound and mem.stale and np.dot(F, F) > TINY:
-        v = plane_np(nominal * F / np.linalg.norm(F), nbrs, geo, p, rb.plane_gamma)
+        v = plane_np((-nominal if back else nominal) * F / np.linalg.norm(F), nbrs, geo, p,
+                     rb.plane_gamma)
         sp = np.linalg.norm(v) if v is not None else 0.0
         if sp > 1e-6:
+            uq = np.dot(v, eta)
+            if uq < 0.0 and u < 0.0:
+                v = -v  # already reversing: go on reversing into it
             phi, phi_dot = np.arctan2(v[1], v[0]), 0.0
             F = v / sp
             if low <= high:
-                u = np.clip(np.dot(v, eta), low, high)
+                u = np.clip(uq, low, high)
     if u == 0.0 and mem.arrived and not mem.in_conflict:
         omega = 0.0
     elif np.dot(F, F) > TINY:

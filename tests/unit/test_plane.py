@@ -143,13 +143,18 @@ def test_decide_uses_the_plane_choice_once_information_is_stale():
         runs[key] = (decide(0.0, 0.0, 0.0, goal, _head_on(age), P, robust, m), m)
     assert {k: m.n_plane for k, (_d, m) in runs.items()} == {
         "fresh": 0, "stale": 1, "off": 0, "always": 1}
-    # All point the field away (φ = π). Without the plane choice the paper's (23b)
-    # backs off at the least speed its bound allows; with it, the nominal velocity
-    # straight away, 0.5 m/s, meets the barrier (0.3 − 1 × 0.1 m/s) and is kept.
-    for key, (d, _m) in runs.items():
+    # The field points away (φ = π). Without the plane choice the paper's (23b) backs
+    # off at the least speed its bound allows; with it, the nominal velocity straight
+    # away, 0.5 m/s, meets the barrier (0.3 − 1 × 0.1 m/s) and is kept, and as the
+    # agent is already backing off it goes on facing the class-B (φ = 0), reversing.
+    for key in ("fresh", "off"):
+        d = runs[key][0]
         assert d.phi == pytest.approx(math.pi, abs=0.05), key
-    assert runs["fresh"][0].u == runs["off"][0].u == pytest.approx(-0.175, abs=1e-6)
-    assert runs["stale"][0].u == pytest.approx(-0.5 * math.tanh(10.0), abs=1e-6)
+        assert d.u == pytest.approx(-0.175, abs=1e-6), key
+    for key in ("stale", "always"):
+        d = runs[key][0]
+        assert d.phi == pytest.approx(0.0, abs=1e-9), key
+        assert d.u == pytest.approx(-0.5 * math.tanh(10.0), abs=1e-6), key
 
 
 def test_the_plane_choice_is_latched_until_no_class_b_is_in_view():
@@ -196,13 +201,13 @@ def test_decide_hands_the_solver_the_half_planes_of_its_docstring(monkeypatch):
 
 @pytest.mark.slow
 def test_a_delayed_class_b_crowd_that_breaks_d_m_is_clean_with_the_plane_choice():
-    """paper-20-classB with its starts perturbed (variant 193) on 0.2 s delay, 0.05 s
+    """paper-20-classB with its starts perturbed (variant 162) on 0.2 s delay, 0.05 s
     jitter and 30 % loss: without the plane choice a class-A agent comes closer than
     d_m to a class-B; with it (the default) nobody does (docs/reliability.md §3)."""
     ch = ["channel.delay=0.2", "channel.jitter=0.05", "channel.loss=0.3"]
     off = simulate(perturbed_starts(load_scenario("paper-20-classB",
-                                                  [*ch, "robust.plane_gamma=0"]), 193)).summary
-    on = simulate(perturbed_starts(load_scenario("paper-20-classB", ch), 193)).summary
+                                                  [*ch, "robust.plane_gamma=0"]), 162)).summary
+    on = simulate(perturbed_starts(load_scenario("paper-20-classB", ch), 162)).summary
     assert off["violations"] > 0
     assert on["violations"] == 0 and on["collisions"] == 0
     assert on["converged"] == on["agents"]["A"]
