@@ -85,8 +85,8 @@ def test_acceptance_properties_on_circle_and_crossing():
 @pytest.mark.slow
 def test_class_b_crowd_has_no_violation_up_to_0_2_s_delay_with_30_percent_loss():
     """paper-20-classB on the channel grid up to 0.2 s delay (jitter delay/3) and 30 %
-    loss: nobody closer than d_m, everyone arrives. (Beyond that, at 0.3 s, and with
-    kill faults it still has violating runs: docs/reliability.md §7.)"""
+    loss: nobody closer than d_m, everyone arrives. (At 0.3 s it still has violating
+    runs: docs/reliability.md §7.)"""
     cells = [c for c in default_cells()
              if c.group == "grid" and c.delay <= 0.2 + 1e-9 and c.loss <= 0.3 + 1e-9]
     assert len(cells) == 9
