@@ -444,6 +444,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     jam_first = "\U0010ffff"  # the smallest id among them
     n_sat = 0
     n_closing_b = 0
+    age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
     band = memory.band if hyst > 0.0 else None
     new_band: set[str] | None = set() if band is not None else None
     w_b = d_c - d_m
@@ -456,7 +457,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     ups_add = ups.append
     los_add = los.append
     # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
-    for nid, nbx, nby, th, nu, _age, is_b, nbb, nnc, ubound, infl, busy, silent, njam in neighbours:
+    for nid, nbx, nby, th, nu, age, is_b, nbb, nnc, ubound, infl, busy, silent, njam in neighbours:
+        if age > age_max:
+            age_max = age
         rx = x - nbx
         ry = y - nby
         d = sqrt(rx * rx + ry * ry)
@@ -732,11 +735,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if not n_b:
         memory.stale = False
     elif gamma > 0.0 and b_bound and not memory.stale:
-        old = robust.plane_age
-        for nb in neighbours:
-            if nb[5] >= old:  # Neighbour.age, by index (this runs on every call near a class-B)
-                memory.stale = True
-                break
+        memory.stale = age_max >= robust.plane_age
     if gamma > 0.0 and b_bound and memory.stale and not obstacles and fx * fx + fy * fy > TINY:
         # The plane choice (Robust.plane_gamma): a heading and a speed chosen together.
         # The speed law (23) sets u along a heading the field chose without it;
