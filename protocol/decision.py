@@ -146,7 +146,7 @@ class Memory:
         self.escape = False  # squeezed by two or more closing class-B: steering out (decide)
         self.n_escape = 0  # control periods spent escaping
         self.n_plane = 0  # control periods steered by the plane choice (Robust.plane_gamma)
-        # information older than Robust.plane_age seen since a class-B came within R_c
+        # information at least Robust.plane_age old seen since a class-B came within R_c
         self.stale = False
         self.best = math.inf  # m, nearest to the goal so far in this conflict
         self.jam = 0.0  # s, in this conflict without progress (Params.jam_time)
@@ -745,13 +745,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # that meets every bound as a half-plane; where none does, the class-B ones
         # alone. Steer to it; u is its component along the heading now, within the
         # law's bounds when they fit (when squeezed, the law's compromise stays).
-        # Only once some neighbour's information is older than Robust.plane_age: with
-        # fresh information it changed nothing measurable (paper-20-classB perturbed,
+        # Only once some neighbour's information is at least Robust.plane_age old: with
+        # fresh information it changed nothing measurable (perturbed paper-20-classB,
         # 432 ideal-channel runs: 21 violating with it, 20 without) and it costs a
-        # quarter of decide's time, while on 0.2 s delay / 30 % loss it cut the
-        # violating runs from 39 to 9 of 288.
-        # along φ = atan2(F_y, F_x), or against it when escaping backwards (9 -> 5 of
-        # 288 impaired variants)
+        # quarter of decide's time; on 0.2 s delay / 30 % loss, latched, it cut the
+        # violating runs from 39 to 9 of 288 (5 with the reversing rules here).
+        # The nominal velocity is along φ = atan2(F_y, F_x), or against it when
+        # escaping backwards (9 -> 5 of 288 impaired variants).
         k = (-nominal if back else nominal) / math.sqrt(fx * fx + fy * fy)
         v = _plane_velocity(k * fx, k * fy, geo, params, gamma)
         if v is not None:

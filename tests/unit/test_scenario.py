@@ -210,6 +210,7 @@ RULES = [
     ("params-d_m-touch", {"params.d_m": 0.7}, ["params.d_m"], "2*rho"),
     ("robust-negative", {"robust.stale_timeout": -1}, ["robust.stale_timeout"], ">= 0"),
     ("robust-plane-gamma", {"robust.plane_gamma": -0.5}, ["robust.plane_gamma"], ">= 0"),
+    ("robust-plane-age", {"robust.plane_age": -0.1}, ["robust.plane_age"], ">= 0"),
     ("robust-bool", {"robust.inflate": 1}, ["robust.inflate"], "true or false"),
     ("sim-dt", {"sim.dt": 0}, ["sim.dt"], "> 0"),
     ("sim-control-period-short", {"sim.control_period": 0.005}, ["sim.control_period"],
