@@ -122,9 +122,9 @@ class Memory:
     """What an agent carries from one control period to the next."""
 
     __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
-                 "n_dropped", "n_escape", "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u",
-                 "n_yield", "owner", "period", "seen", "stale", "stall", "stall_best",
-                 "stall_out", "u_eps", "yield_t")
+                 "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
+                 "n_sat_u", "n_yield", "owner", "period", "seen", "stale", "stall",
+                 "stall_best", "stall_out", "u_eps", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -146,6 +146,7 @@ class Memory:
         self.escape = False  # squeezed by two or more closing class-B: steering out (decide)
         self.n_escape = 0  # control periods spent escaping
         self.n_plane = 0  # control periods steered by the plane choice (Robust.plane_gamma)
+        self.n_guard = 0  # control periods whose command the guard replaced (Robust.guard_horizon)
         # information at least Robust.plane_age old seen since a class-B came within R_c
         self.stale = False
         self.best = math.inf  # m, nearest to the goal so far in this conflict
@@ -811,6 +812,19 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.n_sat_omega += 1
     if obstacles and omega:
         u = _end_heading_cap(x, y, theta, omega, memory.period, u, u_free, obstacles)
+    horizon = robust.guard_horizon
+    if b_near and horizon > 0.0 and not obstacles:
+        # The guard (ours): the last word on the command while a class-B is near. Every
+        # rule above steers by bounds on u along a heading that lags; squeezed between a
+        # class-B and class-A, the compromise they reach can still close on someone
+        # (docs/reliability.md §2, the guard). If holding the command is predicted to break d_m
+        # within the horizon, take the (u, ω) of a small grid that keeps the most
+        # clearance. Never without a class-B within d_c: class-A-only runs are exactly
+        # the protocol's.
+        g = _guard(theta, u, omega, geo, params, margin, memory.period, horizon)
+        if g is not None:
+            u, omega = g
+            memory.n_guard += 1
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
                                  memory.jammed))
@@ -982,6 +996,110 @@ def _nearest_velocity(vdx: float, vdy: float, cons: Sequence[tuple[float, float,
         vx = px - t * ny
         vy = py + t * nx
     return vx, vy
+
+
+_GUARD_OK = 0.02  # m of predicted clearance beyond d_m that leaves the command alone
+_GUARD_ENOUGH = 0.05  # m, clearances beyond this tie: the grid command nearest wins
+
+
+def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: Params,
+           margin: float, period: float, horizon: float) -> tuple[float, float] | None:
+    """decide's guard: None if holding (u, ω) keeps every neighbour at least
+    d_m + margin + _GUARD_OK away over ``horizon`` (s), as _clearance predicts it;
+    otherwise the (u, ω) of the grid {−1, −½, 0, ½, 1} × (u_max, ω_max), plus the
+    command's own u and ω, with the largest clearance (capped at _GUARD_ENOUGH),
+    the nearest to the command among equals (the first in grid order among equally
+    near); None if none does better than the command.
+
+    Every neighbour counts, class-A ones too: squeezed by a class-B, the bounds let
+    pairs of class-A close on each other as well (perturbed paper-20-classB, ideal
+    channel: 4 of the 7 violating runs had an A-A pair). The prediction uses what decide
+    knows, without the shrink for the age of the information: with it, on 0.2 s
+    delay every class-A neighbour looked nearer than d_m and the guard fought the
+    speed law (47 of 288 runs violating, against 5 without the guard)."""
+    floor = params.d_m + margin
+    step = period if period < horizon else horizon
+    rest = horizon - step
+    cos = math.cos
+    sin = math.sin
+    h = theta + 0.5 * omega * step
+    g = theta + omega * step
+    c0 = _clearance(u * cos(h), u * sin(h), u * cos(g), u * sin(g), geo, floor, step, rest,
+                    -math.inf)
+    if c0 >= _GUARD_OK:
+        return None
+    um = params.u_max
+    om = params.omega_max
+    us = (-um, -0.5 * um, 0.0, 0.5 * um, um, u)
+    ws = (-om, -0.5 * om, 0.0, 0.5 * om, om, omega)
+    turns = []  # per ω: the chord's direction over the first step, the heading after it
+    for wc in ws:
+        h = theta + 0.5 * wc * step
+        g = theta + wc * step
+        turns.append((cos(h), sin(h), cos(g), sin(g)))
+    # Nearest the command first; equal costs in grid order. Then a candidate only wins
+    # with strictly more clearance, so each stops as soon as one neighbour holds it to
+    # the best so far, and the search once one has enough. Nearest neighbours first:
+    # they are the likeliest to stop it.
+    cands = sorted((abs(uc - u) / um + abs(ws[k] - omega) / om, 6 * n + k)
+                   for n, uc in enumerate(us) for k in range(6))
+    near = sorted(geo, key=_third)
+    best_c = c0
+    best = None
+    for _cost, idx in cands:
+        uc = us[idx // 6]
+        c1, s1, c2, s2 = turns[idx % 6]
+        c = _clearance(uc * c1, uc * s1, uc * c2, uc * s2, near, floor, step, rest, best_c)
+        if c > best_c:
+            best_c = c
+            best = (uc, ws[idx % 6])
+            if c >= _GUARD_ENOUGH:
+                break
+    return best
+
+
+def _third(item: tuple) -> float:
+    return item[2]
+
+
+def _clearance(v1x: float, v1y: float, v2x: float, v2y: float, geo: Sequence[tuple],
+               floor: float, step: float, rest: float, stop: float) -> float:
+    """The smallest distance minus ``floor`` (m) to any neighbour of ``geo`` while we
+    move at v1 for ``step`` s (the chord of the arc a held ω draws) and then at v2 for
+    ``rest`` s, every neighbour at its known velocity; capped at _GUARD_ENOUGH.
+    Returns as soon as it is known to be ``stop`` or less."""
+    sqrt = math.sqrt
+    least = _GUARD_ENOUGH
+    for rx, ry, _d, _de, kvx, kvy, _heavy, _is_b, _s in geo:
+        # r = r_i − r_k moves at w = v_i − v_k: nearest on each leg where r·w = 0
+        wx = v1x - kvx
+        wy = v1y - kvy
+        ww = wx * wx + wy * wy
+        t = 0.0
+        if ww > 1e-12:
+            t = -(rx * wx + ry * wy) / ww
+            t = 0.0 if t < 0.0 else (step if t > step else t)
+        ax = rx + wx * t
+        ay = ry + wy * t
+        m = ax * ax + ay * ay
+        bx = rx + wx * step
+        by = ry + wy * step
+        wx = v2x - kvx
+        wy = v2y - kvy
+        ww = wx * wx + wy * wy
+        t = 0.0
+        if ww > 1e-12:
+            t = -(bx * wx + by * wy) / ww
+            t = 0.0 if t < 0.0 else (rest if t > rest else t)
+        ax = bx + wx * t
+        ay = by + wy * t
+        m2 = ax * ax + ay * ay
+        c = sqrt(m2 if m2 < m else m) - floor
+        if c < least:
+            least = c
+            if c <= stop:
+                break
+    return least
 
 
 def _home_radius(params: Params) -> float:

@@ -136,11 +136,16 @@ class Robust:
     # perfect channel a message is one control period old (0.05 s in the bundled
     # scenarios), and there the plane choice made no measurable difference.
     plane_age: float = 0.075
+    # s, > 0: the guard. While a class-B is within d_c, a command predicted (neighbours
+    # at constant velocity, ours held for a period) to bring any neighbour nearer than
+    # d_m within this horizon is replaced by the best of a small (u, ω) grid; 0 = off
+    # (docs/reliability.md §2, the guard)
+    guard_horizon: float = 0.4
 
     def problems(self) -> list[tuple[str, str]]:
         out: list[tuple[str, str]] = []
         for name in ("stale_timeout", "margin", "comm_inflation", "trust_age", "silent_margin",
-                     "plane_gamma", "plane_age"):
+                     "plane_gamma", "plane_age", "guard_horizon"):
             v = getattr(self, name)
             if (not isinstance(v, (int, float)) or isinstance(v, bool)
                     or not math.isfinite(v) or v < 0):

@@ -141,7 +141,7 @@ def _weight(d, j_over_d=1.0):
 def test_squeeze_between_class_b_and_class_a_takes_the_max_min_speed():
     k = nb_a(0.9, 0.0, math.pi, 0.5, b=True, nc=False)  # ahead: upper bound
     o = nb_b(-1.1, 0.0, 0.0)  # class-B behind: lower bound, larger than the upper one
-    d = run([k, o])
+    d = run([k, o], robust=Robust(guard_horizon=0.0))  # the law's (the guard: test_guard.py)
     w_k = (0.9 - 0.8) / (0.95 - 0.8)
     upper = UC * w_k + 0.5 * (0.5 * 0.9 / -0.9) * (1 - w_k)
     w_o = (1.1 - 0.8) / (1.2 - 0.8)

@@ -203,11 +203,16 @@ def test_decide_hands_the_solver_the_half_planes_of_its_docstring(monkeypatch):
 def test_a_delayed_class_b_crowd_that_breaks_d_m_is_clean_with_the_plane_choice():
     """paper-20-classB with its starts perturbed (variant 162) on 0.2 s delay, 0.05 s
     jitter and 30 % loss: without the plane choice a class-A agent comes closer than
-    d_m to a class-B; with it (the default) nobody does (docs/reliability.md §3)."""
+    d_m to a class-B; with it nobody does (docs/reliability.md §3). The guard is off
+    for both (it alone clears this variant too); the defaults are clean."""
     ch = ["channel.delay=0.2", "channel.jitter=0.05", "channel.loss=0.3"]
-    off = simulate(perturbed_starts(load_scenario("paper-20-classB",
-                                                  [*ch, "robust.plane_gamma=0"]), 162)).summary
-    on = simulate(perturbed_starts(load_scenario("paper-20-classB", ch), 162)).summary
+
+    def run(*extra):
+        return simulate(perturbed_starts(load_scenario("paper-20-classB", [*ch, *extra]),
+                                         162)).summary
+    off = run("robust.plane_gamma=0", "robust.guard_horizon=0")
+    alone = run("robust.guard_horizon=0")
     assert off["violations"] > 0
-    assert on["violations"] == 0 and on["collisions"] == 0
-    assert on["converged"] == on["agents"]["A"]
+    for on in (alone, run()):
+        assert on["violations"] == 0 and on["collisions"] == 0
+        assert on["converged"] == on["agents"]["A"]

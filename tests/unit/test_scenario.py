@@ -211,6 +211,7 @@ RULES = [
     ("robust-negative", {"robust.stale_timeout": -1}, ["robust.stale_timeout"], ">= 0"),
     ("robust-plane-gamma", {"robust.plane_gamma": -0.5}, ["robust.plane_gamma"], ">= 0"),
     ("robust-plane-age", {"robust.plane_age": -0.1}, ["robust.plane_age"], ">= 0"),
+    ("robust-guard-horizon", {"robust.guard_horizon": -0.1}, ["robust.guard_horizon"], ">= 0"),
     ("robust-bool", {"robust.inflate": 1}, ["robust.inflate"], "true or false"),
     ("sim-dt", {"sim.dt": 0}, ["sim.dt"], "> 0"),
     ("sim-control-period-short", {"sim.control_period": 0.005}, ["sim.control_period"],
