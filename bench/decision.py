@@ -79,18 +79,21 @@ def _sensing(nbrs: list[Neighbour], now: float):
 
 
 def _classify(theta, goal, nbrs, params, robust, bump):
-    """Warm a Memory on this situation; return it and whether the bounds were squeezed."""
+    """Warm a Memory on this situation; return it, whether the bounds were squeezed, whether
+    the law ended in a bounded case, and whether the guard replaced the command."""
     mem = Memory()
     for _ in range(3):  # warm: in the conflict, u_iε held, band state settled
         decide(0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump)
     before = mem.n_dropped
+    guarded = mem.n_guard
     dec = decide(0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump)
-    return mem, mem.n_dropped > before, dec.case >= 2
+    return mem, mem.n_dropped > before, dec.case >= 2, mem.n_guard > guarded
 
 
 def measure(quick: bool = False) -> list[dict]:
     params = Params()
     robust = Robust()
+    unguarded = Robust(guard_horizon=0.0)
     bump = AgentBump(params.d_r, params.d_c)
     repeat = 3 if quick else 7
     min_time = 0.05 if quick else 0.2
@@ -98,26 +101,29 @@ def measure(quick: bool = False) -> list[dict]:
     rows = []
     for n in COUNTS:
         rng = np.random.default_rng(1000 + n)
-        mix, met, sq, builds = [], [], [], []
-        n_sq = n_bounded = 0
+        mix, met, sq, builds, mix_off = [], [], [], [], []
+        n_sq = n_bounded = n_guard = 0
         tries = 0
         while (len(mix) < SETS or (n and len(met) < SETS) or (n and len(sq) < SETS)) \
                 and tries < 20 * SETS:
             tries += 1
             theta, goal, nbrs = _situation(rng, n, params)
-            mem, squeezed, bounded = _classify(theta, goal, nbrs, params, robust, bump)
+            mem, squeezed, bounded, guarded = _classify(theta, goal, nbrs, params, robust, bump)
             args = (0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump)
             if len(mix) < SETS:
                 mix.append(args)
                 n_sq += squeezed
                 n_bounded += bounded
+                n_guard += guarded
+                mem_off = _classify(theta, goal, nbrs, params, unguarded, bump)[0]
+                mix_off.append((*args[:6], unguarded, mem_off, (), bump))
                 sensed, heard, b_speed = _sensing(nbrs, now)
                 bmem = Memory()
                 bargs = (now, 0.0, 0.0, params, robust, heard, sensed, b_speed, "self", bmem)
                 assert len(build_neighbours(*bargs)) == n
                 builds.append(bargs)
             # separate copies, so that the groups do not share a Memory
-            mem2, _, _ = _classify(theta, goal, nbrs, params, robust, bump)
+            mem2 = _classify(theta, goal, nbrs, params, robust, bump)[0]
             args2 = (*args[:7], mem2, (), bump)
             if squeezed and len(sq) < SETS:
                 sq.append(args2)
@@ -138,14 +144,16 @@ def measure(quick: bool = False) -> list[dict]:
                 build_neighbours(*a)
 
         td = timed(mix)
+        toff = timed(mix_off)
         tm = timed(met) if n else None
         ts = timed(sq) if n else None
         tb = time_calls(run_build, inner=len(builds), repeat=repeat, min_time=min_time)
         rows.append({"n": n, "decide_us": td.median * 1e6, "decide_best_us": td.best * 1e6,
                      "met_us": tm.median * 1e6 if tm else None,
                      "squeezed_us": ts.median * 1e6 if ts else None,
-                     "build_us": tb.median * 1e6,
+                     "build_us": tb.median * 1e6, "unguarded_us": toff.median * 1e6,
                      "bounded": n_bounded / len(mix), "squeezed": n_sq / len(mix),
+                     "guarded": n_guard / len(mix),
                      "n_met": len(met), "n_squeezed": len(sq)})
         print(f"  decide n={n:2d}: {td.median * 1e6:6.2f} µs  build_neighbours "
               f"{tb.median * 1e6:6.2f} µs", file=sys.stderr)
@@ -163,15 +171,17 @@ def _few(k: int, n: int) -> str:
 def section(rows: list[dict], quick: bool) -> str:
     lines = [
         "| neighbours | `decide()` µs/call, random mix (median) | best | bounds met | squeezed "
-        "| squeezed share of the mix | `build_neighbours()` µs/call | build + decide |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| squeezed share of the mix | the mix without the guard | guard changed the command "
+        "| `build_neighbours()` µs/call | build + decide |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['n']} | {r['decide_us']:.2f} | {r['decide_best_us']:.2f} | "
             f"{_us(r['met_us'])}{_few(r['n_met'], r['n'])} | "
             f"{_us(r['squeezed_us'])}{_few(r['n_squeezed'], r['n'])} | "
-            f"{r['squeezed'] * 100:.0f} % | {r['build_us']:.2f} | "
+            f"{r['squeezed'] * 100:.0f} % | {r['unguarded_us']:.2f} | "
+            f"{r['guarded'] * 100:.0f} % | {r['build_us']:.2f} | "
             f"{r['decide_us'] + r['build_us']:.2f} |")
     at = next(r for r in rows if r["n"] == TARGET_N)
     ok = at["decide_us"] <= TARGET_US
@@ -179,7 +189,8 @@ def section(rows: list[dict], quick: bool) -> str:
     out = [
         f"Target: `decide()` ≤ {TARGET_US:g} µs at {TARGET_N} neighbours — {verdict} "
         f"({at['decide_us']:.2f} µs on the random mix; {_us(at['met_us'])} µs where the bounds "
-        f"can all be met, {_us(at['squeezed_us'])} µs where they are squeezed).",
+        f"can all be met, {_us(at['squeezed_us'])} µs where they are squeezed; "
+        f"{at['unguarded_us']:.2f} µs with `robust.guard_horizon = 0`).",
         "",
         *lines,
         "",
@@ -200,7 +211,12 @@ def section(rows: list[dict], quick: bool) -> str:
         "most situations from 4 neighbours on. `build_neighbours()` is timed in world mode (a "
         "sensed body list plus the last message heard from each class-A neighbour), as "
         "`zfleet sim` and the agent process call it. Figures include the benchmark's own loop "
-        "and call overhead (≈ 0.1 µs).",
+        "and call overhead (≈ 0.1 µs). "
+        "\"The mix without the guard\": the same situations with `robust.guard_horizon = 0`. "
+        "Every situation with a class-B has it within d_c and neighbours closing inside their "
+        "bands, so the guard predicts the command in all of them and searches its grid in "
+        "most; \"guard changed the command\" is the share where it replaced it (in "
+        "`paper-20-classB` with the defaults: 23 of 48 000 commands).",
         "",
         "Note that 8 or 16 neighbours all inside [d_m, d_ε] is a stress case rather than a "
         "likely one: with the default R_c = 1.25 m and d_m = 0.8 m, at most about seven "

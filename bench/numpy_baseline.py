@@ -518,7 +518,52 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     else:
         omega = 0.0
     omega = np.clip(omega, -p.omega_max, p.omega_max)
+    if rb.guard_horizon > 0.0 and any(nb.is_b and de <= d_c
+                                      for nb, (_r, _d, de) in zip(nbrs, geo, strict=True)):
+        g = guard_np(theta, u, omega, nbrs, geo, p, rb, mem.period)
+        if g is not None:
+            u, omega = g
     return u, omega, b_flag, nc, mem.jammed
+
+
+def guard_np(theta, u, omega, nbrs, geo, p, rb, period):
+    """decide's guard, over the whole grid at once: each candidate (u, ω) held for a
+    period (the chord of its arc), then straight on to the horizon, every neighbour at
+    its known velocity; the command is kept unless it comes within d_m + 0.02 m, else
+    the candidate with the most clearance (capped at 0.05 m), nearest the command."""
+    H = rb.guard_horizon
+    T = min(period, H)
+    floor = p.d_m + rb.margin
+    us = np.array([-1.0, -0.5, 0.0, 0.5, 1.0]) * p.u_max
+    ws = np.array([-1.0, -0.5, 0.0, 0.5, 1.0]) * p.omega_max
+    U = np.concatenate([[u], np.repeat(np.append(us, u), 6)])  # the command first
+    W = np.concatenate([[omega], np.tile(np.append(ws, omega), 6)])
+    h1 = theta + 0.5 * W * T
+    h2 = theta + W * T
+    v1 = np.stack([U * np.cos(h1), U * np.sin(h1)], axis=1)[:, None, :]  # (C, 1, 2)
+    v2 = np.stack([U * np.cos(h2), U * np.sin(h2)], axis=1)[:, None, :]
+    R = np.array([r for r, _d, _de in geo])[None, :, :]  # (1, N, 2): r_i − r_k
+    V = np.array([nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)]) for nb in nbrs])
+
+    def nearest(r0, w, length):
+        ww = np.sum(w * w, axis=2)
+        t = np.where(ww > 1e-12, -np.sum(r0 * w, axis=2) / np.where(ww > 1e-12, ww, 1.0), 0.0)
+        t = np.clip(t, 0.0, length)[:, :, None]
+        return np.sum((r0 + w * t) ** 2, axis=2)
+
+    w1 = v1 - V[None, :, :]
+    m = np.minimum(nearest(R, w1, T), nearest(R + w1 * T, v2 - V[None, :, :], H - T))
+    clear = np.minimum(np.sqrt(m.min(axis=1)) - floor, 0.05)
+    if clear[0] >= 0.02:
+        return None
+    cost = np.abs(U - u) / p.u_max + np.abs(W - omega) / p.omega_max
+    grid = clear[1:]
+    top = grid.max()
+    if top <= clear[0]:
+        return None
+    k = np.flatnonzero(grid == top)
+    k = k[np.argmin(cost[1:][k])]  # nearest the command; the first of equals
+    return float(U[1 + k]), float(W[1 + k])
 
 
 def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:

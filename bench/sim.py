@@ -58,7 +58,8 @@ def agreement(n_sets: int = 200) -> dict:
     """Largest difference between ``decide`` and the baseline's ``decide_np`` on the
     random in-band situations of the decision benchmark, five calls each with a
     memory carried between calls; in every other situation the class-A information
-    is 0.2 s old, so that the plane choice (Robust.plane_age) is exercised too."""
+    is 0.2 s old, so that the plane choice (Robust.plane_age) is exercised too. The
+    guard fires in about a sixth of the calls (all situations are in-band)."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol.decision import Memory, decide
@@ -71,7 +72,7 @@ def agreement(n_sets: int = 200) -> dict:
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
     du = dw = 0.0
-    calls = plane = 0
+    calls = plane = guard = 0
     for k in range(n_sets):
         n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
         theta, goal, nbrs = _situation(rng, n, p)
@@ -89,7 +90,8 @@ def agreement(n_sets: int = 200) -> dict:
             dw = max(dw, abs(d.omega - w))
             calls += 1
         plane += m1.n_plane
-    return {"calls": calls, "du": du, "domega": dw, "plane": plane}
+        guard += m1.n_guard
+    return {"calls": calls, "du": du, "domega": dw, "plane": plane, "guard": guard}
 
 
 def divergence(horizon: float = 10.0) -> dict:

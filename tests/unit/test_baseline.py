@@ -4,7 +4,7 @@ controls as decide(): otherwise the speed ratio compares two different protocols
 (Found by this test's absence: the baseline had drifted, leaving out the pincer
 escape, the saturation of (25) and the plane choice, and the benchmark's own situations gave decide
 no inflation while giving the baseline u_max × age, so the two differed by 0.5 m/s
-and 20 rad/s while docs/benchmarks.md said "same math".)
+and 20 rad/s while docs/benchmarks.md said "same math".) The guard is in both.
 """
 
 from __future__ import annotations
@@ -17,6 +17,6 @@ def test_the_baseline_and_decide_give_the_same_controls():
     # escape included), five calls each with memory carried over; every other
     # situation with stale information, for the plane choice
     ag = agreement(n_sets=140)
-    assert ag["calls"] == 700 and ag["plane"] > 50
+    assert ag["calls"] == 700 and ag["plane"] > 50 and ag["guard"] > 100
     assert ag["du"] < 1e-9
     assert ag["domega"] < 1e-9
