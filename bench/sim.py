@@ -245,7 +245,8 @@ def section(m: dict, quick: bool) -> str:
         "",
         f"Same math: on {ag['calls']} `decide()` calls over random in-band situations "
         "(0–8 neighbours, memory carried over five calls each; half of them with 0.2 s old "
-        f"information, {ag['plane']} calls steered by the plane choice) the baseline's "
+        f"information, {ag['plane']} calls steered by the plane choice, {ag['guard']} commands "
+        "replaced by the guard) the baseline's "
         f"controls agree with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
         f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
     ]
