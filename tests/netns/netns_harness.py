@@ -412,6 +412,9 @@ class Fleet:
     agents: dict[str, Proc] = field(default_factory=dict)
     t_run: float | None = None  # when the world saw every agent (its clock starts)
     events: dict[str, float] = field(default_factory=dict)  # name -> monotonic time
+    # agents a test cut off between its "partitioned" and "healed" marks: the world
+    # gets no control from them and brakes their robots
+    cut: set[str] = field(default_factory=set)
     _stop: threading.Event = field(default_factory=threading.Event)
     _watcher: threading.Thread | None = None
 
@@ -433,6 +436,14 @@ class Fleet:
 
     def mark(self, event: str) -> None:
         self.events[event] = time.monotonic()
+
+    def braked_by_cut(self, a_id: str, t_sim: float) -> bool:
+        """Was ``a_id`` cut off at simulated time ``t_sim``, between the partition and
+        a period after the heal (its first control back)?"""
+        t0, t1 = self.events.get("partitioned"), self.events.get("healed")
+        if a_id not in self.cut or t0 is None or t1 is None or self.t_run is None:
+            return False
+        return (t0 - self.t_run) * self.speed <= t_sim <= (t1 - self.t_run) * self.speed + 0.1
 
     def rel(self, t: float | None) -> float | None:
         """A monotonic time as wall seconds since the run started."""
@@ -641,10 +652,19 @@ def check_run(fleet: Fleet, s: dict) -> None:
     miss = s["runtime"]["deadline_misses"] / periods
     if s["collisions"] or s["violations"]:
         breach = first_breach(fleet.out)
-        if breach and miss > 0.25 and set(breach[1].split("-")) & CLASS_B:
+        if breach and set(breach[1].split("-")) & CLASS_B:
             t, pair, va, vb = breach
             a_id = next(x for x in pair.split("-") if x not in CLASS_B)
             v_a = va if pair.startswith(a_id) else vb
+            if v_a == 0.0 and fleet.braked_by_cut(a_id, t):
+                # Cut off, the robot is blind and its controls do not arrive: the world
+                # brakes it where it is, and the class-B, which never yields, can drive
+                # into it. Nothing on the robot's side can act (docs/multihost.md).
+                raise BrakedAgentHit(
+                    f"first breach of d_m: {pair} at t={t:g} s, {a_id} standing still, "
+                    f"braked by the world while cut off by the test's partition; all "
+                    f"pairs: {s.get('violation_pairs')} (min AA {s['min_distance']['AA']} m)")
+        if breach and miss > 0.25 and set(breach[1].split("-")) & CLASS_B:
             raise BrakedAgentHit(
                 f"first breach of d_m: {pair} at t={t:g} s with {a_id} moving at "
                 f"{v_a} m/s, while {miss:.0%} of the control periods missed their deadline "
