@@ -215,8 +215,7 @@ def section(rows: list[dict], quick: bool) -> str:
         "\"The mix without the guard\": the same situations with `robust.guard_horizon = 0`. "
         "Every situation with a class-B has it within d_c and neighbours closing inside their "
         "bands, so the guard predicts the command in all of them and searches its grid in "
-        "most; \"guard changed the command\" is the share where it replaced it (in "
-        "`paper-20-classB` with the defaults: 23 of 48 000 commands).",
+        "most; \"guard changed the command\" is the share where it replaced it.",
         "",
         "Note that 8 or 16 neighbours all inside [d_m, d_ε] is a stress case rather than a "
         "likely one: with the default R_c = 1.25 m and d_m = 0.8 m, at most about seven "
