@@ -1,10 +1,12 @@
-"""Unicycle kinematics (2), vectorised over the fleet.
+"""Unicycle kinematics (2), for the whole fleet at once.
 
 Poses are ``(N, 3)`` arrays of ``[x, y, θ]`` (m, m, rad) and controls ``(N, 2)``
 arrays of ``[u, ω]`` (m/s, rad/s), one row per agent, everywhere in the world.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -37,21 +39,28 @@ def unicycle_step(poses: np.ndarray, controls: np.ndarray, dt: float,
     not Euler chords), so that the world's trajectories do not depend on dt
     more than they must; straight-line limit for |ω| dt → 0. The caller checks
     shapes once where values enter; this is the per-step hot path.
+
+    The sines and cosines are ``math``'s (the C library's), one agent at a time, not
+    numpy's: numpy computes them with its own AVX-512 code where the CPU has it and
+    with the C library's elsewhere, and the two differ in the last bit (numpy issue
+    #23523). A crowd amplifies one bit into a different run, so the same scenario and
+    seed gave different outcomes on an Intel and an AMD machine (perturbed
+    paper-20-classB variant 2 violated d_m on one and not on the other).
     """
-    x = poses[:, 0]
-    y = poses[:, 1]
-    th = poses[:, 2]
-    u = controls[:, 0]
-    w = controls[:, 1]
-    dth = w * dt
-    th1 = th + dth
-    small = np.abs(dth) < 1e-9
-    # sinc-style form: Δx = u dt · sin(Δθ/2)/(Δθ/2) · cos(θ + Δθ/2)
-    half = 0.5 * dth
-    factor = np.where(small, 1.0, np.sin(half) / np.where(small, 1.0, half))
-    mid = th + half
+    sin = math.sin
+    cos = math.cos
+    atan2 = math.atan2
+    rows = []
+    for (x, y, th), (u, w) in zip(poses.tolist(), controls.tolist(), strict=True):
+        dth = w * dt
+        # sinc-style form: Δx = u dt · sin(Δθ/2)/(Δθ/2) · cos(θ + Δθ/2)
+        half = 0.5 * dth
+        factor = 1.0 if abs(dth) < 1e-9 else sin(half) / half
+        mid = th + half
+        th1 = th + dth
+        step = u * dt * factor
+        rows.append((x + step * cos(mid), y + step * sin(mid), atan2(sin(th1), cos(th1))))
     res = out if out is not None else np.empty_like(poses)
-    res[:, 0] = x + u * dt * factor * np.cos(mid)
-    res[:, 1] = y + u * dt * factor * np.sin(mid)
-    res[:, 2] = np.arctan2(np.sin(th1), np.cos(th1))
+    if rows:
+        res[:] = rows
     return res

@@ -1,0 +1,65 @@
+"""The world's unicycle integration: exact arcs, and the same bits on every CPU."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from world.kinematics import unicycle_step
+
+
+def test_a_straight_step_moves_along_the_heading():
+    p = np.array([[1.0, 2.0, 0.3]])
+    got = unicycle_step(p, np.array([[0.5, 0.0]]), 0.1)
+    assert got[0] == pytest.approx([1.0 + 0.05 * math.cos(0.3), 2.0 + 0.05 * math.sin(0.3), 0.3])
+
+
+def test_a_turning_step_lands_on_the_exact_arc():
+    # u = 1 m/s, ω = 1 rad/s for π/2 s from the origin heading east: a quarter circle
+    # of radius 1 m, ending at (1, 1) heading north
+    got = unicycle_step(np.zeros((1, 3)), np.array([[1.0, 1.0]]), math.pi / 2)
+    assert got[0] == pytest.approx([1.0, 1.0, math.pi / 2], abs=1e-12)
+
+
+def test_two_half_steps_are_one_step():
+    rng = np.random.default_rng(3)
+    p = np.column_stack([rng.uniform(-5, 5, (50, 2)), rng.uniform(-math.pi, math.pi, 50)])
+    c = np.column_stack([rng.uniform(-1, 1, 50), rng.uniform(-10, 10, 50)])
+    once = unicycle_step(p, c, 0.02)
+    twice = unicycle_step(unicycle_step(p, c, 0.01), c, 0.01)
+    assert np.abs(once[:, :2] - twice[:, :2]).max() < 1e-12
+    assert np.abs(np.angle(np.exp(1j * (once[:, 2] - twice[:, 2])))).max() < 1e-12
+
+
+def test_the_heading_stays_within_minus_pi_and_pi():
+    got = unicycle_step(np.array([[0.0, 0.0, 3.1]]), np.array([[0.0, 10.0]]), 0.1)
+    assert -math.pi <= got[0, 2] <= math.pi
+    assert got[0, 2] == pytest.approx(3.1 + 1.0 - 2 * math.pi)
+
+
+def test_the_step_is_the_c_librarys_arithmetic_to_the_last_bit():
+    """Runs are the same on every machine only if no numpy transcendental is in the
+    step: numpy's AVX-512 sin and cos differ from the C library's in the last bit
+    (world/kinematics.py), and a crowd turns one bit into another run."""
+    rng = np.random.default_rng(9)
+    p = np.column_stack([rng.uniform(-5, 5, (200, 2)), rng.uniform(-math.pi, math.pi, 200)])
+    c = np.column_stack([rng.uniform(-1, 1, 200), rng.uniform(-10, 10, 200)])
+    c[:20, 1] = 0.0
+    dt = 0.01
+    want = []
+    for (x, y, th), (u, w) in zip(p.tolist(), c.tolist(), strict=True):
+        half = 0.5 * w * dt
+        f = 1.0 if abs(w * dt) < 1e-9 else math.sin(half) / half
+        want.append([x + u * dt * f * math.cos(th + half), y + u * dt * f * math.sin(th + half),
+                     math.atan2(math.sin(th + w * dt), math.cos(th + w * dt))])
+    assert unicycle_step(p, c, dt).tolist() == want
+
+
+def test_out_is_filled_and_an_empty_fleet_is_fine():
+    p = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    out = np.empty_like(p)
+    res = unicycle_step(p, np.array([[1.0, 0.0], [0.0, 0.0]]), 0.5, out=out)
+    assert res is out and out.tolist() == [[0.5, 0.0, 0.0], [1.0, 1.0, 1.0]]
+    assert unicycle_step(np.zeros((0, 3)), np.zeros((0, 2)), 0.1).shape == (0, 3)
