@@ -47,20 +47,27 @@ def unicycle_step(poses: np.ndarray, controls: np.ndarray, dt: float,
     seed gave different outcomes on an Intel and an AMD machine (perturbed
     paper-20-classB variant 2 violated d_m on one and not on the other).
     """
-    sin = math.sin
-    cos = math.cos
-    atan2 = math.atan2
-    rows = []
-    for (x, y, th), (u, w) in zip(poses.tolist(), controls.tolist(), strict=True):
-        dth = w * dt
-        # sinc-style form: Δx = u dt · sin(Δθ/2)/(Δθ/2) · cos(θ + Δθ/2)
-        half = 0.5 * dth
-        factor = 1.0 if abs(dth) < 1e-9 else sin(half) / half
-        mid = th + half
-        th1 = th + dth
-        step = u * dt * factor
-        rows.append((x + step * cos(mid), y + step * sin(mid), atan2(sin(th1), cos(th1))))
+    x = poses[:, 0]
+    y = poses[:, 1]
+    th = poses[:, 2]
+    u = controls[:, 0]
+    w = controls[:, 1]
+    n = len(th)
+    dth = w * dt
+    th1 = th + dth
+    small = np.abs(dth) < 1e-9
+    # sinc-style form: Δx = u dt · sin(Δθ/2)/(Δθ/2) · cos(θ + Δθ/2)
+    half = 0.5 * dth
+    factor = np.where(small, 1.0, _each(math.sin, half, n) / np.where(small, 1.0, half))
+    mid = th + half
+    step = u * dt * factor
     res = out if out is not None else np.empty_like(poses)
-    if rows:
-        res[:] = rows
+    res[:, 0] = x + step * _each(math.cos, mid, n)
+    res[:, 1] = y + step * _each(math.sin, mid, n)
+    res[:, 2] = np.fromiter(map(math.atan2, map(math.sin, th1.tolist()),
+                                map(math.cos, th1.tolist())), float, n)
     return res
+
+
+def _each(f, a: np.ndarray, n: int) -> np.ndarray:
+    return np.fromiter(map(f, a.tolist()), float, n)
