@@ -167,12 +167,14 @@ def _crowd(seed, *overrides):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [2, 121])
+@pytest.mark.parametrize("seed", [106, 121])
 def test_the_guard_clears_crowd_variants_that_collided_without_it(seed):
-    """Perturbed paper-20-classB, ideal channel: variant 2 had a class-B hit an agent
-    squeezed between it and a class-A, variant 121 two class-A collide, each pressed
-    by its own class-B (measured on 288 variants: 7 violating without the guard, none
-    with it; docs/reliability.md §2, the guard)."""
+    """Perturbed paper-20-classB, ideal channel: without the guard a class-B hits a
+    class-A in variant 106, and two class-A collide in variant 121, each pressed by
+    its own class-B (measured on 288 variants: 11 violating without the guard, none
+    with it; docs/reliability.md §2, the guard). The variants were chosen on runs
+    that are the same on every CPU (world/kinematics.py): variant 2, chosen before,
+    violated on one machine only."""
     without = _crowd(seed, "robust.guard_horizon=0")
     assert without["violations"] > 0 and without["rules"]["guard"] == 0
     s = _crowd(seed)

@@ -201,15 +201,17 @@ def test_decide_hands_the_solver_the_half_planes_of_its_docstring(monkeypatch):
 
 @pytest.mark.slow
 def test_a_delayed_class_b_crowd_that_breaks_d_m_is_clean_with_the_plane_choice():
-    """paper-20-classB with its starts perturbed (variant 162) on 0.2 s delay, 0.05 s
+    """paper-20-classB with its starts perturbed (variant 4) on 0.2 s delay, 0.05 s
     jitter and 30 % loss: without the plane choice a class-A agent comes closer than
     d_m to a class-B; with it nobody does (docs/reliability.md §3). The guard is off
-    for both (it alone clears this variant too); the defaults are clean."""
+    for both; the defaults are clean. (Of variants 0-287 on this channel, 38 violate
+    with both off. Variant 162, chosen before runs were the same on every CPU,
+    violated on one machine only: world/kinematics.py.)"""
     ch = ["channel.delay=0.2", "channel.jitter=0.05", "channel.loss=0.3"]
 
     def run(*extra):
         return simulate(perturbed_starts(load_scenario("paper-20-classB", [*ch, *extra]),
-                                         162)).summary
+                                         4)).summary
     off = run("robust.plane_gamma=0", "robust.guard_horizon=0")
     alone = run("robust.guard_horizon=0")
     assert off["violations"] > 0
