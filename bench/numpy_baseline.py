@@ -86,6 +86,7 @@ class MemNp:
     escape: bool = False  # escaping a pincer of class-B
     stale: bool = False  # stale information seen while class-B are near (plane choice)
     owner: str = ""  # own agent id
+    vel: dict = field(default_factory=dict)  # class-A neighbour -> velocity, last period
 
 
 def make_goal(x: float, y: float, theta: float) -> GoalNp:
@@ -313,6 +314,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     u_c = 0.0 if mem.arrived else p.k_u * np.tanh(dist_g)
 
     if not nbrs:
+        mem.vel = {}
         mem.in_conflict = False
         mem.u_eps = None
         mem.band = set()
@@ -520,16 +522,26 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     omega = np.clip(omega, -p.omega_max, p.omega_max)
     if rb.guard_horizon > 0.0 and any(nb.is_b and de <= d_c
                                       for nb, (_r, _d, de) in zip(nbrs, geo, strict=True)):
-        g = guard_np(theta, u, omega, nbrs, geo, p, rb, mem.period)
+        V = np.array([nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)]) for nb in nbrs])
+        if rb.guard_reversals:
+            # a class-A neighbour that reversed since the last period: the mean of the two
+            prev, mem.vel = mem.vel, {nb.id: V[k].copy() for k, nb in enumerate(nbrs)
+                                      if not nb.is_b}
+            for k, nb in enumerate(nbrs):
+                if not nb.is_b and nb.id in prev and np.dot(V[k], prev[nb.id]) < 0.0:
+                    V[k] = 0.5 * (V[k] + prev[nb.id])
+        g = guard_np(theta, u, omega, V, geo, p, rb, mem.period)
         if g is not None:
             u, omega = g
+    else:
+        mem.vel = {}
     return u, omega, b_flag, nc, mem.jammed
 
 
-def guard_np(theta, u, omega, nbrs, geo, p, rb, period):
+def guard_np(theta, u, omega, V, geo, p, rb, period):
     """decide's guard, over the whole grid at once: each candidate (u, ω) held for a
     period (the chord of its arc), then straight on to the horizon, every neighbour at
-    its known velocity; the command is kept unless it comes within d_m + 0.02 m, else
+    its velocity ``V`` (N, 2); the command is kept unless it comes within d_m + 0.02 m, else
     the candidate with the most clearance (capped at 0.05 m), nearest the command."""
     H = rb.guard_horizon
     T = min(period, H)
@@ -543,7 +555,6 @@ def guard_np(theta, u, omega, nbrs, geo, p, rb, period):
     v1 = np.stack([U * np.cos(h1), U * np.sin(h1)], axis=1)[:, None, :]  # (C, 1, 2)
     v2 = np.stack([U * np.cos(h2), U * np.sin(h2)], axis=1)[:, None, :]
     R = np.array([r for r, _d, _de in geo])[None, :, :]  # (1, N, 2): r_i − r_k
-    V = np.array([nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)]) for nb in nbrs])
 
     def nearest(r0, w, length):
         ww = np.sum(w * w, axis=2)

@@ -59,7 +59,10 @@ def agreement(n_sets: int = 200) -> dict:
     random in-band situations of the decision benchmark, five calls each with a
     memory carried between calls; in every other situation the class-A information
     is 0.2 s old, so that the plane choice (Robust.plane_age) is exercised too. The
-    guard fires in about a sixth of the calls (all situations are in-band)."""
+    guard fires in about a sixth of the calls (all situations are in-band). In every
+    third situation the class-A neighbours reverse at every call, for the guard's
+    Robust.guard_reversals; ``reversals`` counts the calls whose control that rule
+    changed."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol.decision import Memory, decide
@@ -67,12 +70,13 @@ def agreement(n_sets: int = 200) -> dict:
     from protocol.params import Params, Robust
 
     p, rb = Params(), Robust()
+    plain = Robust(guard_reversals=False)
     bump = AgentBump(p.d_r, p.d_c)
     coef = bump_coefficients(p.d_r, p.d_c)
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
     du = dw = 0.0
-    calls = plane = guard = 0
+    calls = plane = guard = reversals = 0
     for k in range(n_sets):
         n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
         theta, goal, nbrs = _situation(rng, n, p)
@@ -82,16 +86,24 @@ def agreement(n_sets: int = 200) -> dict:
         nps = [NbInfo(nb.id, np.array([nb.x, nb.y]), nb.theta, nb.u, nb.age, nb.is_b, nb.b,
                       nb.nc, nb.ubound, busy=nb.busy, jam=nb.jam, name=nb.id) for nb in nbrs]
         g = make_goal(goal.x, goal.y, goal.theta)
-        m1, m2 = Memory(), MemNp()
-        for _ in range(5):
+        m1, m2, m3 = Memory(), MemNp(), Memory()
+        for call in range(5):
+            if k % 3 == 0 and call:
+                nbrs = [nb if nb.is_b else nb._replace(u=-nb.u) for nb in nbrs]
+                for nb in nps:
+                    if not nb.is_b:
+                        nb.u = -nb.u
             d = decide(0.0, 0.0, theta, goal, nbrs, p, rb, m1, (), bump)
             u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, p, rb, m2, coef, dcoef)
             du = max(du, abs(d.u - u))
             dw = max(dw, abs(d.omega - w))
             calls += 1
+            d3 = decide(0.0, 0.0, theta, goal, nbrs, p, plain, m3, (), bump)
+            reversals += (d3.u, d3.omega) != (d.u, d.omega)
         plane += m1.n_plane
         guard += m1.n_guard
-    return {"calls": calls, "du": du, "domega": dw, "plane": plane, "guard": guard}
+    return {"calls": calls, "du": du, "domega": dw, "plane": plane, "guard": guard,
+            "reversals": reversals}
 
 
 def divergence(horizon: float = 10.0) -> dict:
@@ -246,7 +258,8 @@ def section(m: dict, quick: bool) -> str:
         f"Same math: on {ag['calls']} `decide()` calls over random in-band situations "
         "(0–8 neighbours, memory carried over five calls each; half of them with 0.2 s old "
         f"information, {ag['plane']} calls steered by the plane choice, {ag['guard']} commands "
-        "replaced by the guard) the baseline's "
+        f"replaced by the guard, {ag['reversals']} of them changed by its reversal rule, in the "
+        "third of the situations whose class-A neighbours reverse at every call) the baseline's "
         f"controls agree with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
         f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
     ]

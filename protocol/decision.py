@@ -124,7 +124,7 @@ class Memory:
     __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
                  "n_sat_u", "n_yield", "owner", "period", "seen", "stale", "stall",
-                 "stall_best", "stall_out", "u_eps", "yield_t")
+                 "stall_best", "stall_out", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -160,6 +160,9 @@ class Memory:
         self.stall_out = 0.0  # s, since the last neighbour left d_c
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
+        # m/s, each class-A neighbour's velocity in the last period, if the guard looked
+        # (Robust.guard_reversals)
+        self.vel: dict[str, tuple[float, float]] = {}
 
 
 class Decision(NamedTuple):
@@ -397,6 +400,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             omega = 0.0
         if obstacles and omega:
             u_c = _end_heading_cap(x, y, theta, omega, memory.period, u_c, u_free, obstacles)
+        if memory.vel:
+            memory.vel = {}
         return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf,
                                      False))
 
@@ -821,10 +826,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # within the horizon, take the (u, ω) of a small grid that keeps the most
         # clearance. Never without a class-B within d_c: class-A-only runs are exactly
         # the protocol's.
-        g = _guard(theta, u, omega, geo, params, margin, memory.period, horizon)
+        seen = _unreversed(neighbours, geo, memory) if robust.guard_reversals else geo
+        g = _guard(theta, u, omega, seen, params, margin, memory.period, horizon)
         if g is not None:
             u, omega = g
             memory.n_guard += 1
+    elif memory.vel:
+        memory.vel = {}
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
                                  memory.jammed))
@@ -1056,6 +1064,38 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
             if c >= _GUARD_ENOUGH:
                 break
     return best
+
+
+def _unreversed(neighbours: Sequence[Neighbour], geo: list[tuple],
+                memory: Memory) -> list[tuple]:
+    """``geo`` as the guard predicts it: a class-A neighbour whose velocity points
+    against the one it had in the last period (memory.vel) at the mean of the two.
+    Records this period's velocities.
+
+    Why: two class-A facing each other, both guarded, fell into an antiphase. Each period
+    one predicts the other at its last velocity, one period old: after a period in
+    which both reversed, advancing looks safe to both, so both advance; then both
+    reverse again. They went nowhere while a class-B closed on each (fresh variant
+    336 of perturbed paper-20-classB, ideal channel). The mean of a reversal is about
+    standing still, which is what such a neighbour does on average."""
+    prev = memory.vel
+    vel = {}
+    out = geo
+    for k, item in enumerate(geo):
+        if item[7]:
+            continue  # class-B (or silent class-A): its sensed motion, as it is
+        kvx = item[4]
+        kvy = item[5]
+        nid = neighbours[k][0]
+        vel[nid] = (kvx, kvy)
+        pv = prev.get(nid)
+        if pv is not None and kvx * pv[0] + kvy * pv[1] < 0.0:
+            if out is geo:
+                out = list(geo)
+            out[k] = (item[0], item[1], item[2], item[3], 0.5 * (kvx + pv[0]),
+                      0.5 * (kvy + pv[1]), item[6], item[7], item[8])
+    memory.vel = vel
+    return out
 
 
 def _third(item: tuple) -> float:

@@ -141,6 +141,11 @@ class Robust:
     # d_m within this horizon is replaced by the best of a small (u, ω) grid; 0 = off
     # (docs/reliability.md §2, the guard)
     guard_horizon: float = 0.4
+    # the guard predicts a class-A neighbour whose velocity turned against the one it
+    # had in the last period at the mean of the two: two guarded agents facing each
+    # other otherwise reverse and advance in antiphase, each safe against the other's
+    # last move (docs/reliability.md §2, the guard)
+    guard_reversals: bool = True
 
     def problems(self) -> list[tuple[str, str]]:
         out: list[tuple[str, str]] = []
@@ -150,7 +155,7 @@ class Robust:
             if (not isinstance(v, (int, float)) or isinstance(v, bool)
                     or not math.isfinite(v) or v < 0):
                 out.append((name, f"must be a finite number >= 0, got {v!r}"))
-        for name in ("inflate", "predict", "brake_on_miss", "infer_nc"):
+        for name in ("inflate", "predict", "brake_on_miss", "infer_nc", "guard_reversals"):
             if not isinstance(getattr(self, name), bool):
                 out.append((name, f"must be true or false, got {getattr(self, name)!r}"))
         return out

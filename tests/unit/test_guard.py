@@ -180,3 +180,58 @@ def test_the_guard_clears_crowd_variants_that_collided_without_it(seed):
     s = _crowd(seed)
     assert s["violations"] == 0 and s["collisions"] == 0 and s["converged"] == 16
     assert s["rules"]["guard"] > 0
+
+
+def test_a_neighbour_that_reversed_is_predicted_at_the_mean_of_its_two_velocities():
+    """Robust.guard_reversals, the antiphase of fresh variant 336: a class-A 0.98 m
+    ahead, facing us, advanced at 1 m/s last period and backs away at 1 m/s now."""
+    toward = _a("a1", 0.98, 0.0, math.pi, 1.0)  # velocity (−1, 0)
+    away = _a("a1", 0.98, 0.0, math.pi, -1.0)  # velocity (+1, 0)
+    b = _b(-1.1, 0.0, 0.0)  # behind us, closing
+    mem = Memory(T)
+    geo1 = _geo([toward, b])
+    assert dec._unreversed([toward, b], geo1, mem) is geo1  # nothing known yet
+    geo2 = _geo([away, b])
+    raw = list(geo2)
+    seen = dec._unreversed([away, b], geo2, mem)
+    assert geo2 == raw  # decide's own tuples are left alone
+    assert seen[0][4:6] == pytest.approx((0.0, 0.0), abs=1e-12)
+    assert seen[0][:4] == geo2[0][:4] and seen[0][6:] == geo2[0][6:]
+    assert seen[1] == geo2[1]  # a class-B's sensed motion, as it is
+    # Driving at it: against its last velocity that looks safe; against the mean
+    # (standing still) it would bring it to 0.58 m.
+    assert _guard(0.0, 1.0, 0.0, geo2, P, 0.0, T, H) is None
+    g = _guard(0.0, 1.0, 0.0, seen, P, 0.0, T, H)
+    assert g is not None and g[0] < 1.0
+    # a neighbour that goes on as it went is predicted as it is
+    geo3 = _geo([away, b])
+    assert dec._unreversed([away, b], geo3, mem) is geo3
+    assert mem.vel == {"a1": (pytest.approx(1.0), pytest.approx(0.0, abs=1e-12))}
+
+
+def test_decide_forgets_the_velocities_once_no_class_b_is_near():
+    nbrs = [_b(0.95, 0.0, math.pi), _a("a1", -0.9, 0.0, 0.0, 0.3)]
+    goal = Goal.make(5.0, 0.0, 0.0)
+    mem = Memory(T)
+    decide(0.0, 0.0, 0.0, goal, nbrs, P, Robust(), mem)
+    assert set(mem.vel) == {"a1"}
+    decide(0.0, 0.0, 0.0, goal, [_a("a1", -0.9, 0.0, 0.0, 0.3)], P, Robust(), mem)
+    assert mem.vel == {}
+    decide(0.0, 0.0, 0.0, goal, nbrs, P, Robust(), mem)
+    decide(0.0, 0.0, 0.0, goal, [], P, Robust(), mem)
+    assert mem.vel == {}
+    off = Memory(T)
+    decide(0.0, 0.0, 0.0, goal, nbrs, P, Robust(guard_reversals=False), off)
+    assert off.vel == {}
+
+
+@pytest.mark.slow
+def test_two_guarded_agents_facing_each_other_no_longer_fall_into_antiphase():
+    """Fresh variant 336 (perturbed paper-20-classB, ideal channel): a17 and a12, each
+    pressed by its own class-B, reversed and advanced in turn until b02 and b03 hit
+    them. Predicting a neighbour that reversed at the mean of its last two velocities
+    clears it (measured on 1248 variants: docs/reliability.md §2, the guard)."""
+    without = _crowd(336, "robust.guard_reversals=false")
+    assert without["violations"] > 0 and without["rules"]["guard"] > 0
+    s = _crowd(336)
+    assert s["violations"] == 0 and s["collisions"] == 0 and s["converged"] == 16

@@ -213,6 +213,8 @@ RULES = [
     ("robust-plane-age", {"robust.plane_age": -0.1}, ["robust.plane_age"], ">= 0"),
     ("robust-guard-horizon", {"robust.guard_horizon": -0.1}, ["robust.guard_horizon"], ">= 0"),
     ("robust-bool", {"robust.inflate": 1}, ["robust.inflate"], "true or false"),
+    ("robust-guard-reversals", {"robust.guard_reversals": "yes"}, ["robust.guard_reversals"],
+     "true or false"),
     ("sim-dt", {"sim.dt": 0}, ["sim.dt"], "> 0"),
     ("sim-control-period-short", {"sim.control_period": 0.005}, ["sim.control_period"],
      ">= dt"),
