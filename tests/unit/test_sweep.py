@@ -66,7 +66,9 @@ def test_acceptance_properties_on_circle_and_crossing():
     not meet these under impaired channels: docs/reliability.md.)"""
     scenarios = ["circle", "crossing"]
     cells = default_cells()
-    sw = run_sweep(scenarios, cells, [1, 2, 3], workers=2)
+    # two seeds per impaired cell (`make faults` runs eight): three made this one test
+    # 96 s of the suite on a slow machine
+    sw = run_sweep(scenarios, cells, [1, 2], workers=2)
     failures = []
     for scen in scenarios:
         for c in cells:

@@ -213,8 +213,11 @@ def test_fuzz_structured_fast(tree):
     check(packed(tree))
 
 
+# 4000, not 10 000: this strategy costs about 5 ms an example, and `make test` has to
+# stay under 10 minutes on the slower machines (docs/benchmarks.md, 2026-12-19). The
+# raw-bytes and mutated-message fuzzers keep 10 000.
 @pytest.mark.slow
-@SLOW
+@settings(SLOW, max_examples=4000)
 @given(trees | near_valid | field_swapped())
 def test_fuzz_structured_slow(tree):
     check(packed(tree))
