@@ -70,4 +70,5 @@ def unicycle_step(poses: np.ndarray, controls: np.ndarray, dt: float,
 
 
 def _each(f, a: np.ndarray, n: int) -> np.ndarray:
+    """``f`` (one of math's) of each of the ``n`` values of ``a``, as an array."""
     return np.fromiter(map(f, a.tolist()), float, n)
