@@ -59,10 +59,10 @@ def agreement(n_sets: int = 200) -> dict:
     random in-band situations of the decision benchmark, five calls each with a
     memory carried between calls; in every other situation the class-A information
     is 0.2 s old, so that the plane choice (Robust.plane_age) is exercised too. The
-    guard fires in about a sixth of the calls (all situations are in-band). In every
-    third situation the class-A neighbours reverse at every call, for the guard's
-    Robust.guard_reversals; ``reversals`` counts the calls whose control that rule
-    changed."""
+    guard fires in about a sixth of the calls (all situations are in-band). Every third
+    situation is then run again with its class-A neighbours reversing at every call,
+    for the guard's Robust.guard_reversals; ``reversals`` counts the calls of those
+    whose control differs with the rule off."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol.decision import Memory, decide
@@ -86,9 +86,21 @@ def agreement(n_sets: int = 200) -> dict:
         nps = [NbInfo(nb.id, np.array([nb.x, nb.y]), nb.theta, nb.u, nb.age, nb.is_b, nb.b,
                       nb.nc, nb.ubound, busy=nb.busy, jam=nb.jam, name=nb.id) for nb in nbrs]
         g = make_goal(goal.x, goal.y, goal.theta)
+        m1, m2 = Memory(), MemNp()
+        for _ in range(5):
+            d = decide(0.0, 0.0, theta, goal, nbrs, p, rb, m1, (), bump)
+            u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, p, rb, m2, coef, dcoef)
+            du = max(du, abs(d.u - u))
+            dw = max(dw, abs(d.omega - w))
+            calls += 1
+        plane += m1.n_plane
+        guard += m1.n_guard
+        if k % 3:
+            continue
+        # the same situation again, its class-A neighbours reversing at every call
         m1, m2, m3 = Memory(), MemNp(), Memory()
         for call in range(5):
-            if k % 3 == 0 and call:
+            if call:
                 nbrs = [nb if nb.is_b else nb._replace(u=-nb.u) for nb in nbrs]
                 for nb in nps:
                     if not nb.is_b:
@@ -258,8 +270,9 @@ def section(m: dict, quick: bool) -> str:
         f"Same math: on {ag['calls']} `decide()` calls over random in-band situations "
         "(0–8 neighbours, memory carried over five calls each; half of them with 0.2 s old "
         f"information, {ag['plane']} calls steered by the plane choice, {ag['guard']} commands "
-        f"replaced by the guard, {ag['reversals']} of them changed by its reversal rule, in the "
-        "third of the situations whose class-A neighbours reverse at every call) the baseline's "
+        f"replaced by the guard; every third situation run again with its class-A neighbours "
+        f"reversing at every call, {ag['reversals']} controls changed by the guard's reversal "
+        "rule) the baseline's "
         f"controls agree with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
         f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
     ]

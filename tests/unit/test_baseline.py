@@ -15,10 +15,11 @@ from bench.sim import agreement
 def test_the_baseline_and_decide_give_the_same_controls():
     # 0-8 neighbours in their bands, class-B among them from 4 up (pincers and the
     # escape included), five calls each with memory carried over; every other
-    # situation with stale information, for the plane choice; every third with the
-    # class-A neighbours reversing at every call, for the guard's reversal rule
+    # situation with stale information, for the plane choice; every third run again
+    # (47 of them) with the class-A neighbours reversing at every call, for the guard's
+    # reversal rule
     ag = agreement(n_sets=140)
-    assert ag["calls"] == 700 and ag["plane"] > 50 and ag["guard"] > 60
+    assert ag["calls"] == 700 + 47 * 5 and ag["plane"] > 50 and ag["guard"] > 100
     assert ag["reversals"] > 10
     assert ag["du"] < 1e-9
     assert ag["domega"] < 1e-9
