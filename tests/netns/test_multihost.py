@@ -150,7 +150,7 @@ def test_partition_one_agent_then_heal(fleet, record_property, at, down):
     fleet.wait_running()
     fleet.assert_in_namespaces()
     a01_ip = fab.hosts["a01"].ip
-    port_before = fab.router_peers()[a01_ip]
+    conn_before = fab.router_peers()[a01_ip]
     fleet.sleep_until(at)
     fleet.mark("partitioned")
     fleet.cut.add("a01")
@@ -164,11 +164,11 @@ def test_partition_one_agent_then_heal(fleet, record_property, at, down):
              "dropped_out": blocked["out"][0]}
     if down * 1000 < LEASE_MS:
         time.sleep(1.0)
-        assert fab.router_peers().get(a01_ip) == port_before, "a01's connection was replaced"
+        assert fab.router_peers().get(a01_ip) == conn_before, "a01's connection was replaced"
         extra["same_connection"] = True
     else:
         extra["reconnect_s"] = fleet.wait_reconnected(
-            ["a01"], fleet.events["healed"], timeout=15, old={a01_ip: port_before})["a01"]
+            ["a01"], fleet.events["healed"], timeout=15, old={a01_ip: conn_before})["a01"]
     s = fleet.wait_done()
     _report(f"partition{down:g}s", s, record_property, left_early=fleet.left_early(), **extra)
     check_run(fleet, s)
