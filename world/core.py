@@ -88,12 +88,23 @@ class WorldCore:
         self.controls[k, 1] = max(-self.omega_max, min(self.omega_max, omega))
 
     def set_controls(self, idx: list[int], u: list[float], omega: list[float]) -> None:
-        """Vectorised ``set_control`` for many agents at once (the simulator's path)."""
+        """Vectorised ``set_control`` for many agents at once (the simulator's path):
+        the same rule, a non-finite command stops the robot. (Plain ufuncs: np.clip
+        and np.nan_to_num cost 40 µs a call in Python wrappers, a third of a
+        one-agent simulation.)"""
         if not idx:
             return
-        uu = np.clip(np.nan_to_num(np.asarray(u, dtype=float)), -self.u_max, self.u_max)
-        ww = np.clip(np.nan_to_num(np.asarray(omega, dtype=float)), -self.omega_max,
-                     self.omega_max)
+        uu = np.array(u, dtype=float)
+        ww = np.array(omega, dtype=float)
+        ok = np.isfinite(uu)
+        ok &= np.isfinite(ww)
+        if not ok.all():
+            uu[~ok] = 0.0
+            ww[~ok] = 0.0
+        np.minimum(uu, self.u_max, out=uu)
+        np.maximum(uu, -self.u_max, out=uu)
+        np.minimum(ww, self.omega_max, out=ww)
+        np.maximum(ww, -self.omega_max, out=ww)
         self.controls[idx, 0] = uu
         self.controls[idx, 1] = ww
 

@@ -63,3 +63,25 @@ def test_out_is_filled_and_an_empty_fleet_is_fine():
     res = unicycle_step(p, np.array([[1.0, 0.0], [0.0, 0.0]]), 0.5, out=out)
     assert res is out and out.tolist() == [[0.5, 0.0, 0.0], [1.0, 1.0, 1.0]]
     assert unicycle_step(np.zeros((0, 3)), np.zeros((0, 2)), 0.1).shape == (0, 3)
+
+
+def test_the_simulators_batch_of_commands_obeys_the_single_command_rule():
+    """WorldCore.set_controls (the simulator's path) and set_control (the world
+    process's) clip to the actuator limits and stop a robot whose command is not
+    finite, the same way."""
+    from protocol.scenario import load_scenario
+    from world.core import WorldCore
+
+    sc = load_scenario("circle")
+    one, many = WorldCore(sc), WorldCore(sc)
+    cmds = [(0.3, 0.5), (2.0, -20.0), (-5.0, 20.0), (math.nan, 1.0), (0.4, math.inf),
+            (-math.inf, 0.0), (-0.2, -0.1), (1.0, 10.0)]
+    idx = list(range(len(cmds)))
+    for k, (u, w) in zip(idx, cmds, strict=True):
+        one.set_control(k, u, w)
+    many.set_controls(idx, [u for u, _ in cmds], [w for _, w in cmds])
+    assert np.array_equal(one.controls, many.controls)
+    p = sc.params
+    assert many.controls.tolist() == [[0.3, 0.5], [p.u_max, -p.omega_max],
+                                      [-p.u_max, p.omega_max], [0.0, 0.0], [0.0, 0.0],
+                                      [0.0, 0.0], [-0.2, -0.1], [1.0, 10.0]]
