@@ -86,7 +86,9 @@ def near_valid_array(draw) -> list:
 near_valid = st.composite(near_valid_array)()
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
-ids = st.from_regex(r"[a-z0-9_-]{1,32}", fullmatch=True)
+# The id grammar [a-z0-9_-]{1,32}, drawn as text over that alphabet: st.from_regex
+# was a third of the fuzzers' time (its filter and cache), for the same language.
+ids = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", min_size=1, max_size=32)
 states = st.builds(
     State,
     sender=ids,
