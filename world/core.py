@@ -21,6 +21,10 @@ from world.record import TrajectoryRecorder, save_trajectory, save_trajectory_cs
 from world.safety import SafetyRecord
 from world.summary import Arrivals, build_summary, per_agent_table, write_summary
 
+# Up to this many commands at once, set_controls clips them in Python: faster than
+# numpy's per-call overhead (measured: 14 against 17 µs at 30, 5 against 28 µs at 1).
+_PY_CONTROLS = 64
+
 
 class WorldCore:
     """True state of every body and the measurements taken on it."""
@@ -89,10 +93,23 @@ class WorldCore:
 
     def set_controls(self, idx: list[int], u: list[float], omega: list[float]) -> None:
         """Vectorised ``set_control`` for many agents at once (the simulator's path):
-        the same rule, a non-finite command stops the robot. (Plain ufuncs: np.clip
-        and np.nan_to_num cost 40 µs a call in Python wrappers, a third of a
-        one-agent simulation.)"""
-        if not idx:
+        the same rule, a non-finite command stops the robot. Per agent in Python for
+        a small fleet, in numpy for a large one: np.clip and np.nan_to_num alone cost
+        40 µs a call in their Python wrappers, a third of a one-agent simulation."""
+        n = len(idx)
+        if not n:
+            return
+        um = self.u_max
+        om = self.omega_max
+        if n <= _PY_CONTROLS:
+            isfinite = math.isfinite
+            rows = []
+            for uc, wc in zip(u, omega, strict=True):
+                if not (isfinite(uc) and isfinite(wc)):
+                    uc = wc = 0.0
+                rows.append((um if uc > um else -um if uc < -um else uc,
+                             om if wc > om else -om if wc < -om else wc))
+            self.controls[idx] = rows
             return
         uu = np.array(u, dtype=float)
         ww = np.array(omega, dtype=float)
@@ -101,10 +118,10 @@ class WorldCore:
         if not ok.all():
             uu[~ok] = 0.0
             ww[~ok] = 0.0
-        np.minimum(uu, self.u_max, out=uu)
-        np.maximum(uu, -self.u_max, out=uu)
-        np.minimum(ww, self.omega_max, out=ww)
-        np.maximum(ww, -self.omega_max, out=ww)
+        np.minimum(uu, um, out=uu)
+        np.maximum(uu, -um, out=uu)
+        np.minimum(ww, om, out=ww)
+        np.maximum(ww, -om, out=ww)
         self.controls[idx, 0] = uu
         self.controls[idx, 1] = ww
 

@@ -65,12 +65,16 @@ def test_out_is_filled_and_an_empty_fleet_is_fine():
     assert unicycle_step(np.zeros((0, 3)), np.zeros((0, 2)), 0.1).shape == (0, 3)
 
 
-def test_the_simulators_batch_of_commands_obeys_the_single_command_rule():
-    """WorldCore.set_controls (the simulator's path) and set_control (the world
-    process's) clip to the actuator limits and stop a robot whose command is not
-    finite, the same way."""
+@pytest.mark.parametrize("py_upto", [64, 0], ids=["python", "numpy"])
+def test_the_simulators_batch_of_commands_obeys_the_single_command_rule(py_upto, monkeypatch):
+    """WorldCore.set_controls (the simulator's path, in Python for a small fleet and
+    in numpy for a large one) and set_control (the world process's) clip to the
+    actuator limits and stop a robot whose command is not finite, the same way."""
+    import world.core
     from protocol.scenario import load_scenario
     from world.core import WorldCore
+
+    monkeypatch.setattr(world.core, "_PY_CONTROLS", py_upto)
 
     sc = load_scenario("circle")
     one, many = WorldCore(sc), WorldCore(sc)
