@@ -108,6 +108,20 @@ def test_random_crossings_ideal_channel_are_collision_free(seed):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", range(4))
+def test_class_b_traffic_through_random_crowds_is_collision_free_and_all_return(seed):
+    """Property: 24 class-A agents crossing while 6 class-B drive through the crowd at
+    0.1-0.3 m/s (ideal channel). 250 s, not the generator's 120 s: the class-B are
+    still inside at 120 s and push parked agents off their goals (measured, seeds
+    0-39: 23.0 of 24 within tolerance at 120 s, each missing one had arrived and was
+    yielding to a class-B on its goal; 24 of 24 in all 37 feasible crowds at 250 s).
+    Seeds 0-3 as they come; 4 of 218 feasible crowds collide (docs/reliability.md)."""
+    sc = random_crossing(seed, n=24, n_b=6, duration=250.0)
+    s = simulate(sc).summary
+    _safe_and_arrived(s)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
 def test_perturbed_circle_swaps_are_collision_free(seed):
     s = simulate(perturbed_circle(seed, n=6 + seed, radius=5.0 + seed * 0.5)).summary
