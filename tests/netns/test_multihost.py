@@ -98,11 +98,14 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     brakes robots whose controls stall (measured: 20-35 % of periods missed, and
     class-B b01 then drives into a stopped robot); in real time 15 % are missed,
     each held over by the world, and the run is safe. Real time costs wall clock, so
-    that run is 45 simulated seconds: it converged at 21.75 s (2026-12-15)."""
+    that run is kept to 60 simulated seconds (a minute of wall clock). It converged
+    between 21.75 s and 30.8 s in 7 runs, and at 43.95 s in one (2026-12-19): the
+    four-way meeting can circle for a while when controls are late (README, known
+    limits), and 45 s, the earlier duration, left too little room."""
     fab = fleet.fab
     if percent >= 20:
         fleet.speed = 1.0
-        fleet.scenario.write_text(SCENARIO.format(duration=45.0))
+        fleet.scenario.write_text(SCENARIO.format(duration=60.0))
     fleet.start_router()
     for aid in AGENTS:
         fab.add_loss(aid, percent)
