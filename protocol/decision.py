@@ -237,9 +237,12 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
             silent = now - (last if last > in_view else in_view)
             if silent > timeout:
                 # Silent but sensed: to everyone else it is exactly a class-B agent.
-                # Its speed bound: what it is seen doing plus a margin, not u_max:
-                # a dead robot stands still, and a cut-off live one still senses
-                # us and avoids us on its own (docs/reliability.md).
+                # Its speed bound: what it is seen doing (plus silent_margin, 0 by
+                # default), not u_max: a dead robot stands still, and a cut-off live
+                # one still senses us and avoids us on its own. The bound is re-read
+                # from sensing every period. With 0.2 m/s on a standing body, (25)
+                # kept agents 0.25 m off goals 1.1-1.2 m from a dead robot for good
+                # (docs/reliability.md).
                 ub = min(u_max, abs(s.speed) + robust.silent_margin)
                 out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
                                      ub, ub * age_s, False, True))

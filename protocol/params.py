@@ -121,8 +121,10 @@ class Robust:
     # cooperate: we take full responsibility for the pair (share 1, not ε_i)
     trust_age: float = 0.3
     infer_nc: bool = True  # a class-A with a class-B within its R_c is assumed busy with it
-    # m/s, a silent class-A is bounded by its sensed speed plus this (≤ u_max)
-    silent_margin: float = 0.2
+    # m/s, a silent class-A is bounded by its sensed speed plus this (≤ u_max). 0: the
+    # bound is re-read from sensing every period; 0.2 kept agents off goals near a
+    # dead robot (docs/reliability.md §4.3)
+    silent_margin: float = 0.0
     predict: bool = True  # dead-reckon neighbours forward by the age of their information
     margin: float = 0.0  # m, extra margin added to d_m inside the decision function
     brake_on_miss: bool = True  # an agent that misses its own control deadline commands u = 0

@@ -21,6 +21,22 @@ def test_killed_agent_mid_crossing_is_avoided_by_the_others():
     assert s["cases"]["b"] + s["cases"]["d"] > 0
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("dead", ["a02", "a16", "a17", "a18"])
+def test_a_robot_killed_near_anothers_goal_does_not_keep_it_away(dead):
+    """paper-20, one agent killed 3 s in, near its start and so near another's goal
+    (1.14-1.23 m, farther than d_r = 1 m). A dead robot stands still, and its speed
+    bound is its sensed speed, 0 (Robust.silent_margin = 0). With sensed + 0.2 m/s,
+    (25) kept that neighbour 0.23-0.27 m off its goal for the rest of the run
+    (a02 -> a09, a16 -> a05, a17 -> a05, a18 -> a08; 2026-12-19). A goal within d_r
+    of the body stays out of reach: (19) has no goal term there (docs/protocol.md §8)."""
+    s = simulate(load_scenario("paper-20", [
+        f'faults=[{{at = 3.0, kind = "kill", targets = ["{dead}"]}}]'])).summary
+    assert s["collisions"] == 0 and s["violations"] == 0, s["violation_pairs"]
+    others = {k: v["final_distance_to_goal"] for k, v in s["per_agent"].items() if k != dead}
+    assert all(d <= 0.1 for d in others.values()), others
+
+
 def test_pause_then_resume_rejoins_and_the_fleet_stays_safe():
     s = simulate(load_scenario("crossing", [
         'faults=[{at = 12.0, kind = "pause", targets = ["e1"], duration = 4.0}]'])).summary
