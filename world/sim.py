@@ -78,6 +78,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
         agents.append(_Agent(k, spec.id, g, _goal_obstacles(sc, g),
                              Memory(sc.sim.control_period, spec.id)))
     by_id = {a.id: a for a in agents}
+    slot = {a.idx: n for n, a in enumerate(agents)}  # body index -> agents[...]
     faults = FaultClock(sc.faults)
     ages = AgeStats()
     sent = 0
@@ -104,12 +105,18 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
         nbrs_of = world.neighbours_of()
         poses = world.poses.tolist()
         speeds = world.controls[:, 0].tolist()
-        decided = []
+        # what the decisions produce, in agent order: the commands for set_controls,
+        # and the messages of those with someone in range
+        c_idx: list[int] = []
+        c_u: list[float] = []
+        c_w: list[float] = []
+        talk = []
         for ag in agents:
             if not ag.alive:
                 continue
-            x, y, th = poses[ag.idx]
-            js = nbrs_of.get(ag.idx)
+            k = ag.idx
+            x, y, th = poses[k]
+            js = nbrs_of.get(k)
             if js:
                 sensed = [Sensed(ids[j], poses[j][0], poses[j][1], poses[j][2], speeds[j],
                                  not is_a[j], t) for j in js]
@@ -123,27 +130,29 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
                 if ag.memory.seen:
                     ag.memory.seen = {}
             dec = decide(x, y, th, ag.goal, nbrs, p, rb, ag.memory, ag.obstacles, bump)
-            decided.append((ag, dec, x, y, th, js))
+            c_idx.append(k)
+            c_u.append(dec.u)
+            c_w.append(dec.omega)
+            if js:
+                talk.append((ag, dec, x, y, th, js))
             case_counts[dec.case] += 1
-        steps_done += len(decided)
+        n_dec = len(c_idx)
+        steps_done += n_dec
 
         # Jacobi: controls and messages go out only after everyone has decided.
-        if decided:
+        if talk:
             dist = world.pair_distances()
-        world.set_controls([d[0].idx for d in decided], [d[1].u for d in decided],
-                           [d[1].omega for d in decided])
-        sent += len(decided)
-        for ag, dec, x, y, th, js in decided:
-            if not js:
-                continue
+        world.set_controls(c_idx, c_u, c_w)
+        sent += n_dec
+        for ag, dec, x, y, th, js in talk:
             h = Heard(t, x, y, th, dec.u, dec.b, dec.nc, dec.jam)
+            k = ag.idx
             for j in js:
                 if not is_a[j]:
                     continue
-                i0, j0 = (ag.idx, j) if ag.idx < j else (j, ag.idx)
-                at = link.decide(ag.id, ids[j], t, dist[(i0, j0)])
+                at = link.decide(ag.id, ids[j], t, dist[(k, j) if k < j else (j, k)])
                 if at is not None:
-                    line.push(at, (_a_index(agents, j), ag.id, h))
+                    line.push(at, (slot[j], ag.id, h))
         for ag in agents:
             if not ag.alive:
                 # A dead or frozen process sends nothing; the robot's watchdog brakes.
@@ -177,18 +186,6 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
     }
     summary = world.summary(mode="sim", messages=messages, runtime=runtime, extra=extra)
     return SimResult(summary, world)
-
-
-def _a_index(agents: list[_Agent], body: int) -> int:
-    # Class-A agents are stored in body order, so a bisection finds the slot.
-    lo, hi = 0, len(agents)
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if agents[mid].idx < body:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
 
 
 def _apply_fault(ev: Any, t: float, by_id: dict[str, _Agent], link: LinkModel,
