@@ -1052,8 +1052,17 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
     # with strictly more clearance, so each stops as soon as one neighbour holds it to
     # the best so far, and the search once one has enough. Nearest neighbours first:
     # they are the likeliest to stop it.
-    cands = sorted((abs(uc - u) / um + abs(ws[k] - omega) / om, 6 * n + k)
-                   for n, uc in enumerate(us) for k in range(6))
+    # A candidate that moves exactly as an earlier one in that order cannot win, so it
+    # is not tried: the command's own u (ω) when it equals a grid value (saturated
+    # commands often do), and every u = 0 but the first (standing still, the turn
+    # changes nothing over the horizon). Same choice, up to 16 of 36 fewer predictions.
+    ks = range(6) if omega not in ws[:5] else range(5)
+    rows = range(6) if u not in us[:5] else range(5)
+    cands = [(abs(us[n] - u) / um + abs(ws[k] - omega) / om, 6 * n + k)
+             for n in rows if n != 2 for k in ks]
+    # standing still: the first in order turns at the command's own ω (cost 0 in ω)
+    cands.append((abs(u) / um, 12 + (5 if len(ks) == 6 else ws.index(omega))))
+    cands.sort()
     near = sorted(geo, key=_third)
     best_c = c0
     best = None
