@@ -1055,13 +1055,14 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
     # A candidate that moves exactly as an earlier one in that order cannot win, so it
     # is not tried: the command's own u (ω) when it equals a grid value (saturated
     # commands often do), and every u = 0 but the first (standing still, the turn
-    # changes nothing over the horizon). Same choice, up to 16 of 36 fewer predictions.
+    # changes nothing over the horizon). Same choice, up to 15 of 36 fewer predictions.
     ks = range(6) if omega not in ws[:5] else range(5)
     rows = range(6) if u not in us[:5] else range(5)
     cands = [(abs(us[n] - u) / um + abs(ws[k] - omega) / om, 6 * n + k)
              for n in rows if n != 2 for k in ks]
-    # standing still: the first in order turns at the command's own ω (cost 0 in ω)
-    cands.append((abs(u) / um, 12 + (5 if len(ks) == 6 else ws.index(omega))))
+    # standing still: the first of them in order (the same float costs, so the same tie
+    # breaks: an ω term below half an ulp of the u term does not count)
+    cands.append(min((abs(0.0 - u) / um + abs(ws[k] - omega) / om, 12 + k) for k in ks))
     cands.sort()
     near = sorted(geo, key=_third)
     best_c = c0

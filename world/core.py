@@ -97,6 +97,8 @@ class WorldCore:
         a small fleet, in numpy for a large one: np.clip and np.nan_to_num alone cost
         40 µs a call in their Python wrappers, a third of a one-agent simulation."""
         n = len(idx)
+        if len(u) != n or len(omega) != n:
+            raise ValueError(f"set_controls: {n} agents but {len(u)} u and {len(omega)} ω")
         if not n:
             return
         um = self.u_max

@@ -277,20 +277,21 @@ class Fabric:
         return {"rx_packets": st["rx"]["packets"], "tx_packets": st["tx"]["packets"],
                 "rx_bytes": st["rx"]["bytes"], "tx_bytes": st["tx"]["bytes"]}
 
-    def router_peers(self) -> dict[str, tuple[int, int]]:
-        """Established TCP connections on the router's port: peer address -> (peer port,
-        the router-side socket's inode). The inode tells a new connection from the old
-        one: a client that re-dials may be given the same source port again (seen:
-        a01 re-dialled a restarted router from the port it had before)."""
+    def router_peers(self) -> dict[str, frozenset[tuple[int, int]]]:
+        """Established TCP connections on the router's port: peer address -> its
+        connections, each (peer port, the router-side socket's inode). The inode tells a
+        new connection from the old one: a client that re-dials may be given the same
+        source port again (seen: a01 re-dialled a restarted router from the port it had
+        before). A set, as a stale socket may still be listed beside the new one."""
         r = sh("ip", "netns", "exec", self.ns("r"), "ss", "-tnHe", "state", "established",
                "( sport = :7447 )")
-        out = {}
+        out: dict[str, set[tuple[int, int]]] = {}
         for line in r.stdout.splitlines():
             fields = line.split()
             ip, _, port = fields[3].rpartition(":")
             ino = next((int(f[4:]) for f in fields if f.startswith("ino:")), 0)
-            out[ip] = (int(port), ino)
-        return out
+            out.setdefault(ip, set()).add((int(port), ino))
+        return {ip: frozenset(c) for ip, c in out.items()}
 
     # -- processes ---------------------------------------------------------------------------
     def spawn(self, name: str, argv: list[str], role: str | None = None) -> Proc:
@@ -532,7 +533,8 @@ class Fleet:
         return self.events["router_up"] - self.events["router_killed"]
 
     def wait_reconnected(self, names: list[str], since: float, timeout: float = 10.0,
-                         old: dict[str, tuple[int, int]] | None = None) -> dict[str, float]:
+                         old: dict[str, frozenset[tuple[int, int]]] | None = None
+                         ) -> dict[str, float]:
         """Until every host in ``names`` has an established connection to the router
         (a new one, if ``old`` gives the previous connections). Returns, per host, the
         seconds from ``since`` to when it was first seen. An agent whose process has
@@ -543,9 +545,9 @@ class Fleet:
         while len(seen) < len(want):
             peers = self.fab.router_peers()
             now = time.monotonic()
-            for ip, conn in peers.items():
+            for ip, conns in peers.items():
                 n = want.get(ip)
-                if n and n not in seen and (old is None or old.get(ip) != conn):
+                if n and n not in seen and (old is None or conns - old.get(ip, frozenset())):
                     seen[n] = round(now - since, 2)
             self._sweep()
             gone = [n for n in names if n in self.agents and self.agents[n].t_exit]

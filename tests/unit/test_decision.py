@@ -428,7 +428,7 @@ def test_busy_neighbours_node_weighs_like_a_class_b():
 
 
 def test_silent_sensed_class_a_becomes_class_b_after_timeout():
-    rb = Robust(stale_timeout=0.5)
+    rb = Robust(stale_timeout=0.5, silent_margin=0.2)
     heard = {"k": Heard(9.0, 1.0, 0.0, 0.0, 0.33, False, False)}  # 1 s old
     m = Memory()
     (n,) = build_neighbours(10.0, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0)], memory=m)
@@ -436,7 +436,10 @@ def test_silent_sensed_class_a_becomes_class_b_after_timeout():
     assert not n.is_b and n.u == 0.4
     (n,) = build_neighbours(10.6, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0, t=10.6)],
                             memory=m)
-    assert n.is_b and n.ubound == pytest.approx(0.4 + Robust().silent_margin)  # seen speed + margin
+    assert n.is_b and n.ubound == pytest.approx(0.4 + 0.2)  # seen speed + margin
+    (n,) = build_neighbours(10.6, 0.0, 0.0, P, Robust(stale_timeout=0.5), heard,
+                            [sensed("k", 1.0, 0.0, t=10.6)], memory=m)
+    assert n.ubound == 0.4  # the default margin is 0: the sensed speed alone
     assert n.silent  # and known to be a silent class-A, not a true class-B
     (o,) = build_neighbours(10.6, 0.0, 0.0, P, rb, {}, [sensed("o", 1.0, 0.0, is_b=True)])
     assert o.is_b and not o.silent

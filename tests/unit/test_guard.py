@@ -116,12 +116,31 @@ def test_among_commands_that_keep_enough_clearance_the_nearest_wins():
     assert _clear(0.0, *got, nbrs) >= dec._GUARD_ENOUGH
 
 
+def _command(rng, top, grid):
+    """A command's u or ω: mostly uniform, but often exactly on the guard's grid (a
+    saturated command), one ulp off it, ±0 or tiny: the cases its pruning of
+    duplicate candidates has to get right."""
+    kind = int(rng.integers(0, 6))
+    if kind == 0:
+        return float(grid[int(rng.integers(0, len(grid)))])
+    if kind == 1:
+        g = float(grid[int(rng.integers(0, len(grid)))])
+        return math.nextafter(g, math.inf if rng.random() < 0.5 else -math.inf)
+    if kind == 2:
+        return float(rng.choice([0.0, -0.0, 1e-17, -1e-17, 1e-300]))
+    return float(rng.uniform(-top, top))
+
+
 def test_the_guard_matches_a_search_over_the_whole_grid():
     """Its early exits (candidates nearest the command first, a candidate stopped once
-    a neighbour holds it to the best so far) change nothing."""
+    a neighbour holds it to the best so far) and its pruning (candidates that move as
+    an earlier one) change nothing, commands on and next to the grid included."""
     rng = np.random.default_rng(11)
+    um, om = P.u_max, P.omega_max
+    u_grid = (-um, -0.5 * um, 0.0, 0.5 * um, um)
+    w_grid = (-om, -0.5 * om, 0.0, 0.5 * om, om)
     fired = 0
-    for _ in range(300):
+    for _ in range(600):
         nbrs = [_b(*(rng.uniform(0.8, 1.2) * np.array([math.cos(a), math.sin(a)])),
                    rng.uniform(-math.pi, math.pi))
                 for a in rng.uniform(-math.pi, math.pi, int(rng.integers(1, 3)))]
@@ -129,11 +148,15 @@ def test_the_guard_matches_a_search_over_the_whole_grid():
             a, d = rng.uniform(-math.pi, math.pi), rng.uniform(0.8, 1.25)
             nbrs.append(_a(f"a{k}", d * math.cos(a), d * math.sin(a),
                            rng.uniform(-math.pi, math.pi), rng.uniform(-1, 1)))
-        th, u, w = rng.uniform(-math.pi, math.pi), rng.uniform(-1, 1), rng.uniform(-10, 10)
+        th = rng.uniform(-math.pi, math.pi)
+        u, w = _command(rng, um, u_grid), _command(rng, om, w_grid)
         got = _guard(th, u, w, _geo(nbrs), P, 0.0, T, H)
-        assert got == _brute(th, u, w, nbrs)
+        want = _brute(th, u, w, nbrs)
+        assert got == want and (got is None or all(
+            math.copysign(1.0, a) == math.copysign(1.0, b) for a, b in zip(got, want,
+                                                                           strict=True))), (u, w)
         fired += got is not None
-    assert 30 < fired < 270  # both outcomes exercised
+    assert 60 < fired < 540  # both outcomes exercised
 
 
 def _decide(nbrs, robust=None, theta=0.0):

@@ -85,6 +85,8 @@ def test_the_simulators_batch_of_commands_obeys_the_single_command_rule(py_upto,
         one.set_control(k, u, w)
     many.set_controls(idx, [u for u, _ in cmds], [w for _, w in cmds])
     assert np.array_equal(one.controls, many.controls)
+    with pytest.raises(ValueError, match="8 agents but 1 u"):
+        many.set_controls(idx, [0.1], [0.2] * 8)  # numpy would spread it over all
     p = sc.params
     assert many.controls.tolist() == [[0.3, 0.5], [p.u_max, -p.omega_max],
                                       [-p.u_max, p.omega_max], [0.0, 0.0], [0.0, 0.0],
