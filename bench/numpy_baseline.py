@@ -661,8 +661,9 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], 0.0, True, False,
                                        False, ub, silent=True))
                 else:
+                    # not heard yet: not counted on to cooperate (nc), as build_neighbours
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], silent, False,
-                                       False, False, p.u_max))
+                                       False, True, p.u_max))
             mem.seen = seen_now
             if rb.infer_nc:
                 # a class-A with a class-B within its own R_c is busy with it

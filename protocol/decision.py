@@ -198,7 +198,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
     last message was sent, or from when it came into view if that is later
     (``memory.seen``), so a body that has just come into range is not declared
     failed before it had a chance to be heard; meanwhile its sensed speed and
-    the age since it came into view stand in for its message.
+    the age since it came into view stand in for its message, and it is not
+    counted on to cooperate (nc).
 
     Field mode (``sensed`` is None): poses come from the messages themselves,
     dead-reckoned forward by their age when ``robust.predict`` is set; a silent
@@ -261,9 +262,13 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                                      u_max * max(age_s, comm_share * age_h), h.nc, False,
                                      h.jam))
             else:
-                # Just came into view and not heard yet: its sensed speed stands in.
+                # Just came into view and not heard yet: its sensed speed stands in, and
+                # we do not count on its cooperation (nc: we take the whole pair) until
+                # it has said something. A robot that died out of our range is such a
+                # body for stale_timeout: counted on for half of (24), it let an agent
+                # fleeing two class-B back into it (docs/reliability.md §2).
                 age = max(silent, age_s)
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age, False, False, False,
+                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age, False, False, True,
                                      u_max, u_max * age))
         if seen is not None:
             memory.seen = seen_now

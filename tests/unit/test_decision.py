@@ -432,8 +432,9 @@ def test_silent_sensed_class_a_becomes_class_b_after_timeout():
     heard = {"k": Heard(9.0, 1.0, 0.0, 0.0, 0.33, False, False)}  # 1 s old
     m = Memory()
     (n,) = build_neighbours(10.0, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0)], memory=m)
-    # just came into view: not failed yet, its sensed speed stands in
-    assert not n.is_b and n.u == 0.4
+    # just came into view: not failed yet, its sensed speed stands in, and it is not
+    # counted on to cooperate before it is heard
+    assert not n.is_b and n.u == 0.4 and n.nc
     (n,) = build_neighbours(10.6, 0.0, 0.0, P, rb, heard, [sensed("k", 1.0, 0.0, t=10.6)],
                             memory=m)
     assert n.is_b and n.ubound == pytest.approx(0.4 + 0.2)  # seen speed + margin
