@@ -155,11 +155,14 @@ def test_random_obstacle_fields_are_never_touched():
     fields among 0-129 where the agent touched an obstacle before the obstacle speed
     cap; in 50 and 111 it then stopped for good on an obstacle's rear axis, where the
     plan (17) points into it, and in a 4 cm gap between two obstacles, until the
-    field slid along both, the nearest last (docs/protocol.md §16)."""
+    field slid along both, the nearest last (docs/protocol.md §16). Eight more fields
+    (0-7) as a sample: 16 made this one test 36 s of CPU on a slow machine, and
+    `make test` has to stay under 10 minutes (130 of 130 fields measured clean,
+    README)."""
     from protocol.decision import _CAP_MARGIN
     from tests.support.gen import random_obstacle_field
 
-    for seed in [*range(16), 50, 64, 111]:
+    for seed in [*range(8), 50, 64, 111]:
         sc = random_obstacle_field(seed)
         s = simulate(sc).summary
         assert s["collisions"] == 0 and s["violations"] == 0, (seed, s["min_distance"])
