@@ -121,8 +121,8 @@ class Robust:
     # cooperate: we take full responsibility for the pair (share 1, not ε_i)
     trust_age: float = 0.3
     infer_nc: bool = True  # a class-A with a class-B within its R_c is assumed busy with it
-    # m/s, a silent class-A is bounded by its sensed speed plus this (≤ u_max). 0: the
-    # bound is re-read from sensing every period; 0.2 kept agents off goals near a
+    # m/s, a silent class-A is bounded by its sensed speed (re-read every period) plus
+    # this (≤ u_max); 0.2, the default until 2026-12-19, kept agents off goals near a
     # dead robot (docs/reliability.md §4.3)
     silent_margin: float = 0.0
     predict: bool = True  # dead-reckon neighbours forward by the age of their information
