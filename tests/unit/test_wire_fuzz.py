@@ -217,7 +217,7 @@ def test_fuzz_structured_fast(tree):
 
 # 4000, not 10 000: this strategy costs about 5 ms an example, and `make test` has to
 # stay under 10 minutes on the slower machines (docs/benchmarks.md, 2026-12-19). The
-# raw-bytes and mutated-message fuzzers keep 10 000.
+# raw-bytes fuzzer keeps 10 000.
 @pytest.mark.slow
 @settings(SLOW, max_examples=4000)
 @given(trees | near_valid | field_swapped())
@@ -231,8 +231,10 @@ def test_fuzz_mutated_fast(payload):
     check(payload)
 
 
+# 5000: about 3 ms an example, and `make test` read 489-574 s on this machine in one
+# evening (CI: 587 s of its 600). The raw-bytes fuzzer keeps 10 000.
 @pytest.mark.slow
-@SLOW
+@settings(SLOW, max_examples=5000)
 @given(mutated())
 def test_fuzz_mutated_slow(payload):
     check(payload)
