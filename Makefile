@@ -24,14 +24,12 @@ run: install
 sim: install
 	$(VENV)/bin/zfleet sim --out runs/sim
 
-# tests/unit is pure computation: it runs on $(JOBS) workers. The rest starts real
-# processes and Zenoh sessions on the wall clock, and runs alone: on a loaded machine
-# agents miss deadlines and brake, which is a different test.
+# tests/unit is pure computation: it runs on $(JOBS) workers at idle priority beside the
+# rest, which starts real processes and Zenoh sessions on the wall clock and leaves most
+# of the CPU idle (tests/suite.sh says why this does not load the real-time tests).
 JOBS ?= 2
 test: install netns-deps
-	$(PY) -m pytest -q -n $(JOBS) tests/unit; unit=$$?; \
-	$(PY) -m pytest -q --ignore=tests/unit; rest=$$?; \
-	test $$unit -eq 0 && test $$rest -eq 0
+	@tests/suite.sh $(PY) $(JOBS)
 
 test-fast: install
 	$(PY) -m pytest -q -m "not slow"
