@@ -231,6 +231,8 @@ def run_job(job: Job) -> dict[str, Any]:
         # a class-B (which avoids no one) driving into the robot we killed: no
         # protocol can prevent that, so it is counted apart as well
         "dead_b": _dead_b(s.get("violation_pairs", []), job.killed, class_b),
+        "collision_pairs": s.get("collision_pairs", []),
+        "dead_b_collisions": _dead_b(s.get("collision_pairs", []), job.killed, class_b),
         "first_violation": s.get("first_violation"),
         "faults": [f["kind"] for f in s.get("faults", [])],
         "wall": time.perf_counter() - t0,
@@ -373,6 +375,7 @@ class CellStats:
     age_p99: float  # s, worst run
     stalled: int
     dead_b: int = 0  # violation pairs: a class-B drove into the killed robot
+    dead_b_coll: int = 0  # collision pairs of the same kind
 
     @property
     def min_d(self) -> float | None:
@@ -397,7 +400,8 @@ def stats(runs: Sequence[dict[str, Any]]) -> CellStats | None:
         viol_runs=sum(1 for r in runs if r["violations"]),
         arrived_mean=float(np.mean(pct)), arrived_min=float(min(pct)),
         age_p99=max(r["age_p99"] or 0.0 for r in runs),
-        stalled=sum(r["stalled"] for r in runs), dead_b=sum(r.get("dead_b", 0) for r in runs))
+        stalled=sum(r["stalled"] for r in runs), dead_b=sum(r.get("dead_b", 0) for r in runs),
+        dead_b_coll=sum(r.get("dead_b_collisions", 0) for r in runs))
 
 
 def _f(v: float | None, nd: int = 3) -> str:
@@ -425,7 +429,7 @@ def table(sw: Sweep, scenario: str, d_m: float) -> str:
             return f"**{s}**" if v is not None and v < d_m else s
 
         rows.append(f"| {c.label} | {st.runs} | {dist(st.aa)} | {dist(st.ab)} "
-                    f"| {_count(st.collisions, st.coll_runs, st.runs, st.dead_b)} "
+                    f"| {_count(st.collisions, st.coll_runs, st.runs, st.dead_b_coll)} "
                     f"| {_count(st.violations, st.viol_runs, st.runs, st.dead_b)} "
                     f"| {st.arrived_mean:.1f} ({st.arrived_min:.0f}) | {st.age_p99:.2f} |")
     return "\n".join(rows)
@@ -642,6 +646,10 @@ def load_json(path: Path) -> tuple[Sweep, str, bool]:
             sc = build_scenario(r["scenario"], r["instance"], ())
             r["dead_b"] = _dead_b(r["violation_pairs"], pick[0] if pick else None,
                                   [a.id for a in sc.class_b])
+        if "dead_b_collisions" not in r:  # ... or "collision_pairs": every collision pair
+            # is a violation pair too, so this is the most it can be (exact when all or
+            # none of a run's collisions are a class-B into the killed robot)
+            r["dead_b_collisions"] = min(r["collisions"], r.get("dead_b", 0))
     return sw, d.get("info", ""), bool(d.get("quick", False))
 
 

@@ -204,6 +204,7 @@ class WorldCore:
         if self.safety.first_collision is not None:
             ex["first_collision"] = round(self.safety.first_collision, 6)
         ex["violation_pairs"] = sorted("-".join(p) for p in self.safety.violation_pairs)
+        ex["collision_pairs"] = sorted("-".join(p) for p in self.safety.collision_pairs)
         if extra:
             ex.update(extra)
         return build_summary(scenario=sc.name, mode=mode, duration=self.t, n_a=len(a),

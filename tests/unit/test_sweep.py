@@ -99,3 +99,26 @@ def test_class_b_crowd_has_no_violation_up_to_0_2_s_delay_with_30_percent_loss()
         if st.collisions or st.violations or st.arrived_min < 100.0:
             failures.append((c.key, st.collisions, st.violations, st.arrived_min))
     assert not failures, failures
+
+
+@pytest.mark.slow
+def test_no_collision_in_the_class_b_sweeps_but_a_class_b_into_the_killed_robot():
+    """The sweep's class-B scenarios on every cell: the only collisions are a class-B
+    (which avoids no one) driving into the robot the kill cells killed, and each kill
+    cell's other agents all arrive. One seed of each (`make faults` runs eight; the
+    full sweep of docs/reliability.md §7 has no other collision in 780 runs)."""
+    cells = default_cells()
+    sw = run_sweep(["paper-20-classB", faults.RANDOM], cells, [2], workers=2)
+    assert {r["scenario"] for r in sw.runs} == {"paper-20-classB", faults.RANDOM}
+    assert len(sw.runs) == 2 * len(cells)
+    other, dead = [], 0
+    for r in sw.runs:
+        if r["collisions"] != r["dead_b_collisions"]:
+            other.append((r["scenario"], r["instance"], r["cell"], r["collision_pairs"]))
+        dead += r["dead_b_collisions"]
+        if r["cell"].startswith("kill"):
+            assert r["faults"] == ["kill"]
+            assert r["arrived"] == r["can_arrive"], (r["scenario"], r["cell"])
+    assert not other, other
+    # the exception is real: in paper-20-classB b04 drives over the spot where a11 died
+    assert dead >= 1
