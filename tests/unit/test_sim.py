@@ -49,28 +49,20 @@ def test_paper_20_survives_start_perturbations(seed):
 
 
 @pytest.mark.slow
-def test_paper_20_classB_survives_most_start_perturbations():
-    """paper-20-classB is clean as bundled, but not under every 2 cm change of the
-    starts: 4 class-B driving through the point where 16 class-A agents converge,
-    sensed only 1.25 m away, still pin agents in some variants: 1 of 24 measured (11
-    of 24 before busy neighbours weighed k_b and the heading gain rose near class-B,
-    docs/reliability.md §4.2). Guard the rate, and that everyone still arrives."""
+def test_paper_20_classB_survives_start_perturbations():
+    """paper-20-classB under 2 cm changes of its starts: 4 class-B driving through the
+    point where 16 class-A agents converge, sensed only 1.25 m away. This pinned agents
+    in 11 of 24 variants before busy neighbours weighed k_b (docs/reliability.md §4.2);
+    of these 8, variant 0 violated d_m until the plane choice became the default (a
+    neighbour just come into view, not yet heard, starts it in that encounter:
+    Robust.plane_age). All 8 are clean since, and so are all 1440 variants measured on
+    three channels on 2026-12-19 (§2)."""
     runs = [simulate(perturbed_starts(load_scenario("paper-20-classB"), seed)).summary
             for seed in range(8)]
-    clean = [s["violations"] == 0 and s["collisions"] == 0 for s in runs]
-    assert sum(clean) >= 6, clean  # measured 2026-12-15: 7 of 8 (seed 0 violates)
-    for s in runs:
-        assert s["converged"] == s["agents"]["A"], s["per_agent"]
-
-
-@pytest.mark.slow
-def test_paper_20_classB_is_clean_under_a_start_perturbation():
-    """Variant 0 violated d_m until the plane choice became the default: a neighbour
-    just come into view, not yet heard, starts it in that encounter (Robust.plane_age).
-    Other variants still violate (the rate test above)."""
-    s = simulate(perturbed_starts(load_scenario("paper-20-classB"), 0)).summary
-    _safe_and_arrived(s)
-    assert s["rules"]["plane"] > 0
+    for seed, s in enumerate(runs):
+        assert (seed, s["violations"], s["collisions"]) == (seed, 0, 0), s["min_distance"]
+        assert s["converged"] == s["agents"]["A"], (seed, s["per_agent"])
+    assert runs[0]["rules"]["plane"] > 0
 
 
 def test_summary_contract_and_determinism():
