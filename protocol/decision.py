@@ -123,8 +123,8 @@ class Memory:
 
     __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
-                 "n_sat_u", "n_yield", "owner", "period", "seen", "stale", "stall",
-                 "stall_best", "stall_out", "u_eps", "vel", "yield_t")
+                 "n_sat_u", "n_yield", "orbit", "orbit_best", "owner", "period", "seen",
+                 "stale", "stall", "stall_best", "stall_out", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -158,6 +158,10 @@ class Memory:
         self.stall = 0.0
         self.stall_best = math.inf  # m, nearest to the goal since the stall began
         self.stall_out = 0.0  # s, since the last neighbour left d_c
+        # s alone among obstacles within _ORBIT_REACH of the goal without progress, and
+        # the nearest (m) it has been in that time (decide homes once it is jam_time)
+        self.orbit = 0.0
+        self.orbit_best = math.inf
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
         # m/s, each class-A neighbour's velocity in the last period, if the guard looked
@@ -390,8 +394,24 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles, memory.period)
         # Homing among obstacles (as below with neighbours): near the goal, the goal
         # term alone. Inside an obstacle's blending zone the plan (17) swung round
-        # a goal there, and a lone agent orbited it 0.2 m off for good.
-        home = obstacles and dist_g < _home_radius(params)
+        # a goal there, and a lone agent orbited it 0.2 m off for good. Farther off,
+        # such an orbit is cut the same way once it has lasted jam_time without
+        # coming nearer (obstacle field 27: 0.3-0.5 m off a goal 3 cm outside ϱ_Z, for
+        # 170 s); the speed cap and the slide keep the obstacles either way.
+        home = False
+        if obstacles:
+            home = dist_g < _home_radius(params)
+            if dist_g < _ORBIT_REACH * params.rho:
+                if memory.orbit < params.jam_time:
+                    if dist_g < memory.orbit_best - _ORBIT_PROGRESS * params.rho:
+                        memory.orbit_best = dist_g
+                        memory.orbit = 0.0
+                    else:
+                        memory.orbit += memory.period
+                home = home or memory.orbit >= params.jam_time
+            elif memory.orbit_best != math.inf:
+                memory.orbit = 0.0
+                memory.orbit_best = math.inf
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
                                               () if home else obstacles, bump)
         if obstacles:
@@ -858,6 +878,10 @@ _JAM_GRACE = 2.0  # s out of every neighbour's d_c before a stall is forgotten
 # d_m + _HOME_CLEAR) and no class-B within R_c, an agent steers by its goal term alone
 _HOME = 0.3
 _HOME_CLEAR = 0.05  # m
+# A lone agent among obstacles this many radii ϱ from its goal that has not come
+# _ORBIT_PROGRESS ϱ nearer in jam_time homes (decide); 1 m and 0.1 m at ϱ = 0.4 m.
+_ORBIT_REACH = 2.5
+_ORBIT_PROGRESS = 0.25
 _YIELD_HOLD = 1.0  # s, stepping aside lasts this long after the last jammed neighbour
 _YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
 # Of two jammed agents the one with the larger id steps aside, once its own jam has

@@ -478,3 +478,35 @@ def test_max_min_is_the_best_compromise(bounds):
               for ub, vb, _b, wb in bounds if not ub]
     best = max(worst(c) for c in cands if -1.0 <= c <= 1.0)
     assert worst(u) >= best - 1e-9 * max(1.0, abs(best))
+
+
+def test_a_lone_agent_orbiting_near_its_goal_among_obstacles_homes_after_jam_time():
+    # obstacle field 27: a goal 3 cm outside an obstacle's touch circle, and the lone
+    # agent orbiting it 0.3-0.5 m off, beyond homing's reach (_home_radius = 0.3 m)
+    from tests.support.gen import PARAMS
+
+    p = Params(**PARAMS)
+    goal = Goal.make(3.802, 4.603, 0.9)
+    obs = (ObstacleGeom.make(3.461, 3.789, 0.448, 0.3, p.rho, p.rho_eps, goal.x, goal.y),)
+    x, y, th = 3.45, 4.80, 0.0
+    plan = field_and_rate(x, y, 0.0, 0.0, goal, (), p, obs)[2]
+    alone = field_and_rate(x, y, 0.0, 0.0, goal, (), p, ())[2]
+    assert abs(wrap(plan - alone)) > 0.3  # the plan (17) and the goal term disagree here
+    mem = Memory(period=0.05)
+    n_jam = round(p.jam_time / 0.05)
+    phis = [decide(x, y, th, goal, [], p, Robust(), mem, obs).phi for _ in range(n_jam + 5)]
+    # not yet: the plan (slid along the obstacle); then, no nearer in jam_time, the goal
+    # term alone (slid too): a different heading, nearer the goal term's
+    k = next(k for k, phi in enumerate(phis) if phi != phis[0])
+    assert n_jam <= k <= n_jam + 2  # the clock sums periods: 5 s is 100 or 101 of them
+    assert len(set(phis[k:])) == 1
+    assert abs(wrap(phis[-1] - phis[0])) > 0.2
+    assert abs(wrap(phis[-1] - alone)) < abs(wrap(phis[0] - alone))
+    assert abs(wrap(phis[0] - plan)) < abs(wrap(phis[0] - alone))
+    assert mem.orbit >= p.jam_time
+    # coming nearer does not end it; leaving the reach (2.5 ϱ = 1 m) does
+    decide(x + 0.1, y - 0.1, th, goal, [], p, Robust(), mem, obs)
+    assert mem.orbit >= p.jam_time
+    decide(goal.x - 1.2, goal.y, th, goal, [], p, Robust(), mem, obs)
+    assert mem.orbit == 0.0 and mem.orbit_best == math.inf
+    assert decide(x, y, th, goal, [], p, Robust(), mem, obs).phi == phis[0]

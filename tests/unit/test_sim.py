@@ -228,16 +228,26 @@ def test_agents_left_alone_on_an_obstacle_all_arrive_and_keep_clear(seed):
     assert s["min_distance"]["obstacle"] >= 1e-4
 
 
+_MID = ["channel.delay=0.2", "channel.jitter=0.05", "channel.loss=0.3"]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [7, 20])
-def test_a_goal_in_an_obstacles_blending_zone_is_reached(seed):
+@pytest.mark.parametrize(("seed", "channel"), [(7, []), (20, []), (27, []), (20, _MID)],
+                         ids=["7", "20", "27", "20-mid"])
+def test_a_goal_in_an_obstacles_blending_zone_is_reached(seed, channel):
     """6 agents crossing 6 scattered obstacles; in these fields a goal lies inside an
     obstacle's blending zone, where the plan (17) swung round it and its agent
     orbited the goal 0.2-0.45 m off for good. Near the goal the agent now steers by
-    its goal term alone (homing), still under the obstacle cap and slide."""
+    its goal term alone (homing), still under the obstacle cap and slide. In 27 (and
+    20 at 0.2 s / 30 %) the lone agent orbited 0.3-0.5 m off, beyond homing's 0.3 m,
+    until an orbit that lasts jam_time without coming nearer homes too."""
+    from protocol.scenario import apply_overrides, parse_scenario
     from tests.support.gen import obstacle_field
 
-    s = simulate(obstacle_field(seed)).summary
+    sc = obstacle_field(seed)
+    if channel:
+        sc = parse_scenario(apply_overrides(sc.to_dict(), channel), sc.source)
+    s = simulate(sc).summary
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == 6, s["per_agent"]
     assert s["min_distance"]["obstacle"] >= 1e-4
