@@ -49,7 +49,8 @@ class Params:
     # neighbour reports one (µ); a class-A that merely fell silent does not count.
     swirl: float = 0.5
     # s, "jammed": this long in a conflict without getting 0.1 m nearer the goal
-    # (0 = swirl always)
+    # (0 = swirl always). Also how long a lone agent among obstacles may orbit within
+    # 2.5 rho of its goal without getting 0.25 rho nearer before it homes (0 = at once)
     jam_time: float = 5.0
     # m/s, a parked agent with a jammed class-A neighbour within d_c drives away from
     # its neighbours at this speed, to let it through (0 = parked agents never move
