@@ -45,7 +45,7 @@ import re
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -195,6 +195,21 @@ def _dead_b(pairs: Iterable[str], killed: str | None, class_b: Iterable[str]) ->
     return sum(1 for p in pairs if p in hits)
 
 
+def _dead_b_after(pairs: Mapping[tuple[str, str], float], killed: str | None,
+                  class_b: Iterable[str], faults: Iterable[Mapping[str, Any]]) -> int:
+    """Pairs of ``pairs`` (each with the first time it came near) that are a class-B
+    and the robot killed, from the time it was killed on."""
+    if killed is None:
+        return 0
+    at = min((f["applied_at"] for f in faults if f["kind"] == "kill" and killed in f["targets"]),
+             default=None)
+    if at is None:
+        return 0
+    bs = set(class_b)
+    return sum(1 for (i, j), t in pairs.items()
+               if t >= at and ((i == killed and j in bs) or (j == killed and i in bs)))
+
+
 def fault_override(kind: str, target: str, at: float, duration: float | None) -> str:
     dur = "" if duration is None else f", duration = {duration!r}"
     return f'faults=[{{at = {at!r}, kind = "{kind}", targets = ["{target}"]{dur}}}]'
@@ -228,11 +243,13 @@ def run_job(job: Job) -> dict[str, Any]:
         "arrived": arrived, "can_arrive": len(can_arrive),
         "age_p99": s["messages"]["age_p99"], "stalled": len(s.get("stalled", [])),
         "violation_pairs": s.get("violation_pairs", []),
-        # a class-B (which avoids no one) driving into the robot we killed: no
-        # protocol can prevent that, so it is counted apart as well
-        "dead_b": _dead_b(s.get("violation_pairs", []), job.killed, class_b),
+        # a class-B (which avoids no one) driving into the robot we killed, after the
+        # kill: no protocol can prevent that, so it is counted apart as well
+        "dead_b": _dead_b_after(res.world.safety.violation_pairs, job.killed, class_b,
+                                s.get("faults", [])),
         "collision_pairs": s.get("collision_pairs", []),
-        "dead_b_collisions": _dead_b(s.get("collision_pairs", []), job.killed, class_b),
+        "dead_b_collisions": _dead_b_after(res.world.safety.collision_pairs, job.killed,
+                                           class_b, s.get("faults", [])),
         "first_violation": s.get("first_violation"),
         "faults": [f["kind"] for f in s.get("faults", [])],
         "wall": time.perf_counter() - t0,
@@ -401,7 +418,7 @@ def stats(runs: Sequence[dict[str, Any]]) -> CellStats | None:
         arrived_mean=float(np.mean(pct)), arrived_min=float(min(pct)),
         age_p99=max(r["age_p99"] or 0.0 for r in runs),
         stalled=sum(r["stalled"] for r in runs), dead_b=sum(r.get("dead_b", 0) for r in runs),
-        dead_b_coll=sum(r.get("dead_b_collisions", 0) for r in runs))
+        dead_b_coll=sum(r.get("dead_b_collisions") or 0 for r in runs))
 
 
 def _f(v: float | None, nd: int = 3) -> str:
@@ -455,6 +472,7 @@ def headline(sw: Sweep, scenario: str) -> dict[str, Any]:
         "viol_cells": sorted(k for k, v in per.items() if v.violations),
         "viol_runs": sum(v.viol_runs for v in per.values()),
         "dead_b": sum(v.dead_b for v in per.values()),
+        "dead_b_coll": sum(v.dead_b_coll for v in per.values()),
         # runs with a violation other than a class-B driving into the killed robot
         "viol_runs_protocol": sum(1 for r in runs if r["violations"] > r.get("dead_b", 0)),
         "viol_mild": sum(per[k].violations for k in mild),
@@ -486,6 +504,8 @@ def summary_line(h: dict[str, Any]) -> str:
             f"#{k}: {v}" for k, v in sorted(h["viol_by_instance"].items(), key=lambda kv: -kv[1]))
     coll = ("0 collisions" if not h["collisions"] else
             f"{h['collisions']} collision pairs ({_cells(h['coll_cells'], h['cells'])})")
+    if h["collisions"] and h.get("dead_b_coll"):
+        coll += f", {h['dead_b_coll']} of them a class-B driving into the killed robot"
     return (f"{h['scenario']}: {h['cells']} cells, {h['runs']} runs; min distance "
             f"{_f(h['min_d'])} m ({h['min_d_cell']}); {coll}; {viol}; class-A arrived "
             f"{h['arrived_mean']:.1f} % (worst cell {h['arrived_worst_cell']}: "
@@ -646,10 +666,17 @@ def load_json(path: Path) -> tuple[Sweep, str, bool]:
             sc = build_scenario(r["scenario"], r["instance"], ())
             r["dead_b"] = _dead_b(r["violation_pairs"], pick[0] if pick else None,
                                   [a.id for a in sc.class_b])
-        if "dead_b_collisions" not in r:  # ... or "collision_pairs": every collision pair
-            # is a violation pair too, so this is the most it can be (exact when all or
-            # none of a run's collisions are a class-B into the killed robot)
-            r["dead_b_collisions"] = min(r["collisions"], r.get("dead_b", 0))
+        if "dead_b_collisions" not in r:  # ... or "collision_pairs": known only where
+            # none collided, or where every violation pair was a class-B into the killed
+            # robot in a scenario without obstacles (then every collision pair is one of
+            # them); otherwise unknown, and not excused
+            if r["collisions"] == 0:
+                r["dead_b_collisions"] = 0
+            elif (r.get("dead_b", 0) == r["violations"]
+                  and not build_scenario(r["scenario"], r["instance"], ()).obstacles):
+                r["dead_b_collisions"] = r["collisions"]
+            else:
+                r["dead_b_collisions"] = None
     return sw, d.get("info", ""), bool(d.get("quick", False))
 
 

@@ -103,8 +103,10 @@ class SafetyRecord:
         self.min_ab = math.inf
         self.min_obstacle = math.inf
         self.per_agent_min = np.full(self.n, math.inf)
-        self.collision_pairs: set[tuple[str, str]] = set()
-        self.violation_pairs: set[tuple[str, str]] = set()
+        # each pair with the first time (s) it came that near: a class-B hitting a
+        # robot only after it was killed is told apart by it (bench/faults.py)
+        self.collision_pairs: dict[tuple[str, str], float] = {}
+        self.violation_pairs: dict[tuple[str, str], float] = {}
         self.first_collision: float | None = None
         self.first_violation: float | None = None
         self.last_d_aa = math.nan
@@ -147,7 +149,7 @@ class SafetyRecord:
             self.min_obstacle = min(self.min_obstacle, m)
             if m < 0.0:
                 for ia, io in zip(*np.nonzero(clear < 0.0), strict=True):
-                    self.collision_pairs.add((self.ids[a[ia]], f"obstacle{io}"))
+                    self.collision_pairs.setdefault((self.ids[a[ia]], f"obstacle{io}"), t)
                 if self.first_collision is None:
                     self.first_collision = t
         return I, J, D
@@ -156,11 +158,11 @@ class SafetyRecord:
         touch = 2.0 * self.rho
         for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
             pair = (self.ids[i], self.ids[j])
-            self.violation_pairs.add(pair)
+            self.violation_pairs.setdefault(pair, t)
             if self.first_violation is None:
                 self.first_violation = t
             if d < touch:
-                self.collision_pairs.add(pair)
+                self.collision_pairs.setdefault(pair, t)
                 if self.first_collision is None:
                     self.first_collision = t
 
