@@ -159,7 +159,10 @@ class Memory:
         self.stall_best = math.inf  # m, nearest to the goal since the stall began
         self.stall_out = 0.0  # s, since the last neighbour left d_c
         # s alone among obstacles within _ORBIT_REACH of the goal without progress, and
-        # the nearest (m) it has been in that time (decide homes once it is jam_time)
+        # the nearest (m) it has been in that time (decide homes once it is jam_time).
+        # Only leaving the reach resets them: time with neighbours or parked neither
+        # counts nor clears, and homing that near the goal is what a pushed-off agent
+        # wants anyway.
         self.orbit = 0.0
         self.orbit_best = math.inf
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
