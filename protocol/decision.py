@@ -479,6 +479,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     true_b = False  # some class-B that is not a silent class-A (the swirl's gate)
     jam_near = False  # some jammed class-A within d_c (stepping aside)
     jam_first = "\U0010ffff"  # the smallest id among them
+    busy_near = False  # some class-A within d_c busy with a class-B, closing in on i
     n_sat = 0
     n_closing_b = 0
     age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
@@ -541,6 +542,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             if nbb:
                 mu = True
+                if de <= d_c and rx * kvx + ry * kvy > closing * d:
+                    busy_near = True
             if njam and de <= d_c:
                 jam_near = True
                 if nid < jam_first:
@@ -654,10 +657,20 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # class-B within R_c: that crowd has no room to spare. (A class-A that fell silent
     # does not count, as for the swirl: a dead robot does not move, and in dense
     # crossings with a kill the others arrived more often.)
+    #
+    # A parked agent also makes way for a class-A neighbour within d_c that is busy
+    # with a class-B (its b flag) and closing in: fleeing a pincer, such a neighbour
+    # needs the room, and (24) moves the parked one only once the gap is nearly d_m
+    # (random 24 A + 6 B crowd 168: a16, between two converging class-B, backed
+    # towards a parked a02 that stood still, and b04 hit it). Only where the parked
+    # agent senses no class-B itself, as above.
     yielding = False
-    if jam_near and not true_b and params.yield_speed > 0.0 and (
-            memory.yield_t > 0.0 or memory.arrived or dist_g < _YIELD_NEAR
-            or (memory.stall >= _YIELD_JAMMED * params.jam_time and jam_first < memory.owner)):
+    parked = memory.arrived or dist_g < _YIELD_NEAR
+    if not true_b and params.yield_speed > 0.0 and (
+            (busy_near and parked)
+            or (jam_near and (memory.yield_t > 0.0 or parked
+                              or (memory.stall >= _YIELD_JAMMED * params.jam_time
+                                  and jam_first < memory.owner)))):
         memory.yield_t = _YIELD_HOLD
         yielding = True
     elif memory.yield_t > 0.0:
@@ -679,7 +692,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # Parked at the goal, the nominal speed is 0 even within a conflict; only
     # a neighbour's bound can move the agent then.
     if yielding:
-        nominal = params.yield_speed if jam_near else 0.0
+        nominal = params.yield_speed if jam_near or busy_near else 0.0
     else:
         nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield

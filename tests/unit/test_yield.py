@@ -21,7 +21,7 @@ from protocol.decision import (
 )
 from protocol.params import Params, Robust
 from protocol.scenario import parse_scenario
-from tests.support.gen import PARAMS
+from tests.support.gen import PARAMS, random_crossing
 from world.sim import simulate
 
 P = Params(jam_time=1.0)
@@ -290,3 +290,51 @@ def test_goals_nearer_than_d_r_are_reached():
     s = simulate(dense_crossing(1001, n=20, size=10.0, goal_gap=0.9)).summary
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == 20
+
+
+def busy(x, y, theta, u, b=True, nid="k"):
+    """A class-A neighbour that says it has a class-B near (b), as build_neighbours
+    gives it (busy)."""
+    return Neighbour(nid, x, y, theta, u, 0.0, False, b, False, P.u_max, 0.0, b, False, False)
+
+
+def test_a_parked_agent_makes_way_for_a_neighbour_fleeing_a_class_b():
+    # k, 1.0 m east and busy with a class-B, backs towards the parked agent at 0.4 m/s
+    # (random 24A+6B crowd 168: it had nowhere else to go)
+    m = parked()
+    d = step([busy(1.0, 0.0, 0.0, -0.4)], m, theta=math.pi)
+    assert m.n_yield == 1 and m.yield_t > 0.0
+    assert d.u == pytest.approx(P.yield_speed)  # forwards: west, away from k
+    assert not d.jam  # making way does not ask others to make way
+    # it holds for _YIELD_HOLD after k stops closing in, standing still meanwhile
+    d = step([busy(1.0, 0.0, 0.0, 0.0)], m, theta=math.pi)
+    assert m.yield_t > 0.0 and d.u == 0.0
+
+    cases = {
+        "k not busy": ([busy(1.0, 0.0, 0.0, -0.4, b=False)], HOME, parked()),
+        "k moving off": ([busy(1.0, 0.0, 0.0, 0.4)], HOME, parked()),
+        "k beyond d_c": ([busy(1.3, 0.0, 0.0, -0.4)], HOME, parked()),
+        "not parked": ([busy(1.0, 0.0, 0.0, -0.4)], FAR, Memory(0.05, "p")),
+        # a class-B in its own view: that crowd has no room to spare
+        "a class-B in view": ([busy(1.0, 0.0, 0.0, -0.4),
+                               Neighbour("b0", 0.0, 1.2, 0.0, 0.0, 0.0, True, False, False,
+                                         0.2, 0.0, True, False, False)], HOME, parked()),
+    }
+    for name, (nbrs, goal, mem) in cases.items():
+        step(nbrs, mem, theta=math.pi, goal=goal)
+        assert mem.n_yield == 0 and mem.yield_t == 0.0, name
+    # yield_speed = 0 keeps the paper's parked agents
+    m = parked()
+    d = step([busy(1.0, 0.0, 0.0, -0.4)], m, theta=math.pi, params=Params(jam_time=1.0,
+                                                                        yield_speed=0.0))
+    assert m.n_yield == 0 and d.u == 0.0
+
+
+@pytest.mark.slow
+def test_a_random_class_b_crowd_where_a_parked_agent_walled_in_a_fleeing_one():
+    """Random 24 A + 6 B crowd 168: a16, between two class-B converging on it, backed
+    towards a02, parked at its goal, which stood still; b04 hit a16. Parked agents now
+    make way for a neighbour busy with a class-B that closes in on them."""
+    s = simulate(random_crossing(168, n=24, n_b=6)).summary
+    assert (s["collisions"], s["violations"]) == (0, 0), s["violation_pairs"]
+    assert s["rules"]["step_aside"] > 0
