@@ -388,12 +388,14 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     jammed_near = [nb.name for nb, (_r, _d, de) in zip(nbrs, geo, strict=True)
                    if not nb.is_b and nb.jam and de <= d_c]
     # ... and, parked, out of the way of one busy with a class-B closing in (as decide)
-    busy_near = any(
-        not nb.is_b and nb.b and de <= d_c
-        and np.dot(r_ki, nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)])) > 0.02 * d
-        for nb, (r_ki, d, de) in zip(nbrs, geo, strict=True))
+    busy = [r_ki for nb, (r_ki, d, de) in zip(nbrs, geo, strict=True)
+            if not nb.is_b and nb.b and de <= d_c
+            and np.dot(r_ki, nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)])) > 0.02 * d]
+    busy_near = bool(busy)
+    busy_ahead = any(np.dot(r_ki, eta) <= 0.0 for r_ki in busy)
     yielding = False
-    if busy_near and not true_b and p.yield_speed > 0.0 and (mem.arrived or dist_g < 0.3):
+    if (busy_near and not b_flag and not true_b and p.yield_speed > 0.0
+            and (mem.arrived or dist_g < 0.3)):
         mem.yield_t = 1.0
         yielding = True
         mem.jam = 0.0
@@ -458,7 +460,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         case = "a"
     nominal = 0.0 if mem.arrived else (u_eps if mem.in_conflict else u_c)
     if yielding:
-        nominal = p.yield_speed if jammed_near or busy_near else 0.0
+        nominal = p.yield_speed if jammed_near or (busy_near and not busy_ahead) else 0.0
     nc = case == "b"
     low, high = -u_max, u_max
     if bounds:

@@ -480,6 +480,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     jam_near = False  # some jammed class-A within d_c (stepping aside)
     jam_first = "\U0010ffff"  # the smallest id among them
     busy_near = False  # some class-A within d_c busy with a class-B, closing in on i
+    busy_ahead = False  # ... one of them ahead of i (moving forwards closes on it)
     n_sat = 0
     n_closing_b = 0
     age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
@@ -544,6 +545,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 mu = True
                 if de <= d_c and rx * kvx + ry * kvy > closing * d:
                     busy_near = True
+                    if rx * ct + ry * st <= 0.0:
+                        busy_ahead = True
             if njam and de <= d_c:
                 jam_near = True
                 if nid < jam_first:
@@ -663,11 +666,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # needs the room, and (24) moves the parked one only once the gap is nearly d_m
     # (random 24 A + 6 B crowd 168: a16, between two converging class-B, backed
     # towards a parked a02 that stood still, and b04 hit it). Only where the parked
-    # agent senses no class-B itself, as above.
+    # agent has no class-B in view at all, a silent class-A included: its b is then
+    # false, so two parked agents beside a dead robot cannot make way for each other
+    # in turn, for ever (both said b, neither saw a true class-B: they did).
     yielding = False
     parked = memory.arrived or dist_g < _YIELD_NEAR
     if not true_b and params.yield_speed > 0.0 and (
-            (busy_near and parked)
+            (busy_near and parked and not n_b)
             or (jam_near and (memory.yield_t > 0.0 or parked
                               or (memory.stall >= _YIELD_JAMMED * params.jam_time
                                   and jam_first < memory.owner)))):
@@ -692,7 +697,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # Parked at the goal, the nominal speed is 0 even within a conflict; only
     # a neighbour's bound can move the agent then.
     if yielding:
-        nominal = params.yield_speed if jam_near or busy_near else 0.0
+        # (making way for a busy neighbour still ahead: turn first, standing, rather
+        # than close on it while the heading comes round)
+        nominal = (params.yield_speed if jam_near or (busy_near and not busy_ahead)
+                   else 0.0)
     else:
         nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield

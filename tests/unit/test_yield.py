@@ -293,9 +293,8 @@ def test_goals_nearer_than_d_r_are_reached():
 
 
 def busy(x, y, theta, u, b=True, nid="k"):
-    """A class-A neighbour that says it has a class-B near (b), as build_neighbours
-    gives it (busy)."""
-    return Neighbour(nid, x, y, theta, u, 0.0, False, b, False, P.u_max, 0.0, b, False, False)
+    """A class-A neighbour that says it has a class-B near (b)."""
+    return Neighbour(nid, x, y, theta, u, 0.0, False, b, False, P.u_max, 0.0, False, False, False)
 
 
 def test_a_parked_agent_makes_way_for_a_neighbour_fleeing_a_class_b():
@@ -310,8 +309,18 @@ def test_a_parked_agent_makes_way_for_a_neighbour_fleeing_a_class_b():
     d = step([busy(1.0, 0.0, 0.0, 0.0)], m, theta=math.pi)
     assert m.yield_t > 0.0 and d.u == 0.0
 
+    # within _YIELD_NEAR of its goal counts as parked; facing k, it turns first, standing
+    m = Memory(0.05, "p")
+    d = step([busy(0.8, 0.0, 0.0, -0.4)], m, x=-0.2, theta=0.0)
+    assert m.n_yield == 1 and d.u == 0.0 and d.omega != 0.0
+
     cases = {
         "k not busy": ([busy(1.0, 0.0, 0.0, -0.4, b=False)], HOME, parked()),
+        # a silent class-A (a dead robot, say) in view: its b would be set too, and two
+        # parked agents beside one made way for each other in turn, for ever
+        "a silent body in view": ([busy(1.0, 0.0, 0.0, -0.4),
+                                   Neighbour("s0", 0.0, 1.2, 0.0, 0.0, 0.0, True, False, False,
+                                             0.0, 0.0, True, True, False)], HOME, parked()),
         "k moving off": ([busy(1.0, 0.0, 0.0, 0.4)], HOME, parked()),
         "k beyond d_c": ([busy(1.3, 0.0, 0.0, -0.4)], HOME, parked()),
         "not parked": ([busy(1.0, 0.0, 0.0, -0.4)], FAR, Memory(0.05, "p")),
