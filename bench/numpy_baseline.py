@@ -460,7 +460,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         case = "a"
     nominal = 0.0 if mem.arrived else (u_eps if mem.in_conflict else u_c)
     if yielding:
-        nominal = p.yield_speed if jammed_near or (busy_near and not busy_ahead) else 0.0
+        nominal = (p.yield_speed
+                   if jammed_near or (busy_near and not busy_ahead and not b_flag) else 0.0)
     nc = case == "b"
     low, high = -u_max, u_max
     if bounds:

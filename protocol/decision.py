@@ -698,9 +698,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # a neighbour's bound can move the agent then.
     if yielding:
         # (making way for a busy neighbour still ahead: turn first, standing, rather
-        # than close on it while the heading comes round)
-        nominal = (params.yield_speed if jam_near or (busy_near and not busy_ahead)
-                   else 0.0)
+        # than close on it while the heading comes round; and not on through the hold
+        # once a class-B is in view)
+        nominal = (params.yield_speed
+                   if jam_near or (busy_near and not busy_ahead and not n_b) else 0.0)
     else:
         nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield
