@@ -666,9 +666,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # needs the room, and (24) moves the parked one only once the gap is nearly d_m
     # (random 24 A + 6 B crowd 168: a16, between two converging class-B, backed
     # towards a parked a02 that stood still, and b04 hit it). Only where the parked
-    # agent has no class-B in view at all, a silent class-A included: its b is then
-    # false, so two parked agents beside a dead robot cannot make way for each other
-    # in turn, for ever (both said b, neither saw a true class-B: they did).
+    # agent has no class-B in view at all, a silent class-A included: its own b is
+    # then false. (Gated on true class-B only, two parked agents beside a dead robot,
+    # both saying b, made way for each other in turn, for good.)
     yielding = False
     parked = memory.arrived or dist_g < _YIELD_NEAR
     if not true_b and params.yield_speed > 0.0 and (
@@ -907,7 +907,7 @@ _HOME_CLEAR = 0.05  # m
 # _ORBIT_PROGRESS ϱ nearer in jam_time homes (decide); 1 m and 0.1 m at ϱ = 0.4 m.
 _ORBIT_REACH = 2.5
 _ORBIT_PROGRESS = 0.25
-_YIELD_HOLD = 1.0  # s, stepping aside lasts this long after the last jammed neighbour
+_YIELD_HOLD = 1.0  # s, stepping aside lasts this long after its last reason (neighbour)
 _YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
 # Of two jammed agents the one with the larger id steps aside, once its own jam has
 # lasted this many times jam_time: the swirl gets its chance first.
