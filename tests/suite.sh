@@ -8,8 +8,10 @@
 # the CPU nothing else wants and preempts them as soon as an agent process wakes, so
 # the real-time tests see the same machine as when they ran alone. (That is why the
 # two halves used to run one after the other: on a loaded machine agents miss
-# deadlines and brake, which is a different test.) The unit log is printed when both
-# are done.
+# deadlines and brake, which is a different test.) Nothing in tests/unit may time
+# the wall clock: starved for a moment, it reads late (the agent's wait and the health
+# probe live in tests/integration for that). The unit log is printed when both are
+# done.
 #
 # Usage: tests/suite.sh PYTHON JOBS
 set -uo pipefail

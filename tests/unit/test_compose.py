@@ -13,7 +13,6 @@ import copy
 import json
 import re
 import shutil
-import socket
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -480,46 +479,3 @@ def test_docker_compose_config_accepts_the_files(which, mixed, tmp_path):
     assert all("network_mode" not in s for s in cfg["services"].values())
 
 
-# ------------------------------------------------------- zfleet health (real Zenoh)
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.mark.integration
-def test_health_probe_sees_liveliness_tokens(capsys):
-    import zenoh
-
-    ep = f"tcp/127.0.0.1:{_free_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", json.dumps([ep]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    probe = ["health", "--fleet", "hc-test", "-e", ep, "--timeout", "3"]
-    with zenoh.open(conf) as s:
-        token = s.liveliness().declare_token("hc-test/@v1/alive/a01")
-        try:
-            assert main([*probe, "--id", "a01"]) == 0
-            assert main([*probe, "--id", "a02"]) == 1
-            assert main([*probe, "--world"]) == 1
-            world = s.liveliness().declare_token("hc-test/@v1/world/alive")
-            assert main([*probe, "--world"]) == 0
-            world.undeclare()
-            assert main([*probe, "--id", "Not-An-Id"]) == 2
-        finally:
-            token.undeclare()
-    err = capsys.readouterr().err
-    assert "no liveliness token hc-test/@v1/alive/a02" in err
-
-
-@pytest.mark.integration
-def test_health_probe_fails_within_its_timeout_without_a_router():
-    import time
-
-    ep = f"tcp/127.0.0.1:{_free_port()}"  # nobody listens here
-    t0 = time.monotonic()
-    rc = main(["health", "--fleet", "hc-test", "--id", "a01", "-c",
-               str(DEPLOY / "zenoh" / "agent.json5"), "-e", ep, "--timeout", "1"])
-    assert rc == 1
-    assert time.monotonic() - t0 < 10

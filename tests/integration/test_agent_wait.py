@@ -1,6 +1,10 @@
 """The agent's wait for states still in flight when its observation arrives
 (``Agent._await_deliveries``), without Zenoh: a stand-in bridge counts samples;
-and its warm-up before the clock starts."""
+and its warm-up before the clock starts.
+
+Here rather than in tests/unit because it measures the wall clock to the
+millisecond, and `make test` runs tests/unit at idle priority beside the real-time
+tests (tests/suite.sh): there a 1 ms wake-up came 20 ms late once."""
 
 from __future__ import annotations
 
