@@ -10,8 +10,8 @@
 # two halves used to run one after the other: on a loaded machine agents miss
 # deadlines and brake, which is a different test.) Nothing in tests/unit may time
 # the wall clock: starved for a moment, it reads late (the agent's wait and the health
-# probe live in tests/integration for that). The unit log is printed when both are
-# done.
+# probe live in tests/integration for that, and tests/unit/conftest.py turns off
+# Hypothesis's per-example deadline). The unit log is printed when both are done.
 #
 # Usage: tests/suite.sh PYTHON JOBS
 set -uo pipefail
