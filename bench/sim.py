@@ -62,10 +62,11 @@ def agreement(n_sets: int = 200) -> dict:
     guard fires in about a sixth of the calls (all situations are in-band). Every third
     situation is then run again with its class-A neighbours reversing at every call,
     for the guard's Robust.guard_reversals; ``reversals`` counts the calls of those
-    whose control differs with the rule off."""
+    whose control differs with the rule off. Every fourth is also run with the agent
+    parked on its goal, for stepping aside (``step_aside``: the calls in which it did)."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
-    from protocol.decision import Memory, decide
+    from protocol.decision import Goal, Memory, decide
     from protocol.fields import AgentBump
     from protocol.params import Params, Robust
 
@@ -76,7 +77,7 @@ def agreement(n_sets: int = 200) -> dict:
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
     du = dw = 0.0
-    calls = plane = guard = reversals = 0
+    calls = plane = guard = reversals = step_aside = 0
     for k in range(n_sets):
         n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
         theta, goal, nbrs = _situation(rng, n, p)
@@ -95,6 +96,20 @@ def agreement(n_sets: int = 200) -> dict:
             calls += 1
         plane += m1.n_plane
         guard += m1.n_guard
+        if k % 4 == 0:
+            # the same situation with the agent parked on its goal: its stepping aside
+            # for a busy (b) or jammed neighbour closing in, or its standing still
+            pg, pg_np = Goal.make(0.0, 0.0, theta), make_goal(0.0, 0.0, theta)
+            m1, m2 = Memory(), MemNp()
+            m1.arrived = m2.arrived = True
+            for _ in range(5):
+                d = decide(0.0, 0.0, theta, pg, nbrs, p, rb, m1, (), bump)
+                u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, pg_np, nps, p, rb, m2, coef,
+                                                dcoef)
+                du = max(du, abs(d.u - u))
+                dw = max(dw, abs(d.omega - w))
+                calls += 1
+            step_aside += m1.n_yield
         if k % 3:
             continue
         # the same situation again, its class-A neighbours reversing at every call
@@ -115,7 +130,7 @@ def agreement(n_sets: int = 200) -> dict:
         plane += m1.n_plane
         guard += m1.n_guard
     return {"calls": calls, "du": du, "domega": dw, "plane": plane, "guard": guard,
-            "reversals": reversals}
+            "reversals": reversals, "step_aside": step_aside}
 
 
 def divergence(horizon: float = 10.0) -> dict:
@@ -272,7 +287,8 @@ def section(m: dict, quick: bool) -> str:
         f"information, {ag['plane']} calls steered by the plane choice, {ag['guard']} commands "
         f"replaced by the guard; every third situation run again with its class-A neighbours "
         f"reversing at every call, {ag['reversals']} controls changed by the guard's reversal "
-        "rule) the baseline's "
+        "rule; every fourth run again parked on its goal, "
+        f"{ag.get('step_aside', 0)} calls stepping aside) the baseline's "
         f"controls agree with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
         f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
     ]

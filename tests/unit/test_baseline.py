@@ -17,9 +17,11 @@ def test_the_baseline_and_decide_give_the_same_controls():
     # escape included), five calls each with memory carried over; every other
     # situation with stale information, for the plane choice; every third run again
     # (47 of them) with the class-A neighbours reversing at every call, for the guard's
-    # reversal rule
+    # reversal rule; every fourth (35) again parked on its goal, for stepping aside for a
+    # neighbour busy with a class-B (a broken mirror of it gave du = 0.5 m/s here)
     ag = agreement(n_sets=140)
-    assert ag["calls"] == 700 + 47 * 5 and ag["plane"] > 50 and ag["guard"] > 100
+    assert ag["calls"] == 700 + 47 * 5 + 35 * 5 and ag["plane"] > 50 and ag["guard"] > 100
     assert ag["reversals"] > 10
+    assert ag["step_aside"] >= 5
     assert ag["du"] < 1e-9
     assert ag["domega"] < 1e-9
