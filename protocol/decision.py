@@ -29,7 +29,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import NamedTuple
 
-from protocol.fields import TINY, AgentBump, ObstacleGeom, static_plan, wrap
+from protocol.fields import TINY, AgentBump, ObstacleGeom, obstacle_axis, static_plan, wrap
 from protocol.params import Params, Robust
 
 __all__ = [
@@ -121,10 +121,11 @@ class Heard(NamedTuple):
 class Memory:
     """What an agent carries from one control period to the next."""
 
-    __slots__ = ("aim", "arrived", "band", "best", "escape", "in_conflict", "jam", "jammed",
-                 "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
-                 "n_sat_u", "n_yield", "orbit", "orbit_best", "owner", "period", "seen",
-                 "stale", "stall", "stall_best", "stall_out", "u_eps", "vel", "yield_t")
+    __slots__ = ("aim", "arrived", "band", "best", "detour", "detour_t", "detours", "escape",
+                 "in_conflict", "jam", "jammed", "n_detour", "n_dropped", "n_escape", "n_guard",
+                 "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield", "orbit",
+                 "orbit_best", "owner", "period", "seen", "stale", "stall", "stall_best",
+                 "stall_out", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -167,6 +168,13 @@ class Memory:
         self.orbit_best = math.inf
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
+        # a waypoint steered to instead of the goal, out of a knot among obstacles (decide:
+        # the detour), the time (s) it has left, how many were begun, and the control
+        # periods spent on them
+        self.detour: Goal | None = None
+        self.detour_t = 0.0
+        self.detours = 0
+        self.n_detour = 0
         # m/s, each class-A neighbour's velocity in the last period, if the guard looked
         # (Robust.guard_reversals)
         self.vel: dict[str, tuple[float, float]] = {}
@@ -387,6 +395,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.jammed = False
         memory.stall = 0.0
         memory.yield_t = 0.0
+        memory.detour = None  # alone, (17) finds the way between the obstacles
         if memory.band:
             memory.band = set()
         if u_c == 0.0:
@@ -688,6 +697,43 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.stall = 0.0
         memory.n_yield += 1
 
+    # --- detour (ours): a knot among obstacles that the rules above do not untie. In a
+    # pocket between obstacles, agents stepping aside are pressed against an obstacle
+    # (the slide leaves them nothing to drive along) and the jammed ones wait for
+    # them: 8 agents crossing 4 obstacles, fields 23 and 55 had 3 agents each stuck
+    # for the last 150 s of 200. Stalled for _DETOUR_STALL, an agent steers to a
+    # waypoint _DETOUR_LEN ϱ off to the right of its goal's bearing (the next try
+    # turns further), clear of the obstacles, for at most _DETOUR_TIME; everything
+    # else (speed law, caps, slide) is as before, only the goal the field (19) and the
+    # plan (17) steer to changes. The neighbours' configuration is then another one.
+    # Only among obstacles, and never with a class-B in view (no time to spare) or while
+    # stepping aside. Measured (docs/protocol.md §8): 757 → 768 of 768 agents arrived
+    # (obstacle crossings 0-95, 200 s), 494 → 509 of 512 at 0.2 s / 30 % loss.
+    if memory.detour is not None:
+        wp = memory.detour
+        memory.detour_t -= memory.period
+        if (memory.detour_t <= 0.0 or yielding or true_b or parked
+                or (x - wp.x) ** 2 + (y - wp.y) ** 2 < (_DETOUR_REACH * params.rho) ** 2):
+            memory.detour = None
+            memory.stall = 0.0  # another detour only after another stall
+            memory.stall_best = dist_g
+    elif obstacles and memory.stall >= _DETOUR_STALL and not (yielding or true_b or parked):
+        memory.detour = _detour_point(x, y, goal, obstacles, _DETOUR_LEN * params.rho,
+                                      memory.detours)
+        memory.detours += 1
+        memory.detour_t = _DETOUR_TIME
+        if memory.detour is None:  # no clear waypoint: try again after another stall
+            memory.stall = 0.0
+            memory.stall_best = dist_g
+    if memory.detour is not None:
+        goal = memory.detour
+        # the obstacles as prepared for the waypoint: the plan's axes point from it
+        obstacles = [ObstacleGeom(ob.ox, ob.oy, ob.radius,
+                                  *obstacle_axis(ob.ox, ob.oy, goal.x, goal.y),
+                                  ob.beta_f, ob.beta_z, ob.rho_f2, ob.rho_z)
+                     for ob in obstacles]
+        memory.n_detour += 1
+
     if b_flag:
         case = _D if mu else _B
     elif mu:
@@ -889,6 +935,44 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
                                  memory.jammed))
+
+
+_DETOUR_STALL = 40.0  # s stalled (Memory.stall) before a detour
+_DETOUR_TIME = 10.0  # s, the longest a detour lasts
+_DETOUR_LEN = 5.0  # how far the waypoint lies, in agent radii ϱ (2 m for 0.4 m agents)
+_DETOUR_REACH = 0.5  # this near the waypoint (in ϱ), the detour is over
+# bearings of the waypoint relative to the goal's, in the order tried: right first, as
+# every agent does, so that two facing each other pass; then left, then further back
+_DETOUR_TURNS = tuple(a * math.pi for a in (-0.5, 0.5, -0.75, 0.75, 1.0, -0.25, 0.25))
+
+
+def _detour_point(x: float, y: float, goal: Goal, obstacles: Sequence[ObstacleGeom],
+                  length: float, k: int) -> Goal | None:
+    """decide's detour: the waypoint of the ``k``-th detour of an agent at (x, y), the
+    first of _DETOUR_TURNS (starting with the k-th, so that each try turns another way)
+    whose straight way there keeps out of every obstacle's ϱ_Z and which lies outside
+    every blending zone, at ``length`` (m) or else half of it; None if there is none.
+    Its heading is the direction of travel, so that the dipole (8) leads straight there."""
+    psi = math.atan2(goal.y - y, goal.x - x)
+    n = len(_DETOUR_TURNS)
+    for reach in (length, 0.5 * length):
+        for j in range(n):
+            a = psi + _DETOUR_TURNS[(k + j) % n]
+            ca = math.cos(a)
+            sa = math.sin(a)
+            wx = x + reach * ca
+            wy = y + reach * sa
+            for ob in obstacles:
+                ex = ob.ox - x
+                ey = ob.oy - y
+                t = ex * ca + ey * sa  # nearest point of the way to the centre
+                t = 0.0 if t < 0.0 else (reach if t > reach else t)
+                if ((t * ca - ex) ** 2 + (t * sa - ey) ** 2 < ob.rho_z * ob.rho_z
+                        or (wx - ob.ox) ** 2 + (wy - ob.oy) ** 2 < ob.rho_f2):
+                    break
+            else:
+                return Goal.make(wx, wy, a)
+    return None
 
 
 _OVERSHOOT = 1.5  # m, an agent past its goal line nearer than this re-approaches straight

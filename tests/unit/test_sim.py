@@ -228,6 +228,22 @@ def test_agents_left_alone_on_an_obstacle_all_arrive_and_keep_clear(seed):
     assert s["min_distance"]["obstacle"] >= 1e-4
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [23, 55])
+def test_a_knot_of_agents_between_obstacles_unties_by_detours(seed):
+    """In these 8-agent obstacle crossings three agents each were stuck for the last
+    150 s: in a pocket between obstacles, pressed against them, jammed ones waiting for
+    ones that step aside. Stalled 40 s, an agent now detours to a waypoint off its
+    goal's bearing (decide), and everyone arrives, without touching."""
+    from tests.support.gen import obstacle_crossing
+
+    s = simulate(obstacle_crossing(seed)).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["min_distance"]["obstacle"] >= 0.0
+    assert s["converged"] == 8
+    assert s["rules"]["detour"] > 0
+
+
 _MID = ["channel.delay=0.2", "channel.jitter=0.05", "channel.loss=0.3"]
 
 
