@@ -125,7 +125,7 @@ class Memory:
                  "in_conflict", "jam", "jammed", "n_detour", "n_dropped", "n_escape", "n_guard",
                  "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield", "orbit",
                  "orbit_best", "owner", "period", "seen", "stale", "stall", "stall_best",
-                 "stall_out", "u_eps", "vel", "yield_t")
+                 "stall_out", "stuck", "stuck_best", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -168,6 +168,11 @@ class Memory:
         self.orbit_best = math.inf
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
+        # s among obstacles, with neighbours, without coming 0.1 m nearer the goal than
+        # ever before (stepping aside does not stop it), and that nearest distance (m):
+        # the detour's clock. Time alone neither counts nor clears it; parked clears it.
+        self.stuck = 0.0
+        self.stuck_best = math.inf
         # a waypoint steered to instead of the goal, out of a knot among obstacles (decide:
         # the detour), the time (s) it has left, how many were begun, and the control
         # periods spent on them
@@ -396,6 +401,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.stall = 0.0
         memory.yield_t = 0.0
         memory.detour = None  # alone, (17) finds the way between the obstacles
+        if obstacles and dist_g < memory.stuck_best - _JAM_PROGRESS:
+            memory.stuck_best = dist_g
+            memory.stuck = 0.0
         if memory.band:
             memory.band = set()
         if u_c == 0.0:
@@ -701,30 +709,41 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # pocket between obstacles, agents stepping aside are pressed against an obstacle
     # (the slide leaves them nothing to drive along) and the jammed ones wait for
     # them: 8 agents crossing 4 obstacles, fields 23 and 55 had 3 agents each stuck
-    # for the last 150 s of 200. Stalled for _DETOUR_STALL, an agent steers to a
+    # for the last 150 s of 200. Stuck for _DETOUR_STALL (Memory.stuck: no nearer
+    # than ever before; the stall clock restarts with each stepping aside, and knots of
+    # agents taking turns to step aside never reached it), an agent steers to a
     # waypoint _DETOUR_LEN ϱ off to the right of its goal's bearing (the next try
     # turns further), clear of the obstacles, for at most _DETOUR_TIME; everything
     # else (speed law, caps, slide) is as before, only the goal the field (19) and the
     # plan (17) steer to changes. The neighbours' configuration is then another one.
     # Only among obstacles, and never with a class-B in view (no time to spare) or while
     # stepping aside. Measured (docs/protocol.md §8): 757 → 768 of 768 agents arrived
-    # (obstacle crossings 0-95, 200 s), 494 → 509 of 512 at 0.2 s / 30 % loss.
+    # (obstacle crossings 0-95, 200 s), 494 → 512 of 512 at 0.2 s / 30 % loss.
+    if obstacles:
+        if parked:
+            memory.stuck = 0.0
+            memory.stuck_best = dist_g
+        elif dist_g < memory.stuck_best - _JAM_PROGRESS:
+            memory.stuck_best = dist_g
+            memory.stuck = 0.0
+        else:
+            memory.stuck += memory.period
     if memory.detour is not None:
         wp = memory.detour
         memory.detour_t -= memory.period
         if (memory.detour_t <= 0.0 or yielding or true_b or parked
                 or (x - wp.x) ** 2 + (y - wp.y) ** 2 < (_DETOUR_REACH * params.rho) ** 2):
             memory.detour = None
-            memory.stall = 0.0  # another detour only after another stall
-            memory.stall_best = dist_g
-    elif obstacles and memory.stall >= _DETOUR_STALL and not (yielding or true_b or parked):
+            memory.stuck = 0.0  # another detour only after as long again
+            memory.stuck_best = dist_g
+    elif obstacles and memory.stuck >= _DETOUR_STALL and not (yielding or true_b or parked):
         memory.detour = _detour_point(x, y, goal, obstacles, _DETOUR_LEN * params.rho,
                                       memory.detours)
         memory.detours += 1
         memory.detour_t = _DETOUR_TIME
-        if memory.detour is None:  # no clear waypoint: try again after another stall
-            memory.stall = 0.0
-            memory.stall_best = dist_g
+        if memory.detour is None:  # no clear waypoint: try again after as long again
+            memory.stuck = 0.0
+            memory.stuck_best = dist_g
     if memory.detour is not None:
         goal = memory.detour
         # the obstacles as prepared for the waypoint: the plan's axes point from it
@@ -937,7 +956,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                                  memory.jammed))
 
 
-_DETOUR_STALL = 40.0  # s stalled (Memory.stall) before a detour
+_DETOUR_STALL = 40.0  # s stuck (Memory.stuck) before a detour
 _DETOUR_TIME = 10.0  # s, the longest a detour lasts
 _DETOUR_LEN = 5.0  # how far the waypoint lies, in agent radii ϱ (2 m for 0.4 m agents)
 _DETOUR_REACH = 0.5  # this near the waypoint (in ϱ), the detour is over

@@ -88,7 +88,7 @@ def test_an_agent_stalled_in_a_knot_among_obstacles_detours_and_then_tries_again
         held += 1
         assert held <= round(_DETOUR_TIME / PERIOD) + 2
     assert held >= round(_DETOUR_TIME / PERIOD) - 6
-    assert mem.detour is None and mem.stall < 1.0
+    assert mem.detour is None and mem.stuck < 1.0
     after = _run(round(p.jam_time / PERIOD) + 2, pose, goal, [a06], p, mem, obs)
     assert abs(after[-1].u) < 1e-9 and after[-1].omega == 0.0  # the knot's field again
     # another one, one more stall later (here, where it has not moved, the same
@@ -113,6 +113,33 @@ def test_no_detour_without_obstacles_with_a_class_b_in_view_or_stepping_aside():
     mem = Memory(PERIOD, "a05")
     _run(n, pose, near, [jam], p, mem, obs)
     assert mem.n_yield > 0 and mem.n_detour == 0
+
+
+def test_stepping_aside_in_turn_does_not_restart_the_detours_clock():
+    """Knots of agents that take turns stepping aside for each other restart the stall
+    clock with every turn (obstacle crossings with 6 obstacles: 19 of 224 agents
+    stuck, no detour begun); the detour's own clock only restarts with progress."""
+    p, goal, obs, a06, pose = _knot()
+    mem = Memory(PERIOD, "a09")  # a larger id than a06's: the id rule has it step aside
+    jammed = a06._replace(jam=True)
+    _run(round(30.0 / PERIOD), pose, goal, [jammed], p, mem, obs)
+    assert mem.n_yield > 0 and mem.stall < 1.0 and mem.stuck >= 29.9
+    assert mem.detour is None  # not while stepping aside
+    k = 0
+    while mem.detour is None:
+        _run(1, pose, goal, [a06], p, mem, obs)
+        k += 1
+        assert k * PERIOD < 12.0
+    assert mem.stall < _DETOUR_STALL <= mem.stuck + PERIOD
+    # progress restarts it; being parked clears it
+    mem = Memory(PERIOD, "a05")
+    _run(round(30.0 / PERIOD), pose, goal, [a06], p, mem, obs)
+    psi = math.atan2(goal.y - pose[1], goal.x - pose[0])
+    nearer = (pose[0] + 0.15 * math.cos(psi), pose[1] + 0.15 * math.sin(psi), pose[2])
+    _run(1, nearer, goal, [a06], p, mem, obs)
+    assert mem.stuck == 0.0
+    _run(round(30.0 / PERIOD), pose, Goal.make(pose[0] + 0.1, pose[1], 0.0), [a06], p, mem, obs)
+    assert mem.stuck == 0.0
 
 
 def wrap_to(a, b):
