@@ -91,10 +91,12 @@ def test_an_agent_stalled_in_a_knot_among_obstacles_detours_and_then_tries_again
     assert mem.detour is None and mem.stuck < 1.0
     after = _run(round(p.jam_time / PERIOD) + 2, pose, goal, [a06], p, mem, obs)
     assert abs(after[-1].u) < 1e-9 and after[-1].omega == 0.0  # the knot's field again
-    # another one, one more stall later (here, where it has not moved, the same
-    # waypoint: of the turns only the one behind it is clear)
+    # another one, 40 s stuck later, reaches farther (here, where it has not moved, the
+    # same way: of the turns only the one behind it is clear)
     _run(n_stall + 2, pose, goal, [a06], p, mem, obs)
-    assert mem.detour == wp and mem.detours == 2
+    wp2 = mem.detour
+    assert wp2 is not None and mem.detours == 2 and wp2.theta == wp.theta
+    assert math.dist(pose[:2], wp2[:2]) == pytest.approx(1.5 * _DETOUR_LEN * p.rho)
 
 
 def test_no_detour_without_obstacles_with_a_class_b_in_view_or_stepping_aside():
@@ -138,8 +140,9 @@ def test_stepping_aside_in_turn_does_not_restart_the_detours_clock():
     nearer = (pose[0] + 0.15 * math.cos(psi), pose[1] + 0.15 * math.sin(psi), pose[2])
     _run(1, nearer, goal, [a06], p, mem, obs)
     assert mem.stuck == 0.0
+    mem.detours = 3  # and a new trip starts with the shortest detour again
     _run(round(30.0 / PERIOD), pose, Goal.make(pose[0] + 0.1, pose[1], 0.0), [a06], p, mem, obs)
-    assert mem.stuck == 0.0
+    assert mem.stuck == 0.0 and mem.detours == 0
 
 
 def wrap_to(a, b):
