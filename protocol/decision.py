@@ -714,9 +714,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # agents taking turns to step aside never reached it), an agent steers to a
     # waypoint _DETOUR_LEN ϱ off to the right of its goal's bearing (the next try
     # turns further and reaches farther), clear of the obstacles, for at most
-    # _DETOUR_TIME; everything
-    # else (speed law, caps, slide) is as before, only the goal the field (19) and the
-    # plan (17) steer to changes. The neighbours' configuration is then another one.
+    # _DETOUR_TIME. Everything else (speed law, caps, slide) is as before: only the goal
+    # the field (19) and the plan (17) steer to changes, and with it the configuration.
     # Only among obstacles, and never with a class-B in view (no time to spare) or while
     # stepping aside. Measured (docs/protocol.md §8): 757 → 768 of 768 agents arrived
     # (obstacle crossings 0-95, 200 s), 494 → 512 of 512 at 0.2 s / 30 % loss.
