@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -236,6 +237,12 @@ def _pct(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(q * len(xs)))] if xs else float("nan")
 
 
+def _num(v: float, fmt: str, unit: str) -> str:
+    """A figure with its unit, or "—" where it was not measured (the world process was
+    not among the children sampled while the run lasted)."""
+    return "—" if math.isnan(v) else f"{v:{fmt}}{unit}"
+
+
 def run(quick: bool = False) -> str:
     dur = 10.0 if quick else 30.0
     lines = ["### A fleet in real time (20 Hz, `zfleet run --speed 1`)", "",
@@ -251,8 +258,9 @@ def run(quick: bool = False) -> str:
         lines.append(
             f"| {r['n']} | {r['wall']:.1f} | {r['miss_pct']:.2f} % | {r['age_p50']:.3f} / "
             f"{r['age_p99']:.3f} | {100 * r['cpu_agent']:.1f} % of a core | "
-            f"{r['rss_agent_mib']:.0f} MiB | {100 * r['cpu_world']:.0f} % / "
-            f"{r['rss_world_mib']:.0f} MiB | {r['collisions']} | {r['converged']}/{r['agents']} |")
+            f"{r['rss_agent_mib']:.0f} MiB | {_num(100 * r['cpu_world'], '.0f', ' %')} / "
+            f"{_num(r['rss_world_mib'], '.0f', ' MiB')} | {r['collisions']} | "
+            f"{r['converged']}/{r['agents']} |")
     ok = [r["n"] for r in results if r["miss_pct"] < 0.1]
     hot = results[0]["hot"]
     if hot:
@@ -262,8 +270,9 @@ def run(quick: bool = False) -> str:
         lines += [f"| `{name}` | {pct:.1f} % |" for name, pct in hot]
     lines += ["", "Targets: deadline misses < 0.1 % and age of information p99 < 2 control "
               "periods (0.1 s) at 20 agents. "
-              f"Largest fleet measured without misses (< 0.1 %): "
-              f"{max(ok) if ok else 'none'} agent processes.", ""]
+              "Largest fleet measured without misses (< 0.1 %): "
+              + (f"{max(ok)} agent processes." if ok else
+                 "none of these (every size measured missed more)."), ""]
     n_msgs = 100 if quick else 400
     print("  latency ...", file=sys.stderr, flush=True)
     raw = asyncio.run(_latency(False, n_msgs, 20.0))
