@@ -400,10 +400,19 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.jammed = False
         memory.stall = 0.0
         memory.yield_t = 0.0
-        memory.detour = None  # alone, (17) finds the way between the obstacles
-        if obstacles and dist_g < memory.stuck_best - _JAM_PROGRESS:
-            memory.stuck_best = dist_g
-            memory.stuck = 0.0
+        if obstacles:
+            if memory.arrived:
+                memory.stuck = 0.0
+                memory.stuck_best = dist_g
+                memory.detours = 0
+            elif dist_g < memory.stuck_best - _JAM_PROGRESS:
+                memory.stuck_best = dist_g
+                memory.stuck = 0.0
+            if memory.detour is not None:
+                # out of everyone's range a detour goes on (it begins among neighbours,
+                # and a 2 m one leaves their R_c within a second or so)
+                goal, obstacles = _detour_step(x, y, dist_g, goal, obstacles, memory, params,
+                                               memory.arrived or dist_g < _YIELD_NEAR)
         if memory.band:
             memory.band = set()
         if u_c == 0.0:
@@ -419,7 +428,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # coming nearer (obstacle field 27: 0.3-0.5 m off a goal 3 cm outside ϱ_Z, for
         # 170 s); the speed cap and the slide keep the obstacles either way.
         home = False
-        if obstacles:
+        if obstacles and memory.detour is None:
             home = dist_g < _home_radius(params)
             if dist_g < _ORBIT_REACH * params.rho:
                 if memory.orbit < params.jam_time:
@@ -730,29 +739,21 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             memory.stuck += memory.period
     if memory.detour is not None:
-        wp = memory.detour
-        memory.detour_t -= memory.period
-        if (memory.detour_t <= 0.0 or yielding or true_b or parked
-                or (x - wp.x) ** 2 + (y - wp.y) ** 2 < (_DETOUR_REACH * params.rho) ** 2):
-            memory.detour = None
-            memory.stuck = 0.0  # another detour only after as long again
-            memory.stuck_best = dist_g
+        goal, obstacles = _detour_step(x, y, dist_g, goal, obstacles, memory, params,
+                                       yielding or true_b or parked)
     elif obstacles and memory.stuck >= _DETOUR_STALL and not (yielding or true_b or parked):
         reach = _DETOUR_LEN * params.rho * (1.0 + _DETOUR_GROW * min(memory.detours, 4))
-        memory.detour = _detour_point(x, y, goal, obstacles, reach, memory.detours)
+        wp = _detour_point(x, y, goal, obstacles, reach, memory.detours)
         memory.detours += 1
-        memory.detour_t = _DETOUR_TIME
-        if memory.detour is None:  # no clear waypoint: try again after as long again
+        if wp is None:  # no clear waypoint: try again after as long again
             memory.stuck = 0.0
             memory.stuck_best = dist_g
-    if memory.detour is not None:
-        goal = memory.detour
-        # the obstacles as prepared for the waypoint: the plan's axes point from it
-        obstacles = [ObstacleGeom(ob.ox, ob.oy, ob.radius,
-                                  *obstacle_axis(ob.ox, ob.oy, goal.x, goal.y),
-                                  ob.beta_f, ob.beta_z, ob.rho_f2, ob.rho_z)
-                     for ob in obstacles]
-        memory.n_detour += 1
+        else:
+            memory.detour = wp
+            memory.detour_t = _DETOUR_TIME
+            memory.n_detour += 1
+            goal = wp
+            obstacles = _for_goal(obstacles, wp)
 
     if b_flag:
         case = _D if mu else _B
@@ -968,6 +969,30 @@ _DETOUR_REACH = 0.5  # this near the waypoint (in ϱ), the detour is over
 # bearings of the waypoint relative to the goal's, in the order tried: right first, as
 # every agent does, so that two facing each other pass; then left, then further back
 _DETOUR_TURNS = tuple(a * math.pi for a in (-0.5, 0.5, -0.75, 0.75, 1.0, -0.25, 0.25))
+
+
+def _detour_step(x: float, y: float, dist_g: float, goal: Goal,
+                 obstacles: Sequence[ObstacleGeom], memory: Memory, params: Params,
+                 stop: bool) -> tuple[Goal, Sequence[ObstacleGeom]]:
+    """decide's running detour, one period on: the goal and obstacles to steer by. It
+    ends on ``stop``, once _DETOUR_TIME is up, or within _DETOUR_REACH ϱ of the
+    waypoint; then the stuck clock restarts, so the next detour needs as long again."""
+    wp = memory.detour
+    memory.detour_t -= memory.period
+    if (stop or memory.detour_t <= 0.0
+            or (x - wp.x) ** 2 + (y - wp.y) ** 2 < (_DETOUR_REACH * params.rho) ** 2):
+        memory.detour = None
+        memory.stuck = 0.0
+        memory.stuck_best = dist_g
+        return goal, obstacles
+    memory.n_detour += 1
+    return wp, _for_goal(obstacles, wp)
+
+
+def _for_goal(obstacles: Sequence[ObstacleGeom], goal: Goal) -> list[ObstacleGeom]:
+    """The obstacles as prepared for another goal: only the plan's axes depend on it."""
+    return [ObstacleGeom(ob.ox, ob.oy, ob.radius, *obstacle_axis(ob.ox, ob.oy, goal.x, goal.y),
+                         ob.beta_f, ob.beta_z, ob.rho_f2, ob.rho_z) for ob in obstacles]
 
 
 def _detour_point(x: float, y: float, goal: Goal, obstacles: Sequence[ObstacleGeom],

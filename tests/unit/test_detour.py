@@ -51,8 +51,10 @@ def test_the_waypoint_lies_right_of_the_goal_then_left_and_clear_of_obstacles():
     # the next try turns the other way; its heading is the way there
     w = _detour_point(0.0, 0.0, goal, (), 2.0, 1)
     assert w[:2] == pytest.approx((0.0, 2.0)) and w.theta == pytest.approx(math.pi / 2)
-    # an obstacle on the right: its blending zone holds the waypoint, so left
-    ob = ObstacleGeom.make(0.0, -2.5, 0.3, 0.3, 0.4, 0.0, 10.0, 0.0)
+    # an obstacle on the right whose blending zone (ϱ_Z 0.7 m, ϱ_F 1.0 m) holds the
+    # waypoint (0.9 m from its centre, the way there clear of ϱ_Z): so left
+    ob = ObstacleGeom.make(0.0, -2.9, 0.3, 0.3, 0.4, 0.0, 10.0, 0.0)
+    assert 0.7 < math.dist((0.0, -2.0), (ob.ox, ob.oy)) < 1.0
     assert _detour_point(0.0, 0.0, goal, (ob,), 2.0, 0)[:2] == pytest.approx((0.0, 2.0))
     # one in the way to the waypoint (not at it) blocks it too
     ob = ObstacleGeom.make(0.0, -1.0, 0.1, 0.3, 0.4, 0.0, 10.0, 0.0)
@@ -124,15 +126,15 @@ def test_stepping_aside_in_turn_does_not_restart_the_detours_clock():
     p, goal, obs, a06, pose = _knot()
     mem = Memory(PERIOD, "a09")  # a larger id than a06's: the id rule has it step aside
     jammed = a06._replace(jam=True)
-    _run(round(30.0 / PERIOD), pose, goal, [jammed], p, mem, obs)
-    assert mem.n_yield > 0 and mem.stall < 1.0 and mem.stuck >= 29.9
-    assert mem.detour is None  # not while stepping aside
+    _run(round(45.0 / PERIOD), pose, goal, [jammed], p, mem, obs)
+    assert mem.n_yield > 650 and mem.stall < 1.0 and mem.stuck >= 44.9  # (from 10 s on)
+    assert mem.detour is None and mem.n_detour == 0  # not while stepping aside
     k = 0
-    while mem.detour is None:
+    while mem.detour is None:  # a06 no longer jammed: once the hold is over, at once
         _run(1, pose, goal, [a06], p, mem, obs)
         k += 1
-        assert k * PERIOD < 12.0
-    assert mem.stall < _DETOUR_STALL <= mem.stuck + PERIOD
+        assert k * PERIOD <= 1.5
+    assert mem.stall < 2.0 and mem.stuck > _DETOUR_STALL
     # progress restarts it; being parked clears it
     mem = Memory(PERIOD, "a05")
     _run(round(30.0 / PERIOD), pose, goal, [a06], p, mem, obs)
@@ -143,6 +145,38 @@ def test_stepping_aside_in_turn_does_not_restart_the_detours_clock():
     mem.detours = 3  # and a new trip starts with the shortest detour again
     _run(round(30.0 / PERIOD), pose, Goal.make(pose[0] + 0.1, pose[1], 0.0), [a06], p, mem, obs)
     assert mem.stuck == 0.0 and mem.detours == 0
+
+
+def test_a_detour_goes_on_out_of_everyones_range_and_ends_with_its_time():
+    """A 2 m detour leaves the neighbours' R_c within a second or so. It goes on alone,
+    to its time or its waypoint, and the next one needs another 40 s stuck (ending it
+    there with the clock full had every return into range start the next one at once,
+    each farther: six in 8 s, 2 to 6 m)."""
+    p, goal, obs, a06, pose = _knot()
+    mem = Memory(PERIOD, "a05")
+    _run(round(_DETOUR_STALL / PERIOD) + 2, pose, goal, [a06], p, mem, obs)
+    wp = mem.detour
+    assert wp is not None
+    with_goal = _run(1, pose, goal, [], p, Memory(PERIOD, "a05"), obs)[0]
+    alone = _run(5, pose, goal, [], p, mem, obs)
+    assert mem.detour is wp  # it goes on
+    assert abs(wrap_to(alone[-1].phi, with_goal.phi)) > 0.3  # steering to the waypoint
+    _run(3, pose, goal, [a06], p, mem, obs)  # back in range: the same detour, no new one
+    assert mem.detour is wp and mem.detours == 1
+    held = 9
+    while mem.detour is not None:
+        _run(1, pose, goal, [], p, mem, obs)
+        held += 1
+        assert held <= round(_DETOUR_TIME / PERIOD) + 2
+    assert mem.stuck == 0.0
+    _run(20, pose, goal, [a06], p, mem, obs)
+    assert mem.detour is None and mem.detours == 1
+    # reaching the waypoint ends it too, alone or not
+    mem = Memory(PERIOD, "a05")
+    _run(round(_DETOUR_STALL / PERIOD) + 2, pose, goal, [a06], p, mem, obs)
+    wp = mem.detour
+    _run(1, (wp.x + 0.1, wp.y, wp.theta), goal, [], p, mem, obs)
+    assert mem.detour is None and mem.stuck == 0.0
 
 
 def wrap_to(a, b):
