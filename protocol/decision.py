@@ -401,13 +401,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.stall = 0.0
         memory.yield_t = 0.0
         if obstacles:
-            if memory.arrived:
-                memory.stuck = 0.0
-                memory.stuck_best = dist_g
-                memory.detours = 0
-            elif dist_g < memory.stuck_best - _JAM_PROGRESS:
-                memory.stuck_best = dist_g
-                memory.stuck = 0.0
+            _stuck_clock(memory, dist_g, memory.arrived, False)  # alone: no count
             if memory.detour is not None:
                 # out of everyone's range a detour goes on (it begins among neighbours,
                 # and a 2 m one leaves their R_c within a second or so)
@@ -729,15 +723,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # stepping aside. Measured (docs/protocol.md §8): 757 → 768 of 768 agents arrived
     # (obstacle crossings 0-95, 200 s), 494 → 512 of 512 at 0.2 s / 30 % loss.
     if obstacles:
-        if parked:
-            memory.stuck = 0.0
-            memory.stuck_best = dist_g
-            memory.detours = 0
-        elif dist_g < memory.stuck_best - _JAM_PROGRESS:
-            memory.stuck_best = dist_g
-            memory.stuck = 0.0
-        else:
-            memory.stuck += memory.period
+        _stuck_clock(memory, dist_g, parked, True)
     if memory.detour is not None:
         goal, obstacles = _detour_step(x, y, dist_g, goal, obstacles, memory, params,
                                        yielding or true_b or parked)
@@ -969,6 +955,21 @@ _DETOUR_REACH = 0.5  # this near the waypoint (in ϱ), the detour is over
 # bearings of the waypoint relative to the goal's, in the order tried: right first, as
 # every agent does, so that two facing each other pass; then left, then further back
 _DETOUR_TURNS = tuple(a * math.pi for a in (-0.5, 0.5, -0.75, 0.75, 1.0, -0.25, 0.25))
+
+
+def _stuck_clock(memory: Memory, dist_g: float, clear: bool, count: bool) -> None:
+    """The detour's clock (Memory.stuck) one period on: cleared (with the count of
+    detours) when ``clear``, restarted by 0.1 m of progress on the nearest so far, else
+    counted on if ``count``."""
+    if clear:
+        memory.stuck = 0.0
+        memory.stuck_best = dist_g
+        memory.detours = 0
+    elif dist_g < memory.stuck_best - _JAM_PROGRESS:
+        memory.stuck_best = dist_g
+        memory.stuck = 0.0
+    elif count:
+        memory.stuck += memory.period
 
 
 def _detour_step(x: float, y: float, dist_g: float, goal: Goal,
