@@ -435,6 +435,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             elif memory.orbit_best != math.inf:
                 memory.orbit = 0.0
                 memory.orbit_best = math.inf
+        elif memory.detour is not None and memory.orbit_best != math.inf:
+            # a detour leads away: the orbit clock starts afresh once it is over
+            memory.orbit = 0.0
+            memory.orbit_best = math.inf
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
                                               () if home else obstacles, bump)
         if obstacles:

@@ -127,7 +127,7 @@ def test_stepping_aside_in_turn_does_not_restart_the_detours_clock():
     mem = Memory(PERIOD, "a09")  # a larger id than a06's: the id rule has it step aside
     jammed = a06._replace(jam=True)
     _run(round(45.0 / PERIOD), pose, goal, [jammed], p, mem, obs)
-    assert mem.n_yield > 650 and mem.stall < 1.0 and mem.stuck >= 44.9  # (from 10 s on)
+    assert mem.n_yield > 650 and mem.stall < 1.0 and mem.stuck >= 44.9  # (from 10-12 s on)
     assert mem.detour is None and mem.n_detour == 0  # not while stepping aside
     k = 0
     while mem.detour is None:  # a06 no longer jammed: once the hold is over, at once
@@ -168,15 +168,18 @@ def test_a_detour_goes_on_out_of_everyones_range_and_ends_with_its_time():
         _run(1, pose, goal, [], p, mem, obs)
         held += 1
         assert held <= round(_DETOUR_TIME / PERIOD) + 2
+    assert held >= round(_DETOUR_TIME / PERIOD) - 2  # to its time, alone
     assert mem.stuck == 0.0
     _run(20, pose, goal, [a06], p, mem, obs)
     assert mem.detour is None and mem.detours == 1
     # reaching the waypoint ends it too, alone or not
-    mem = Memory(PERIOD, "a05")
-    _run(round(_DETOUR_STALL / PERIOD) + 2, pose, goal, [a06], p, mem, obs)
-    wp = mem.detour
-    _run(1, (wp.x + 0.1, wp.y, wp.theta), goal, [], p, mem, obs)
-    assert mem.detour is None and mem.stuck == 0.0
+    for nbrs in ([], [a06]):
+        mem = Memory(PERIOD, "a05")
+        _run(round(_DETOUR_STALL / PERIOD) + 2, pose, goal, [a06], p, mem, obs)
+        wp = mem.detour
+        assert wp is not None
+        _run(1, (wp.x + 0.1, wp.y, wp.theta), goal, nbrs, p, mem, obs)
+        assert mem.detour is None and mem.stuck == 0.0
 
 
 def wrap_to(a, b):
