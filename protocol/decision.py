@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
 from typing import NamedTuple
 
 from protocol.fields import TINY, AgentBump, ObstacleGeom, obstacle_axis, static_plan, wrap
@@ -996,8 +997,11 @@ def _detour_step(x: float, y: float, dist_g: float, goal: Goal,
 
 def _for_goal(obstacles: Sequence[ObstacleGeom], goal: Goal) -> list[ObstacleGeom]:
     """The obstacles as prepared for another goal: only the plan's axes depend on it."""
-    return [ObstacleGeom(ob.ox, ob.oy, ob.radius, *obstacle_axis(ob.ox, ob.oy, goal.x, goal.y),
-                         ob.beta_f, ob.beta_z, ob.rho_f2, ob.rho_z) for ob in obstacles]
+    out = []
+    for ob in obstacles:
+        px, py = obstacle_axis(ob.ox, ob.oy, goal.x, goal.y)
+        out.append(replace(ob, px=px, py=py))
+    return out
 
 
 def _detour_point(x: float, y: float, goal: Goal, obstacles: Sequence[ObstacleGeom],
