@@ -171,7 +171,8 @@ class Memory:
         self.n_yield = 0  # control periods spent stepping aside
         # s among obstacles, with neighbours, without coming 0.1 m nearer the goal than
         # ever before (stepping aside does not stop it), and that nearest distance (m):
-        # the detour's clock. Time alone neither counts nor clears it; parked clears it.
+        # the detour's clock. Time alone does not count; progress restarts it, alone or
+        # not, and being parked (arrived, when alone) clears it.
         self.stuck = 0.0
         self.stuck_best = math.inf
         # a waypoint steered to instead of the goal, out of a knot among obstacles (decide:
@@ -423,23 +424,25 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # coming nearer (obstacle field 27: 0.3-0.5 m off a goal 3 cm outside ϱ_Z, for
         # 170 s); the speed cap and the slide keep the obstacles either way.
         home = False
-        if obstacles and memory.detour is None:
-            home = dist_g < _home_radius(params)
-            if dist_g < _ORBIT_REACH * params.rho:
-                if memory.orbit < params.jam_time:
-                    if dist_g < memory.orbit_best - _ORBIT_PROGRESS * params.rho:
-                        memory.orbit_best = dist_g
-                        memory.orbit = 0.0
-                    else:
-                        memory.orbit += memory.period
-                home = home or memory.orbit >= params.jam_time
-            elif memory.orbit_best != math.inf:
-                memory.orbit = 0.0
-                memory.orbit_best = math.inf
-        elif memory.detour is not None and memory.orbit_best != math.inf:
-            # a detour leads away: the orbit clock starts afresh once it is over
-            memory.orbit = 0.0
-            memory.orbit_best = math.inf
+        if obstacles:
+            if memory.detour is not None:
+                # a detour leads away: the orbit clock starts afresh once it is over
+                if memory.orbit_best != math.inf:
+                    memory.orbit = 0.0
+                    memory.orbit_best = math.inf
+            else:
+                home = dist_g < _home_radius(params)
+                if dist_g < _ORBIT_REACH * params.rho:
+                    if memory.orbit < params.jam_time:
+                        if dist_g < memory.orbit_best - _ORBIT_PROGRESS * params.rho:
+                            memory.orbit_best = dist_g
+                            memory.orbit = 0.0
+                        else:
+                            memory.orbit += memory.period
+                    home = home or memory.orbit >= params.jam_time
+                elif memory.orbit_best != math.inf:
+                    memory.orbit = 0.0
+                    memory.orbit_best = math.inf
         fx, fy, phi, phi_dot = field_and_rate(x, y, u_c * ct, u_c * st, goal, (), params,
                                               () if home else obstacles, bump)
         if obstacles:
