@@ -193,6 +193,17 @@ def max_min(bounds, low, high):
     return best_u
 
 
+def turn_first_np(theta, phi, phi_dot, u, floor, k_w, om, rho):
+    """(u, ω) once (26) asks for more than ω_max (as decide): u scaled by cos⁺ of the
+    heading error, not below ``floor`` nor ω_max · 0.125 ϱ, and (26) again with φ̇
+    scaled alike."""
+    e = wrap(theta - phi)
+    un = max(u * max(np.cos(e), 0.0), floor, om * 0.125 * rho)
+    if un >= u:
+        return u, np.clip(-k_w * e + phi_dot, -om, om)
+    return un, np.clip(-k_w * e + phi_dot * un / u, -om, om)
+
+
 def escape_np(nbrs, geo, p):
     """The pincer escape heading (as decide's _escape_heading): the direction of
     travel at u_max that maximises the smallest weighted opening rate over the
@@ -325,7 +336,11 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             return 0.0, 0.0, False, False, False
         F, phi, phi_dot = field_np(r, u_c * eta, goal, [], [], p, coef, dcoef)
         if np.dot(F, F) > TINY:
-            omega = np.clip(-p.k_omega * wrap(theta - phi) + phi_dot, -p.omega_max, p.omega_max)
+            omega = -p.k_omega * wrap(theta - phi) + phi_dot
+            if abs(omega) > p.omega_max:
+                u_c, omega = turn_first_np(theta, phi, phi_dot, u_c, 0.0, p.k_omega, p.omega_max,
+                                          p.rho)
+            omega = np.clip(omega, -p.omega_max, p.omega_max)
         else:
             omega = 0.0
         return u_c, omega, False, False, False
@@ -531,6 +546,9 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if p.phi_dot_fade > 0.0 and nf < p.phi_dot_fade:
             phi_dot *= nf / p.phi_dot_fade  # φ̇ faded where the blend nearly cancels
         omega = -k_w * wrap(theta - phi) + phi_dot
+        if abs(omega) > p.omega_max and u > 0.0 and esc is None and not n_b:
+            u, omega = turn_first_np(theta, phi, phi_dot, u, max(low, 0.0), k_w, p.omega_max,
+                                     p.rho)
     else:
         omega = 0.0
     omega = np.clip(omega, -p.omega_max, p.omega_max)

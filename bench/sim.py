@@ -9,6 +9,7 @@ the two cores.
 from __future__ import annotations
 
 import json
+import math
 import statistics
 import subprocess
 import sys
@@ -63,9 +64,12 @@ def agreement(n_sets: int = 200) -> dict:
     situation is then run again with its class-A neighbours reversing at every call,
     for the guard's Robust.guard_reversals; ``reversals`` counts the calls of those
     whose control differs with the rule off. Every fourth is also run with the agent
-    parked on its goal, for stepping aside (``step_aside``: the calls in which it did)."""
+    parked on its goal, for stepping aside (``step_aside``: the calls in which it did),
+    and every fifth with ω_max = 2 rad/s, for turning at the limit (``turn_first``: the
+    calls whose u it cut; with the default 10 rad/s it never acts)."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
+    from protocol import decision as dec
     from protocol.decision import Goal, Memory, decide
     from protocol.fields import AgentBump
     from protocol.params import Params, Robust
@@ -77,7 +81,8 @@ def agreement(n_sets: int = 200) -> dict:
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
     du = dw = 0.0
-    calls = plane = guard = reversals = step_aside = 0
+    calls = plane = guard = reversals = step_aside = turn_first = 0
+    slow = Params(omega_max=2.0)
     for k in range(n_sets):
         n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
         theta, goal, nbrs = _situation(rng, n, p)
@@ -110,6 +115,23 @@ def agreement(n_sets: int = 200) -> dict:
                 dw = max(dw, abs(d.omega - w))
                 calls += 1
             step_aside += m1.n_yield
+        if k % 5 == 0:
+            # the same situation turning at 2 rad/s: where (26) saturates, u is cut
+            m1, m2, m3 = Memory(), MemNp(), Memory()
+            for _ in range(5):
+                d = decide(0.0, 0.0, theta, goal, nbrs, slow, rb, m1, (), bump)
+                u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, slow, rb, m2, coef,
+                                                dcoef)
+                du = max(du, abs(d.u - u))
+                dw = max(dw, abs(d.omega - w))
+                calls += 1
+                # the rule off: no speed is too fast to turn at ω_max
+                saved, dec._TURN_RADIUS = dec._TURN_RADIUS, math.inf
+                try:
+                    d3 = decide(0.0, 0.0, theta, goal, nbrs, slow, rb, m3, (), bump)
+                finally:
+                    dec._TURN_RADIUS = saved
+                turn_first += d.u < d3.u
         if k % 3:
             continue
         # the same situation again, its class-A neighbours reversing at every call
@@ -130,7 +152,7 @@ def agreement(n_sets: int = 200) -> dict:
         plane += m1.n_plane
         guard += m1.n_guard
     return {"calls": calls, "du": du, "domega": dw, "plane": plane, "guard": guard,
-            "reversals": reversals, "step_aside": step_aside}
+            "reversals": reversals, "step_aside": step_aside, "turn_first": turn_first}
 
 
 def divergence(horizon: float = 10.0) -> dict:
@@ -288,7 +310,9 @@ def section(m: dict, quick: bool) -> str:
         f"replaced by the guard; every third situation run again with its class-A neighbours "
         f"reversing at every call, {ag['reversals']} controls changed by the guard's reversal "
         "rule; every fourth run again parked on its goal, "
-        f"{ag.get('step_aside', 0)} calls stepping aside) the baseline's "
+        f"{ag.get('step_aside', 0)} calls stepping aside; every fifth run again turning at "
+        f"2 rad/s, {ag.get('turn_first', 0)} speeds cut while turning at the limit) the "
+        "baseline's "
         f"controls agree with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
         f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
     ]

@@ -454,6 +454,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             if omega > om or omega < -om:
                 omega = om if omega > 0 else -om
                 memory.n_sat_omega += 1
+                u_c, omega = _turn_first(theta, phi, phi_dot, u_c, omega, 0.0,
+                                         om * _TURN_RADIUS * params.rho, params.k_omega, om)
         else:
             phi = theta
             omega = 0.0
@@ -929,6 +931,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if omega > om or omega < -om:
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
+        # not backing off, not escaping (each sets its own heading and speed), and not
+        # with a class-B in view: one closing leaves no time to stand and turn
+        if u > 0.0 and esc is None and not n_b:
+            u, omega = _turn_first(theta, phi, phi_dot, u, omega, low if low > 0.0 else 0.0,
+                                   om * _TURN_RADIUS * params.rho, k_w, om)
     if obstacles and omega:
         u = _end_heading_cap(x, y, theta, omega, memory.period, u, u_free, obstacles)
     horizon = robust.guard_horizon
@@ -950,6 +957,39 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
                                  memory.jammed))
+
+
+# in agent radii ϱ: a turn at ω_max sweeping a circle this wide (5 cm for 0.4 m
+# agents) is left alone (_turn_first)
+_TURN_RADIUS = 0.125
+
+
+def _turn_first(theta: float, phi: float, phi_dot: float, u: float, omega: float,
+                floor: float, wide: float, k_w: float, om: float) -> tuple[float, float]:
+    """decide's (u, ω) once (26) asks for more than ω_max (ours; the paper's ω is not
+    bounded): u scaled by cos⁺ of the heading error, but not below ``floor`` (the speed
+    law's lower bound, or 0) nor below ``wide`` (ω_max · _TURN_RADIUS ϱ: a speed whose
+    turn at ω_max sweeps no wider circle is left alone, so with the default 10 rad/s
+    the rule never acts), and ω by (26) again with φ̇ scaled alike (the feed-forward of
+    the agent's own motion is proportional to u), within ±ω_max.
+
+    Why: at full speed a heading that cannot keep up with the field circles. With
+    ω_max = 2 rad/s an agent skirting a parked neighbour's d_r circled 0.24 m loops at
+    0.49 m/s for good, its heading 1-2.5 rad off the field (dense crossing 2; what the
+    rule changes elsewhere: docs/protocol.md §13)."""
+    if u <= wide:
+        return u, omega
+    e = wrap(theta - phi)
+    c = math.cos(e)
+    un = u * c if c > 0.0 else 0.0
+    if un < floor:
+        un = floor
+    if un < wide:
+        un = wide
+    if un >= u:
+        return u, omega
+    w = -k_w * e + phi_dot * (un / u)
+    return un, om if w > om else (-om if w < -om else w)
 
 
 _DETOUR_STALL = 40.0  # s stuck (Memory.stuck) before a detour

@@ -19,9 +19,13 @@ def test_the_baseline_and_decide_give_the_same_controls():
     # (47 of them) with the class-A neighbours reversing at every call, for the guard's
     # reversal rule; every fourth (35) again parked on its goal, for stepping aside for a
     # neighbour busy with a class-B (a broken mirror of it gave du = 0.5 m/s here)
+    # every fifth (28) again turning at 2 rad/s, for turning at the limit (with the
+    # default 10 rad/s it never acts)
     ag = agreement(n_sets=140)
-    assert ag["calls"] == 700 + 47 * 5 + 35 * 5 and ag["plane"] > 50 and ag["guard"] > 100
+    assert ag["calls"] == 700 + 47 * 5 + 35 * 5 + 28 * 5
+    assert ag["plane"] > 50 and ag["guard"] > 100
     assert ag["reversals"] > 10
     assert ag["step_aside"] >= 5
+    assert ag["turn_first"] >= 20
     assert ag["du"] < 1e-9
     assert ag["domega"] < 1e-9

@@ -19,6 +19,7 @@ from protocol.decision import (
     Memory,
     Neighbour,
     Sensed,
+    _turn_first,
     build_neighbours,
     decide,
     field_and_rate,
@@ -208,6 +209,54 @@ def test_steering_law_26_and_saturation():
     m = Memory()
     d = run([], theta=3.0, goal=goal, params=Params(omega_max=0.5), memory=m)
     assert d.omega == pytest.approx(-0.5) and m.n_sat_omega == 1
+
+
+@pytest.mark.parametrize("theta", [0.5, 1.0, 2.0, 3.0, -1.0])
+def test_a_turn_at_omega_max_slows_by_the_cosine_of_the_heading_error(theta):
+    # Alone, the field along +x at the origin (φ = 0): with ω_max = 10 the paper's u,
+    # with ω_max = 0.5 (26) saturates and u is u_c cos⁺(θ − φ), but not below
+    # ω_max ϱ/8 = 0.025 m/s: nearly standing once the field is behind, turning towards
+    # it at ω_max either way.
+    fast = run([], theta=theta)
+    assert fast.phi == 0.0 and fast.u == pytest.approx(UC) and abs(fast.omega) < 10.0
+    m = Memory()
+    slow = run([], theta=theta, params=Params(omega_max=0.5), memory=m)
+    assert m.n_sat_omega == 1
+    assert slow.u == pytest.approx(max(UC * math.cos(theta), 0.5 * P.rho / 8), abs=1e-12)
+    assert slow.omega == pytest.approx(-0.5 if theta > 0 else 0.5)
+
+
+def test_a_turn_at_the_default_omega_max_keeps_the_papers_speed():
+    # (26) asks for 15 rad/s and gets 10, with the field behind: at 10 rad/s the
+    # nominal speed (≤ k_u = 0.5 m/s) turns on a circle of 5 cm at most, left alone
+    m = Memory()
+    d = run([], theta=3.0, params=Params(k_omega=5.0), memory=m)
+    assert m.n_sat_omega == 1 and d.omega == -10.0 and d.u == pytest.approx(UC)
+
+
+def test_a_turn_at_omega_max_slows_with_class_a_neighbours_but_not_with_a_class_b_in_view():
+    # The field behind (θ = 2 rad, φ = 0), a body 1.22 m off beside and behind, beyond
+    # d_c: a class-A neighbour leaves the rule on, a class-B in view turns it off
+    # (docs/protocol.md §13).
+    p = Params(omega_max=0.5)
+    with_a = run([nb_a(-1.2, 0.2, math.pi, 0.3)], theta=2.0, params=p)
+    with_b = run([nb_b(-1.2, 0.2, math.pi)], theta=2.0, params=p)
+    assert CASES[with_a.case] == CASES[with_b.case] == "free"
+    assert with_a.u == pytest.approx(0.5 * P.rho / 8) and with_a.omega == -0.5
+    assert with_b.u == pytest.approx(UC) and with_b.omega == -0.5
+
+
+def test_turn_first_keeps_the_speed_laws_lower_bound_and_scales_the_feed_forward():
+    # (θ, φ, φ̇, u, ω, floor, wide, k_ω, ω_max): a lower bound above u cos e wins, and so
+    # does the floor of wide turns; u is never raised; φ̇ scales with the speed
+    assert _turn_first(1.2, 0.0, 0.0, 0.5, -2.0, 0.3, 0.0, 2.5, 2.0) == (0.3, -2.0)
+    assert _turn_first(1.2, 0.0, 0.0, 0.5, -2.0, 0.0, 0.3, 2.5, 2.0) == (0.3, -2.0)
+    assert _turn_first(1.2, 0.0, 0.0, 0.5, -2.0, 0.6, 0.0, 2.5, 2.0) == (0.5, -2.0)
+    assert _turn_first(1.2, 0.0, 0.0, 0.5, -2.0, 0.0, 0.6, 2.5, 2.0) == (0.5, -2.0)
+    u, w = _turn_first(0.3, 0.0, 6.0, 0.5, 5.5, 0.0, 0.0, 2.5, 5.5)  # (26) asked 5.25
+    assert u == pytest.approx(0.5 * math.cos(0.3))
+    assert w == pytest.approx(-2.5 * 0.3 + 6.0 * math.cos(0.3))
+    assert _turn_first(2.0, 0.0, 1.0, 0.5, -2.0, 0.0, 0.0, 2.5, 2.0) == (0.0, -2.0)
 
 
 def test_heading_gain_is_k_omega_b_while_a_class_b_is_within_d_c():

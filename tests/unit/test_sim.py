@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from protocol.scenario import load_scenario
-from tests.support.gen import perturbed_circle, perturbed_starts, random_crossing
+from protocol.scenario import load_scenario, parse_scenario
+from tests.support.gen import dense_crossing, perturbed_circle, perturbed_starts, random_crossing
 from world.sim import simulate
 
 REQUIRED = {"scenario", "mode", "duration", "agents", "min_distance", "collisions", "violations",
@@ -128,6 +128,21 @@ def test_a_jammed_circle_swap_flows_round_under_delay_and_loss():
     arrives (docs/protocol.md §8)."""
     ch = {"delay": 0.2, "jitter": 0.05, "loss": 0.3}
     s = simulate(perturbed_circle(2, n=24, radius=8.0, duration=200.0, channel=ch)).summary
+    _safe_and_arrived(s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("make", [lambda: dense_crossing(2), lambda: dense_crossing(7),
+                                  lambda: perturbed_circle(1, n=24)],
+                         ids=["dense-2", "dense-7", "circle24-1"])
+def test_agents_that_turn_at_most_2_rad_s_arrive(make):
+    """ω_max = 2 rad/s (a real robot's, against the default 10): without slowing while
+    (26) saturates, one or two agents in each of these circled near parked ones for
+    good (0.24 m loops at 0.49 m/s, its heading 1-2.5 rad off the field)."""
+    sc = make()
+    data = sc.to_dict()
+    data["params"]["omega_max"] = 2.0
+    s = simulate(parse_scenario(data, sc.source)).summary
     _safe_and_arrived(s)
 
 
