@@ -80,9 +80,20 @@ def agreement(n_sets: int = 200) -> dict:
     coef = bump_coefficients(p.d_r, p.d_c)
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
-    du = dw = 0.0
-    calls = plane = guard = reversals = step_aside = turn_first = 0
+    worst = {"du": 0.0, "domega": 0.0, "calls": 0}
+    plane = guard = reversals = step_aside = turn_first = 0
     slow = Params(omega_max=2.0)
+
+    def both(theta, goal, g, nbrs, nps, params, m1, m2):
+        """One call of decide and of the baseline on the same input: decide's Decision."""
+        d = decide(0.0, 0.0, theta, goal, nbrs, params, rb, m1, (), bump)
+        u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, params, rb, m2, coef,
+                                        dcoef)
+        worst["du"] = max(worst["du"], abs(d.u - u))
+        worst["domega"] = max(worst["domega"], abs(d.omega - w))
+        worst["calls"] += 1
+        return d
+
     for k in range(n_sets):
         n = (0, 1, 2, 3, 4, 6, 8)[k % 7]
         theta, goal, nbrs = _situation(rng, n, p)
@@ -94,11 +105,7 @@ def agreement(n_sets: int = 200) -> dict:
         g = make_goal(goal.x, goal.y, goal.theta)
         m1, m2 = Memory(), MemNp()
         for _ in range(5):
-            d = decide(0.0, 0.0, theta, goal, nbrs, p, rb, m1, (), bump)
-            u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, p, rb, m2, coef, dcoef)
-            du = max(du, abs(d.u - u))
-            dw = max(dw, abs(d.omega - w))
-            calls += 1
+            both(theta, goal, g, nbrs, nps, p, m1, m2)
         plane += m1.n_plane
         guard += m1.n_guard
         if k % 4 == 0:
@@ -108,23 +115,13 @@ def agreement(n_sets: int = 200) -> dict:
             m1, m2 = Memory(), MemNp()
             m1.arrived = m2.arrived = True
             for _ in range(5):
-                d = decide(0.0, 0.0, theta, pg, nbrs, p, rb, m1, (), bump)
-                u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, pg_np, nps, p, rb, m2, coef,
-                                                dcoef)
-                du = max(du, abs(d.u - u))
-                dw = max(dw, abs(d.omega - w))
-                calls += 1
+                both(theta, pg, pg_np, nbrs, nps, p, m1, m2)
             step_aside += m1.n_yield
         if k % 5 == 0:
             # the same situation turning at 2 rad/s: where (26) saturates, u is cut
             m1, m2, m3 = Memory(), MemNp(), Memory()
             for _ in range(5):
-                d = decide(0.0, 0.0, theta, goal, nbrs, slow, rb, m1, (), bump)
-                u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, slow, rb, m2, coef,
-                                                dcoef)
-                du = max(du, abs(d.u - u))
-                dw = max(dw, abs(d.omega - w))
-                calls += 1
+                d = both(theta, goal, g, nbrs, nps, slow, m1, m2)
                 # the rule off: no speed is too fast to turn at ω_max
                 saved, dec._TURN_RADIUS = dec._TURN_RADIUS, math.inf
                 try:
@@ -142,17 +139,13 @@ def agreement(n_sets: int = 200) -> dict:
                 for nb in nps:
                     if not nb.is_b:
                         nb.u = -nb.u
-            d = decide(0.0, 0.0, theta, goal, nbrs, p, rb, m1, (), bump)
-            u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, p, rb, m2, coef, dcoef)
-            du = max(du, abs(d.u - u))
-            dw = max(dw, abs(d.omega - w))
-            calls += 1
+            d = both(theta, goal, g, nbrs, nps, p, m1, m2)
             d3 = decide(0.0, 0.0, theta, goal, nbrs, p, plain, m3, (), bump)
             reversals += (d3.u, d3.omega) != (d.u, d.omega)
         plane += m1.n_plane
         guard += m1.n_guard
-    return {"calls": calls, "du": du, "domega": dw, "plane": plane, "guard": guard,
-            "reversals": reversals, "step_aside": step_aside, "turn_first": turn_first}
+    return {**worst, "plane": plane, "guard": guard, "reversals": reversals,
+            "step_aside": step_aside, "turn_first": turn_first}
 
 
 def divergence(horizon: float = 10.0) -> dict:
