@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocol.decision import _TURN_RADIUS  # the same floor of wide turns as decide
 from protocol.scenario import Scenario
 
 TINY = 1e-12
@@ -195,10 +196,10 @@ def max_min(bounds, low, high):
 
 def turn_first_np(theta, phi, phi_dot, u, floor, k_w, om, rho):
     """(u, ω) once (26) asks for more than ω_max (as decide): u scaled by cos⁺ of the
-    heading error, not below ``floor`` nor ω_max · 0.125 ϱ, and (26) again with φ̇
+    heading error, not below ``floor`` nor ω_max · _TURN_RADIUS ϱ, and (26) again with φ̇
     scaled alike."""
     e = wrap(theta - phi)
-    un = max(u * max(np.cos(e), 0.0), floor, om * 0.125 * rho)
+    un = max(u * max(np.cos(e), 0.0), floor, om * _TURN_RADIUS * rho)
     if un >= u:
         return u, np.clip(-k_w * e + phi_dot, -om, om)
     return un, np.clip(-k_w * e + phi_dot * un / u, -om, om)
@@ -546,7 +547,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if p.phi_dot_fade > 0.0 and nf < p.phi_dot_fade:
             phi_dot *= nf / p.phi_dot_fade  # φ̇ faded where the blend nearly cancels
         omega = -k_w * wrap(theta - phi) + phi_dot
-        if abs(omega) > p.omega_max and u > 0.0 and esc is None and not n_b:
+        if abs(omega) > p.omega_max and not n_b:
             u, omega = turn_first_np(theta, phi, phi_dot, u, max(low, 0.0), k_w, p.omega_max,
                                      p.rho)
     else:

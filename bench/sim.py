@@ -66,7 +66,7 @@ def agreement(n_sets: int = 200) -> dict:
     whose control differs with the rule off. Every fourth is also run with the agent
     parked on its goal, for stepping aside (``step_aside``: the calls in which it did),
     and every fifth with ω_max = 2 rad/s, for turning at the limit (``turn_first``: the
-    calls whose u it cut; with the default 10 rad/s it never acts)."""
+    calls whose u it cut; with the default parameters it never acts)."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol import decision as dec

@@ -931,9 +931,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if omega > om or omega < -om:
         omega = om if omega > 0 else -om
         memory.n_sat_omega += 1
-        # not backing off, not escaping (each sets its own heading and speed), and not
-        # with a class-B in view: one closing leaves no time to stand and turn
-        if u > 0.0 and esc is None and not n_b:
+        # not with a class-B in view: one closing leaves no time to stand and turn (this
+        # also keeps it out of the escape, which needs two)
+        if not n_b:
             u, omega = _turn_first(theta, phi, phi_dot, u, omega, low if low > 0.0 else 0.0,
                                    om * _TURN_RADIUS * params.rho, k_w, om)
     if obstacles and omega:
@@ -969,9 +969,12 @@ def _turn_first(theta: float, phi: float, phi_dot: float, u: float, omega: float
     """decide's (u, ω) once (26) asks for more than ω_max (ours; the paper's ω is not
     bounded): u scaled by cos⁺ of the heading error, but not below ``floor`` (the speed
     law's lower bound, or 0) nor below ``wide`` (ω_max · _TURN_RADIUS ϱ: a speed whose
-    turn at ω_max sweeps no wider circle is left alone, so with the default 10 rad/s
-    the rule never acts), and ω by (26) again with φ̇ scaled alike (the feed-forward of
-    the agent's own motion is proportional to u), within ±ω_max.
+    turn at ω_max sweeps no wider circle is left alone; with the default parameters
+    that is 0.5 m/s, which the nominal speed k_u tanh(·) and yield_speed never exceed,
+    so the rule never acts there), and ω by (26) again with φ̇ scaled alike, within
+    ±ω_max. (The feed-forward of the agent's own motion is proportional to u; the part
+    of φ̇ from the neighbours' motion is not, and scaling it too is an approximation.)
+    u ≤ ``wide``, backing off included, is returned as it is.
 
     Why: at full speed a heading that cannot keep up with the field circles. With
     ω_max = 2 rad/s an agent skirting a parked neighbour's d_r circled 0.24 m loops at

@@ -20,7 +20,7 @@ def test_the_baseline_and_decide_give_the_same_controls():
     # reversal rule; every fourth (35) again parked on its goal, for stepping aside for a
     # neighbour busy with a class-B (a broken mirror of it gave du = 0.5 m/s here)
     # every fifth (28) again turning at 2 rad/s, for turning at the limit (with the
-    # default 10 rad/s it never acts)
+    # default parameters it never acts)
     ag = agreement(n_sets=140)
     assert ag["calls"] == 700 + 47 * 5 + 35 * 5 + 28 * 5
     assert ag["plane"] > 50 and ag["guard"] > 100

@@ -253,9 +253,11 @@ def test_turn_first_keeps_the_speed_laws_lower_bound_and_scales_the_feed_forward
     assert _turn_first(1.2, 0.0, 0.0, 0.5, -2.0, 0.0, 0.3, 2.5, 2.0) == (0.3, -2.0)
     assert _turn_first(1.2, 0.0, 0.0, 0.5, -2.0, 0.6, 0.0, 2.5, 2.0) == (0.5, -2.0)
     assert _turn_first(1.2, 0.0, 0.0, 0.5, -2.0, 0.0, 0.6, 2.5, 2.0) == (0.5, -2.0)
-    u, w = _turn_first(0.3, 0.0, 6.0, 0.5, 5.5, 0.0, 0.0, 2.5, 5.5)  # (26) asked 5.25
-    assert u == pytest.approx(0.5 * math.cos(0.3))
-    assert w == pytest.approx(-2.5 * 0.3 + 6.0 * math.cos(0.3))
+    # (26) asks −2.5 + 10 = 7.5 rad/s of 5.5; at the speed cut by cos 1, φ̇ is cut alike
+    # and ω = −2.5 + 10 cos 1 ≈ 2.9 is within the limit
+    u, w = _turn_first(1.0, 0.0, 10.0, 0.5, 5.5, 0.0, 0.0, 2.5, 5.5)
+    assert u == pytest.approx(0.5 * math.cos(1.0))
+    assert w == pytest.approx(-2.5 + 10.0 * math.cos(1.0)) and w < 5.5
     assert _turn_first(2.0, 0.0, 1.0, 0.5, -2.0, 0.0, 0.0, 2.5, 2.0) == (0.0, -2.0)
 
 
