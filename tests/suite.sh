@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # `make test`: the whole suite in about the wall time of its real-time half.
 #
-# tests/unit is pure computation (about 360 CPU-s); the rest starts real processes and
+# tests/unit is pure computation (about 360 CPU-s, 495 s in one process on 2026-12-20,
+# its three slowest tests 56, 52 and 24 s); the rest starts real processes and
 # Zenoh sessions on the wall clock and uses under one of the two cores on average
 # (72 % of one core over 345 s, measured 2026-12-20), waiting on timers most of the
 # time. So the unit tests run beside it under SCHED_IDLE: the kernel gives them only
@@ -50,8 +51,10 @@ stop() {
 trap 'stop 130' INT
 trap 'stop 143' TERM
 
-# its own cache dir: two pytest sessions must not rewrite one lastfailed file
-"${idle[@]}" "$py" -m pytest -q -n "$jobs" -o cache_dir=.pytest_cache/unit tests/unit \
+# its own cache dir: two pytest sessions must not rewrite one lastfailed file; worksteal,
+# so that the last long tests are shared out as workers free up (one run each,
+# 2026-12-20: the unit half 528 s with the default scheduling, 490 s with it)
+"${idle[@]}" "$py" -m pytest -q -n "$jobs" --dist worksteal -o cache_dir=.pytest_cache/unit tests/unit \
   </dev/null >"$log" 2>&1 &
 upid=$!
 echo "tests/unit: running beside the rest at idle priority (${idle[*]:-no idle class}); log in $log"
