@@ -39,14 +39,26 @@ def test_the_heading_stays_within_minus_pi_and_pi():
     assert got[0, 2] == pytest.approx(3.1 + 1.0 - 2 * math.pi)
 
 
-def test_the_step_is_the_c_librarys_arithmetic_to_the_last_bit():
+@pytest.mark.parametrize("py_rows", [1000, 0], ids=["python", "numpy"])
+def test_the_step_is_the_c_librarys_arithmetic_to_the_last_bit(py_rows, monkeypatch):
     """Runs are the same on every machine only if no numpy transcendental is in the
     step: numpy's AVX-512 sin and cos differ from the C library's in the last bit
-    (world/kinematics.py), and a crowd turns one bit into another run."""
+    (world/kinematics.py), and a crowd turns one bit into another run. The small
+    fleet's row loop and the large one's arrays give the same bits, standing bodies
+    (u = 0, the row loop's shortcut) and signed zeros among them."""
+    import world.kinematics
+
+    monkeypatch.setattr(world.kinematics, "_PY_ROWS", py_rows)
     rng = np.random.default_rng(9)
     p = np.column_stack([rng.uniform(-5, 5, (200, 2)), rng.uniform(-math.pi, math.pi, 200)])
     c = np.column_stack([rng.uniform(-1, 1, 200), rng.uniform(-10, 10, 200)])
     c[:20, 1] = 0.0
+    c[20:60, 0] = 0.0  # standing, turning or not
+    c[40:50, 1] = 0.0
+    c[60, 0] = -0.0
+    p[20:26, 0] = [0.0, -0.0, 0.0, -0.0, 1.0, -1.0]
+    p[20:26, 1] = [-0.0, 0.0, 2.0, -2.0, 0.0, -0.0]
+    p[24:26, 2] = [0.5, -2.5]  # cos < 0 at -2.5: x + (−0) must keep its sign
     dt = 0.01
     want = []
     for (x, y, th), (u, w) in zip(p.tolist(), c.tolist(), strict=True):
@@ -54,7 +66,14 @@ def test_the_step_is_the_c_librarys_arithmetic_to_the_last_bit():
         f = 1.0 if abs(w * dt) < 1e-9 else math.sin(half) / half
         want.append([x + u * dt * f * math.cos(th + half), y + u * dt * f * math.sin(th + half),
                      math.atan2(math.sin(th + w * dt), math.cos(th + w * dt))])
-    assert unicycle_step(p, c, dt).tolist() == want
+    got = unicycle_step(p, c, dt)
+    assert got.tolist() == want
+    assert [math.copysign(1.0, v) for v in got[20:26, :2].ravel()] == [
+        math.copysign(1.0, v) for row in want[20:26] for v in row[:2]]
+    # a non-contiguous out is filled as well
+    wide = np.zeros((200, 6))
+    assert unicycle_step(p, c, dt, out=wide[:, ::2]).tolist() == want
+    assert wide[:, 1::2].tolist() == np.zeros((200, 3)).tolist()
 
 
 def test_out_is_filled_and_an_empty_fleet_is_fine():
@@ -85,6 +104,11 @@ def test_the_simulators_batch_of_commands_obeys_the_single_command_rule(py_upto,
         one.set_control(k, u, w)
     many.set_controls(idx, [u for u, _ in cmds], [w for _, w in cmds])
     assert np.array_equal(one.controls, many.controls)
+    # a subset of the agents (some are down): only their rows change
+    part = WorldCore(sc)
+    part.set_controls([1, 3], [0.1, 0.2], [0.3, 0.4])
+    assert part.controls[[1, 3]].tolist() == [[0.1, 0.3], [0.2, 0.4]]
+    assert not part.controls[[0, 2, 4, 5, 6, 7]].any()
     with pytest.raises(ValueError, match="8 agents but 1 u"):
         many.set_controls(idx, [0.1], [0.2] * 8)  # numpy would spread it over all
     p = sc.params
