@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 _ALL_PAIRS_MAX = 160  # measured crossover with the cell list on this machine
+_PY_PAIRS = 32  # up to this many close pairs, SafetyRecord.update works pair by pair
 # Cell offsets that, with the cell itself, cover every neighbouring cell once.
 _FORWARD = ((0, 0), (1, -1), (1, 0), (1, 1), (0, 1))
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -94,6 +95,7 @@ class SafetyRecord:
                  cutoff: float | None = None) -> None:
         self.ids = list(ids)
         self.is_a = np.array([c == "A" for c in classes], dtype=bool)
+        self._a = self.is_a.tolist()
         self.n = len(self.ids)
         self.rho = float(rho)
         self.d_m = float(d_m)
@@ -120,7 +122,9 @@ class SafetyRecord:
         self.steps += 1
         I, J, D = close_pairs(xs, ys, self.cutoff)
         d_aa = d_ab = math.nan
-        if D.size:
+        if 0 < D.size <= _PY_PAIRS:
+            d_aa, d_ab = self._few(t, I.tolist(), J.tolist(), D.tolist())
+        elif D.size:
             ai = self.is_a[I]
             aj = self.is_a[J]
             aa = ai & aj
@@ -137,7 +141,7 @@ class SafetyRecord:
                 np.minimum.at(self.per_agent_min, J[counted], D[counted])
                 bad = counted & (D < self.d_m)
                 if bad.any():
-                    self._mark(t, I[bad], J[bad], D[bad])
+                    self._mark(t, I[bad].tolist(), J[bad].tolist(), D[bad].tolist())
         self.last_d_aa = d_aa
         self.last_d_ab = d_ab
         if self.obstacles.size:
@@ -154,9 +158,50 @@ class SafetyRecord:
                     self.first_collision = t
         return I, J, D
 
-    def _mark(self, t: float, I: np.ndarray, J: np.ndarray, D: np.ndarray) -> None:
+    def _few(self, t: float, I: list[int], J: list[int], D: list[float]
+             ) -> tuple[float, float]:
+        """update's work on a few close pairs, pair by pair: the same figures as its
+        masks and reductions, which cost a microsecond or so each however few the
+        pairs (measured: a step of the 30-agent reference scenario has 1–5)."""
+        is_a = self._a
+        per = self.per_agent_min
+        d_m = self.d_m
+        d_aa = d_ab = math.inf
+        bad_i: list[int] = []
+        bad_j: list[int] = []
+        bad_d: list[float] = []
+        for i, j, d in zip(I, J, D, strict=True):
+            if is_a[i]:
+                if is_a[j]:
+                    if d < d_aa:
+                        d_aa = d
+                elif d < d_ab:
+                    d_ab = d
+            elif is_a[j]:
+                if d < d_ab:
+                    d_ab = d
+            else:
+                continue  # B–B: not counted
+            if d < per[i]:
+                per[i] = d
+            if d < per[j]:
+                per[j] = d
+            if d < d_m:
+                bad_i.append(i)
+                bad_j.append(j)
+                bad_d.append(d)
+        if d_aa < self.min_aa:
+            self.min_aa = d_aa
+        if d_ab < self.min_ab:
+            self.min_ab = d_ab
+        if bad_d:
+            self._mark(t, bad_i, bad_j, bad_d)
+        return (d_aa if d_aa != math.inf else math.nan,
+                d_ab if d_ab != math.inf else math.nan)
+
+    def _mark(self, t: float, I: list[int], J: list[int], D: list[float]) -> None:
         touch = 2.0 * self.rho
-        for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
+        for i, j, d in zip(I, J, D, strict=True):
             pair = (self.ids[i], self.ids[j])
             self.violation_pairs.setdefault(pair, t)
             if self.first_violation is None:

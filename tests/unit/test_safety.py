@@ -58,3 +58,41 @@ def test_obstacle_clearance_and_contact():
     rec.update(0.1, np.array([[0.65, 0.0, 0.0]]))
     s = rec.summary()
     assert s["min_distance"]["obstacle"] == pytest.approx(-0.05) and s["collisions"] == 1
+
+
+def _record_of(py_pairs, monkeypatch, n_a, n_b, seed):
+    import world.safety
+
+    monkeypatch.setattr(world.safety, "_PY_PAIRS", py_pairs)
+    rng = np.random.default_rng(seed)
+    n = n_a + n_b
+    rec = SafetyRecord([f"x{k}" for k in range(n)], ["A"] * n_a + ["B"] * n_b, rho=0.4,
+                       d_m=0.8, cutoff=1.6)
+    xy = rng.uniform(-2.0, 2.0, (n, 2))
+    lasts = []
+    for step in range(40):
+        xy += rng.normal(0.0, 0.08, (n, 2))
+        poses = np.c_[xy, np.zeros(n)]
+        I, J, D = rec.update(0.01 * step, poses)
+        lasts.append((rec.last_d_aa, rec.last_d_ab, I.tolist(), J.tolist(), D.tolist()))
+    return rec, lasts
+
+
+@pytest.mark.parametrize("n_a,n_b", [(6, 0), (5, 3), (1, 4), (8, 8)])
+def test_the_pair_by_pair_path_gives_the_masked_paths_figures(n_a, n_b, monkeypatch):
+    """With few close pairs SafetyRecord.update works pair by pair (fewer numpy
+    calls); both ways must give the same figures to the bit: each step's smallest
+    A–A and A–B distances (NaN for none), the per-agent minima, and every violating
+    and colliding pair with the time it first did."""
+    few, few_lasts = _record_of(10**6, monkeypatch, n_a, n_b, n_a * 10 + n_b)
+    masked, masked_lasts = _record_of(0, monkeypatch, n_a, n_b, n_a * 10 + n_b)
+    assert np.array_equal(few.per_agent_min, masked.per_agent_min)
+    assert few.summary() == masked.summary()
+    assert few.violation_pairs == masked.violation_pairs and few.violation_pairs
+    assert few.collision_pairs == masked.collision_pairs
+    assert (few.first_violation, few.first_collision) == (masked.first_violation,
+                                                          masked.first_collision)
+    assert np.array_equal(np.array(few_lasts, dtype=object)[:, :2].astype(float),
+                          np.array(masked_lasts, dtype=object)[:, :2].astype(float),
+                          equal_nan=True)
+    assert [x[2:] for x in few_lasts] == [x[2:] for x in masked_lasts]
