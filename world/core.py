@@ -39,6 +39,13 @@ class WorldCore:
         self.is_a = np.array([c == "A" for c in self.classes], dtype=bool)
         self.a_idx = np.nonzero(self.is_a)[0]
         self.b_idx = np.nonzero(~self.is_a)[0]
+        # set_controls' usual rows, as a slice where they are contiguous (no index
+        # array built from a list on every call)
+        self._a_list = self.a_idx.tolist()
+        lo = self._a_list[0] if self._a_list else 0
+        self._a_rows: slice | np.ndarray = (
+            slice(lo, lo + len(self._a_list))
+            if self._a_list == list(range(lo, lo + len(self._a_list))) else self.a_idx)
         self.n = len(agents)
         self.poses = np.array([a.start for a in agents], dtype=float).reshape(self.n, 3)
         self._next = np.empty_like(self.poses)
@@ -105,13 +112,20 @@ class WorldCore:
         om = self.omega_max
         if n <= _PY_CONTROLS:
             isfinite = math.isfinite
-            rows = []
+            flat: list[float] = []
+            put = flat.append
             for uc, wc in zip(u, omega, strict=True):
                 if not (isfinite(uc) and isfinite(wc)):
                     uc = wc = 0.0
-                rows.append((um if uc > um else -um if uc < -um else uc,
-                             om if wc > om else -om if wc < -om else wc))
-            self.controls[idx] = rows
+                put(um if uc > um else -um if uc < -um else uc)
+                put(om if wc > om else -om if wc < -om else wc)
+            # one flat array, then one fancy-indexed write: numpy converts a list of
+            # pairs row by row (measured at 30: 4 against 9 µs)
+            rows = np.array(flat).reshape(n, 2)
+            if idx == self._a_list:  # every class-A agent (the simulator, nobody down)
+                self.controls[self._a_rows] = rows
+            else:
+                self.controls[idx] = rows
             return
         uu = np.array(u, dtype=float)
         ww = np.array(omega, dtype=float)
@@ -144,7 +158,7 @@ class WorldCore:
                 self.recorder.add_pose(self.t, self.poses)
                 self.safety.observe_far(self.poses)
                 self._classify()
-        self.arrivals.update(self.t, self.poses[self.a_idx, :2])
+        self.arrivals.update(self.t, self.poses[self._a_rows, :2])
         t0, xy0 = self._stall_mark
         if self.t - t0 >= self._stall_window:
             self._check_stall(xy0)

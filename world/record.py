@@ -122,11 +122,12 @@ class Trajectory:
 class _Series:
     """A growable (capacity, *shape) float64 buffer; doubling keeps appends amortised O(1)."""
 
-    __slots__ = ("_buf", "_n")
+    __slots__ = ("_buf", "_n", "_tail")
 
     def __init__(self, shape: tuple[int, ...], capacity: int) -> None:
         self._buf = np.empty((max(capacity, _MIN_CAPACITY), *shape), dtype=np.float64)
         self._n = 0
+        self._tail: float = math.nan  # the last scalar appended (last(), without numpy)
 
     def __len__(self) -> int:
         return self._n
@@ -138,9 +139,12 @@ class _Series:
             self._buf = grown
         self._buf[self._n] = row
         self._n += 1
+        if not self._buf.ndim - 1:
+            self._tail = float(row)
 
     def last(self) -> float:
-        return float(self._buf[self._n - 1])
+        """The last value of a series of scalars."""
+        return self._tail
 
     def snapshot(self) -> np.ndarray:
         return self._buf[: self._n].copy()

@@ -57,13 +57,19 @@ class Arrivals:
 
     def __init__(self, goals: np.ndarray, tolerance: float) -> None:
         self.goals = np.asarray(goals, dtype=float)[:, :2]
+        self._gx = self.goals[:, 0].copy()
+        self._gy = self.goals[:, 1].copy()
         self.tol = tolerance
         self.since = np.full(len(self.goals), np.nan)
         self.inside = np.zeros(len(self.goals), dtype=bool)
 
     def update(self, t: float, xy: np.ndarray) -> None:
-        d = np.hypot(xy[:, 0] - self.goals[:, 0], xy[:, 1] - self.goals[:, 1])
+        d = np.hypot(xy[:, 0] - self._gx, xy[:, 1] - self._gy)
         now_in = d <= self.tol
+        # since is NaN exactly where inside is False, so nothing changes unless some
+        # agent crossed the tolerance (most steps: skip the masked writes)
+        if not (now_in != self.inside).any():
+            return
         entered = now_in & ~self.inside
         self.since[entered] = t
         self.since[~now_in] = np.nan
