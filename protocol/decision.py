@@ -342,17 +342,6 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     counters). ``bump`` caches the coefficients of (21); pass one built from
     ``params`` to save the work on every call.
     """
-    d_m = params.d_m
-    d_c = params.d_c
-    d_eps = params.d_r - params.epsilon
-    u_max = params.u_max
-    hyst = params.hysteresis
-    eps_i = params.epsilon_i
-    inflate = robust.inflate
-    margin = robust.margin
-    ct = math.cos(theta)
-    st = math.sin(theta)
-
     dgx = x - goal.x
     dgy = y - goal.y
     dist_g = math.sqrt(dgx * dgx + dgy * dgy)
@@ -414,6 +403,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if u_c == 0.0:
             return _tuple_new(Decision, (0.0, 0.0, False, False, False, theta, _FREE, 0, 0,
                                          math.inf, False))
+        ct = math.cos(theta)
+        st = math.sin(theta)
         u_free = u_c
         if obstacles:
             u_c = _obstacle_cap(x, y, ct, st, u_c, obstacles, memory.period)
@@ -484,6 +475,17 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # with d_min ≤ its d_e ≤ lim, so when lim is inside the conflict switch the
     # update's outcome is known before the loop; otherwise (a hysteresis wider
     # than d_c − d_ε) d_min is found first.
+    # (read here, not on entry: most calls take the lone path above, which needs none)
+    d_m = params.d_m
+    d_c = params.d_c
+    d_eps = params.d_r - params.epsilon
+    u_max = params.u_max
+    hyst = params.hysteresis
+    eps_i = params.epsilon_i
+    inflate = robust.inflate
+    margin = robust.margin
+    ct = math.cos(theta)
+    st = math.sin(theta)
     in_conflict = memory.in_conflict
     lim = d_eps + hyst if hyst > 0.0 else d_eps  # the farthest a class-A bound can be
     if lim <= (d_c + hyst if in_conflict else d_c):
