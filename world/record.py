@@ -212,7 +212,7 @@ class TrajectoryRecorder:
         n = len(self._ids)
         if p.shape != (n, 3):
             raise ValueError(f"poses must be (N, 3) with N={n}, got {p.shape}")
-        if not np.all(np.isfinite(p)):
+        if not np.isfinite(p).all():
             bad = [self._ids[i] for i in np.flatnonzero(~np.all(np.isfinite(p), axis=1))]
             raise ValueError(f"poses must be finite; not finite at t={t} for {bad[:5]}")
         self._t.append(t)

@@ -96,6 +96,7 @@ class SafetyRecord:
         self.ids = list(ids)
         self.is_a = np.array([c == "A" for c in classes], dtype=bool)
         self._a = self.is_a.tolist()
+        self._only_a = all(self._a)
         self.n = len(self.ids)
         self.rho = float(rho)
         self.d_m = float(d_m)
@@ -213,7 +214,7 @@ class SafetyRecord:
 
     def observe_far(self, poses: np.ndarray) -> None:
         """Exact smallest distances when no pair came within the cutoff (rare, cheap)."""
-        if math.isfinite(self.min_aa) and (math.isfinite(self.min_ab) or self.is_a.all()):
+        if math.isfinite(self.min_aa) and (math.isfinite(self.min_ab) or self._only_a):
             return
         p = poses[:, :2]
         diff = p[:, None, :] - p[None, :, :]

@@ -62,14 +62,18 @@ class Arrivals:
         self.tol = tolerance
         self.since = np.full(len(self.goals), np.nan)
         self.inside = np.zeros(len(self.goals), dtype=bool)
+        self._key = self.inside.tobytes()
 
     def update(self, t: float, xy: np.ndarray) -> None:
         d = np.hypot(xy[:, 0] - self._gx, xy[:, 1] - self._gy)
         now_in = d <= self.tol
         # since is NaN exactly where inside is False, so nothing changes unless some
-        # agent crossed the tolerance (most steps: skip the masked writes)
-        if not (now_in != self.inside).any():
+        # agent crossed the tolerance (most steps: skip the masked writes; comparing
+        # the bytes is a tenth of numpy's != and any() on 30 agents)
+        key = now_in.tobytes()
+        if key == self._key:
             return
+        self._key = key
         entered = now_in & ~self.inside
         self.since[entered] = t
         self.since[~now_in] = np.nan
