@@ -232,6 +232,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
     trust_age = robust.trust_age
     comm_share = robust.comm_inflation
     u_max = params.u_max
+    new = _tuple_new  # Neighbour(...) without NamedTuple's Python-level __new__: every field
     out: list[Neighbour] = []
     if sensed is not None:
         seen = memory.seen if memory is not None else None
@@ -246,8 +247,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
             age_s = now - s.t if now > s.t else 0.0
             if s.is_b:
                 ub = u_max if b_speed is None else b_speed.get(s.id, u_max)
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
-                                     ub, ub * age_s))
+                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, age_s, True, False,
+                                           False, ub, ub * age_s, False, False, False)))
                 continue
             # Silence is counted from the later of its last message and the
             # moment it came into view (continuously sensed since).
@@ -267,8 +268,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # kept agents 0.25 m off goals 1.1-1.2 m from a dead robot for good
                 # (docs/reliability.md).
                 ub = min(u_max, abs(s.speed) + robust.silent_margin)
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age_s, True, False, False,
-                                     ub, ub * age_s, False, True))
+                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, age_s, True, False,
+                                           False, ub, ub * age_s, False, True, False)))
             elif h is not None and now - h.t <= timeout:
                 # The pose and speed are sensed now; what is old is its flags and
                 # what it meant to do next. Hedge by inflating distances by a share
@@ -279,10 +280,10 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # the newer. Measured on paper-20-classB over 80 impaired runs:
                 # 37 violating runs with the message's speed, 24 with the sensed one.
                 age_h = now - h.t
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, max(age_h, age_s), False,
-                                     h.b, h.nc or age_h > trust_age, u_max,
-                                     u_max * max(age_s, comm_share * age_h), h.nc, False,
-                                     h.jam))
+                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, max(age_h, age_s),
+                                           False, h.b, h.nc or age_h > trust_age, u_max,
+                                           u_max * max(age_s, comm_share * age_h), h.nc, False,
+                                           h.jam)))
             else:
                 # Just came into view and not heard yet: its sensed speed stands in, and
                 # we do not count on its cooperation (nc: we take the whole pair) until
@@ -290,8 +291,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # body for stale_timeout: counted on for half of (24), it let an agent
                 # fleeing two class-B back into it (docs/reliability.md §2).
                 age = max(silent, age_s)
-                out.append(Neighbour(s.id, s.x, s.y, s.theta, s.speed, age, False, False, True,
-                                     u_max, u_max * age))
+                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, age, False, False,
+                                           True, u_max, u_max * age, False, False, False)))
         if seen is not None:
             memory.seen = seen_now
         if robust.infer_nc:
@@ -323,8 +324,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
         dy = hy - y
         if dx * dx + dy * dy > rc2:
             continue
-        out.append(Neighbour(nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max,
-                             u_max * age, h.nc, False, h.jam))
+        out.append(new(Neighbour, (nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max,
+                                   u_max * age, h.nc, False, h.jam)))
     return out
 
 

@@ -86,6 +86,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
     steps_done = 0
     case_counts = [0] * len(CASES)
     last_report = wall0
+    new = tuple.__new__
 
     for step in range(n_steps):
         t = step * cp
@@ -118,8 +119,8 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
             x, y, th = poses[k]
             js = nbrs_of.get(k)
             if js:
-                sensed = [Sensed(ids[j], poses[j][0], poses[j][1], poses[j][2], speeds[j],
-                                 not is_a[j], t) for j in js]
+                # Sensed(...) without NamedTuple's Python-level __new__
+                sensed = [new(Sensed, (ids[j], *poses[j], speeds[j], not is_a[j], t)) for j in js]
                 nbrs = build_neighbours(t, x, y, p, rb, ag.heard, sensed, b_speed, ag.id,
                                         ag.memory)
                 for nb in nbrs:

@@ -504,6 +504,31 @@ def test_class_b_uses_its_known_speed_bound_and_range_limit():
     assert [n.id for n in out] == ["o"] and out[0].ubound == 0.25
 
 
+def test_every_kind_of_neighbour_has_every_field():
+    """build_neighbours builds its tuples without NamedTuple's __new__ (it is on the
+    hot path), so no default fills a field it forgot: every branch gives all of them."""
+    now = 10.0
+    rb = Robust(stale_timeout=0.5)
+    heard = {"a": Heard(9.95, 1.0, 0.0, 0.0, 0.3, True, True, True),  # fresh, jammed
+             "s": Heard(8.0, 0.0, 1.0, 0.0, 0.3, False, False)}  # silent
+    m = Memory()
+    m.seen = {"s": 5.0}
+    out = build_neighbours(now, 0.0, 0.0, P, rb, heard,
+                           [sensed("a", 1.0, 0.0), sensed("s", 0.0, 1.0), sensed("new", -1.0, 0.0),
+                            sensed("o", 0.0, -1.0, is_b=True)], memory=m)
+    by = {n.id: n for n in out}
+    assert all(len(n) == len(Neighbour._fields) for n in out) and len(by) == 4
+    assert (by["a"].is_b, by["a"].b, by["a"].busy, by["a"].silent, by["a"].jam) == (
+        False, True, True, False, True)
+    assert (by["s"].is_b, by["s"].silent, by["s"].busy, by["s"].jam) == (True, True, False, False)
+    assert (by["new"].is_b, by["new"].nc, by["new"].busy, by["new"].silent,
+            by["new"].jam) == (False, True, False, False, False)
+    assert (by["o"].is_b, by["o"].silent, by["o"].busy, by["o"].jam) == (
+        True, False, False, False)
+    (f,) = build_neighbours(now, 0.0, 0.0, P, rb, {"a": heard["a"]}, None)
+    assert len(f) == len(Neighbour._fields) and (f.busy, f.silent, f.jam) == (True, False, True)
+
+
 def test_field_mode_predicts_forward():
     heard = {"k": Heard(9.8, 1.0, 0.0, 0.0, 0.5, False, False),
              "old": Heard(5.0, 0.5, 0.0, 0.0, 0.5, False, False)}
