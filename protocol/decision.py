@@ -237,26 +237,27 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
     if sensed is not None:
         seen = memory.seen if memory is not None else None
         seen_now: dict[str, float] | None = {} if seen is not None else None
-        for s in sensed:
-            if s.id == self_id:
+        # (unpacked once: cheaper than reading a NamedTuple's fields by name)
+        for sid, sx, sy, sth, sspeed, sis_b, s_t in sensed:
+            if sid == self_id:
                 continue
-            dx = s.x - x
-            dy = s.y - y
+            dx = sx - x
+            dy = sy - y
             if dx * dx + dy * dy > rc2:
                 continue
-            age_s = now - s.t if now > s.t else 0.0
-            if s.is_b:
-                ub = u_max if b_speed is None else b_speed.get(s.id, u_max)
-                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, age_s, True, False,
+            age_s = now - s_t if now > s_t else 0.0
+            if sis_b:
+                ub = u_max if b_speed is None else b_speed.get(sid, u_max)
+                out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, age_s, True, False,
                                            False, ub, ub * age_s, False, False, False)))
                 continue
             # Silence is counted from the later of its last message and the
             # moment it came into view (continuously sensed since).
             in_view = now
             if seen is not None:
-                in_view = seen.get(s.id, now)
-                seen_now[s.id] = in_view
-            h = heard.get(s.id)
+                in_view = seen.get(sid, now)
+                seen_now[sid] = in_view
+            h = heard.get(sid)
             last = h.t if h is not None else -math.inf
             silent = now - (last if last > in_view else in_view)
             if silent > timeout:
@@ -267,8 +268,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # from sensing every period. With 0.2 m/s on a standing body, (25)
                 # kept agents 0.25 m off goals 1.1-1.2 m from a dead robot for good
                 # (docs/reliability.md).
-                ub = min(u_max, abs(s.speed) + robust.silent_margin)
-                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, age_s, True, False,
+                ub = min(u_max, abs(sspeed) + robust.silent_margin)
+                out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, age_s, True, False,
                                            False, ub, ub * age_s, False, True, False)))
             elif h is not None and now - h.t <= timeout:
                 # The pose and speed are sensed now; what is old is its flags and
@@ -280,7 +281,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # the newer. Measured on paper-20-classB over 80 impaired runs:
                 # 37 violating runs with the message's speed, 24 with the sensed one.
                 age_h = now - h.t
-                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, max(age_h, age_s),
+                out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, max(age_h, age_s),
                                            False, h.b, h.nc or age_h > trust_age, u_max,
                                            u_max * max(age_s, comm_share * age_h), h.nc, False,
                                            h.jam)))
@@ -291,7 +292,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # body for stale_timeout: counted on for half of (24), it let an agent
                 # fleeing two class-B back into it (docs/reliability.md §2).
                 age = max(silent, age_s)
-                out.append(new(Neighbour, (s.id, s.x, s.y, s.theta, s.speed, age, False, False,
+                out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, age, False, False,
                                            True, u_max, u_max * age, False, False, False)))
         if seen is not None:
             memory.seen = seen_now
