@@ -38,6 +38,21 @@ DEFAULT_OVERRIDES: dict[str, Any] = {
 }
 
 
+# Zenoh runs five tokio runtimes per process (rx with 2 worker threads, tx, acc, net,
+# app), six workers in all. A zfleet process's traffic is a few small messages per
+# period, and dozens of them share two cores: handing every runtime over to app's
+# one worker cut deadline misses at 30 agent processes on 2 cores from 24-42 % to
+# 5-6 %, at no cost at 20 (0 % either way; docs/benchmarks.md). Zenoh reads this
+# when a process first opens a session; a ZENOH_RUNTIME of the user's own wins.
+ONE_THREAD_RUNTIME = ("(rx: (handover: app), acc: (handover: app), tx: (handover: app), "
+                      "net: (handover: app))")
+
+
+def one_thread_runtime() -> None:
+    """Ask Zenoh for one worker thread in this process, unless $ZENOH_RUNTIME says else."""
+    os.environ.setdefault("ZENOH_RUNTIME", ONE_THREAD_RUNTIME)
+
+
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     """The zenoh-python examples' flags (examples/common/common.py), same meaning."""
     g = p.add_argument_group("zenoh")
@@ -60,8 +75,13 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer"):
     """A ``zenoh.Config`` from the flags: file or $ZENOH_CONFIG, then our defaults
-    for keys the file does not set, then the flags (flags win)."""
+    for keys the file does not set, then the flags (flags win). A peer or client
+    process also gets Zenoh's one-thread runtime (``one_thread_runtime``); a router
+    keeps Zenoh's default threads, since it carries everyone's traffic."""
     import zenoh
+
+    if (args.mode or default_mode) != "router":
+        one_thread_runtime()
 
     if args.config:
         conf = zenoh.Config.from_file(args.config)
