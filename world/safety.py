@@ -45,12 +45,9 @@ def close_pairs(xs: np.ndarray, ys: np.ndarray, cutoff: float
         I, J = _triu(n)
         dx = xs[I] - xs[J]
         dy = ys[I] - ys[J]
-        d2 = dx * dx + dy * dy
-        # the root of the few kept only (the same values); "closer" is then decided on
-        # squares, which can differ from the roots' test only within an ulp of the
-        # cutoff, where every user of the pairs (R_c, d_c, d_m) already looks no further
-        keep = np.nonzero(d2 < cutoff * cutoff)[0]
-        return I[keep], J[keep], np.sqrt(d2[keep])
+        d = np.sqrt(dx * dx + dy * dy)
+        keep = np.nonzero(d < cutoff)[0]
+        return I[keep], J[keep], d[keep]
     cx = np.floor(xs / cutoff).astype(np.int64)
     cy = np.floor(ys / cutoff).astype(np.int64)
     cx -= cx.min()
