@@ -82,14 +82,16 @@ def _step_rows(poses: np.ndarray, controls: np.ndarray, dt: float,
     sin = math.sin
     cos = math.cos
     atan2 = math.atan2
+    inf = math.inf
     flat: list[float] = []
     put = flat.extend
     for (x, y, th), (u, w) in zip(poses.tolist(), controls.tolist(), strict=True):
         dth = w * dt
         th1 = th + dth
-        if u == 0.0 and x and y:
-            # standing (parked, most bodies of a converged fleet): x + ±0 is x exactly
-            # for x ≠ 0, so only the heading's wrap is computed
+        if u == 0.0 and x and y and -inf < th1 < inf:
+            # standing (parked, most bodies of a converged fleet): with a finite new
+            # heading every term is finite, the step is ±0, and x + ±0 is x exactly for
+            # x ≠ 0, so only the heading's wrap is computed
             put((x, y, atan2(sin(th1), cos(th1))))
             continue
         half = 0.5 * dth

@@ -109,9 +109,34 @@ def test_the_simulators_batch_of_commands_obeys_the_single_command_rule(py_upto,
     part.set_controls([1, 3], [0.1, 0.2], [0.3, 0.4])
     assert part.controls[[1, 3]].tolist() == [[0.1, 0.3], [0.2, 0.4]]
     assert not part.controls[[0, 2, 4, 5, 6, 7]].any()
+    # indices as an array, all of them or some
+    arr = WorldCore(sc)
+    arr.set_controls(np.arange(8), [0.1] * 8, [0.2] * 8)
+    arr.set_controls(np.array([2]), [0.3], [0.4])
+    assert arr.controls.tolist() == [[0.1, 0.2]] * 2 + [[0.3, 0.4]] + [[0.1, 0.2]] * 5
     with pytest.raises(ValueError, match="8 agents but 1 u"):
         many.set_controls(idx, [0.1], [0.2] * 8)  # numpy would spread it over all
     p = sc.params
     assert many.controls.tolist() == [[0.3, 0.5], [p.u_max, -p.omega_max],
                                       [-p.u_max, p.omega_max], [0.0, 0.0], [0.0, 0.0],
                                       [0.0, 0.0], [-0.2, -0.1], [1.0, 10.0]]
+
+
+def test_both_paths_agree_on_bad_values_too(monkeypatch):
+    """Not finite is not the world's (set_controls stops such a robot), but a direct
+    caller gets the same from the row loop's standing shortcut as from numpy: NaN
+    for a NaN heading or turn rate, math's ValueError for an infinite one."""
+    import world.kinematics
+
+    nan, inf = math.nan, math.inf
+    p = np.array([[1.0, 2.0, nan], [1.0, 2.0, 0.3]])
+    c = np.array([[0.0, 0.0], [0.0, nan]])
+    got = {}
+    for rows in (1000, 0):
+        monkeypatch.setattr(world.kinematics, "_PY_ROWS", rows)
+        got[rows] = unicycle_step(p, c, 0.01)
+        for bad_p, bad_c in (([1.0, 2.0, inf], [0.0, 0.0]), ([1.0, 2.0, 0.3], [0.0, inf])):
+            with pytest.raises(ValueError, match="math domain error"):
+                unicycle_step(np.array([bad_p]), np.array([bad_c]), 0.01)
+    assert np.array_equal(got[1000], got[0], equal_nan=True)
+    assert np.isnan(got[0][:, :2]).all()
