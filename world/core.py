@@ -122,7 +122,7 @@ class WorldCore:
             # one flat array, then one fancy-indexed write: numpy converts a list of
             # pairs row by row (measured at 30: 4 against 9 µs)
             rows = np.array(flat).reshape(n, 2)
-            if idx == self._a_list:  # every class-A agent (the simulator, nobody down)
+            if type(idx) is list and idx == self._a_list:  # every class-A agent, in order
                 self.controls[self._a_rows] = rows
             else:
                 self.controls[idx] = rows
