@@ -80,8 +80,6 @@ def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer"):
     keeps Zenoh's default threads, since it carries everyone's traffic."""
     import zenoh
 
-    if (args.mode or default_mode) != "router":
-        one_thread_runtime()
 
     if args.config:
         conf = zenoh.Config.from_file(args.config)
@@ -111,6 +109,9 @@ def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer"):
         if not sep or not key:
             raise ValueError(f"--cfg expects KEY:VALUE, got {item!r}")
         conf.insert_json5(key, value)
+    # the mode as the session will see it, whichever of flag, --cfg or file set it
+    if json.loads(conf.get_json("mode")) != "router":
+        one_thread_runtime()
     return conf
 
 

@@ -11,8 +11,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import pytest
-
 from tests.integration.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -88,3 +86,4 @@ def test_the_users_zenoh_runtime_wins_and_a_router_keeps_zenohs_threads():
     mine = "(rx: (worker_threads: 1))"
     assert _probe(mine)["env"] == mine
     assert _probe(None, "-m", "router")["env"] is None
+    assert _probe(None, "--cfg", 'mode:"router"')["env"] is None
