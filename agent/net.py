@@ -41,9 +41,10 @@ DEFAULT_OVERRIDES: dict[str, Any] = {
 # Zenoh runs five tokio runtimes per process (rx with 2 worker threads, tx, acc, net,
 # app), six workers in all. A zfleet process's traffic is a few small messages per
 # period, and dozens of them share two cores: handing every runtime over to app's
-# one worker cut deadline misses at 30 agent processes on 2 cores from 24-42 % to
-# 5-6 %, at no cost at 20 (0 % either way; docs/benchmarks.md). Zenoh reads this
-# when a process first opens a session; a ZENOH_RUNTIME of the user's own wins.
+# one worker cut deadline misses at 30 agent processes on 2 cores from 24-69 % to
+# 5-36 % in paired runs, at no cost at 20 (0 % either way; docs/benchmarks.md). Zenoh
+# reads this when a process first opens a session; a ZENOH_RUNTIME of the user's own
+# wins.
 ONE_THREAD_RUNTIME = ("(rx: (handover: app), acc: (handover: app), tx: (handover: app), "
                       "net: (handover: app))")
 

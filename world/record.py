@@ -139,7 +139,7 @@ class _Series:
             self._buf = grown
         self._buf[self._n] = row
         self._n += 1
-        if not self._buf.ndim - 1:
+        if self._buf.ndim == 1:
             self._tail = float(row)
 
     def last(self) -> float:
