@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # `make test`: the whole suite in about the wall time of its real-time half.
 #
-# tests/unit is pure computation (about 360 CPU-s, 495 s in one process on 2026-12-20,
-# its three slowest tests 56, 52 and 24 s); the rest starts real processes and
+# tests/unit is pure computation (309 s in one process on 2026-12-20, fourth session,
+# after the simulator's speed-ups; its three slowest tests 36, 31 and 19 s); the rest
+# starts real processes and
 # Zenoh sessions on the wall clock and uses under one of the two cores on average
 # (72 % of one core over 345 s, measured 2026-12-20), waiting on timers most of the
 # time. So the unit tests run beside it under SCHED_IDLE: the kernel gives them only
