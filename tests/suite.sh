@@ -3,10 +3,9 @@
 #
 # tests/unit is pure computation (309 s in one process on 2026-12-20, fourth session,
 # after the simulator's speed-ups; its three slowest tests 36, 31 and 19 s); the rest
-# starts real processes and
-# Zenoh sessions on the wall clock and uses under one of the two cores on average
-# (72 % of one core over 345 s, measured 2026-12-20), waiting on timers most of the
-# time. So the unit tests run beside it under SCHED_IDLE: the kernel gives them only
+# starts real processes and Zenoh sessions on the wall clock and uses under one of the
+# two cores on average (72 % of one core over 345 s, measured 2026-12-20), waiting on
+# timers most of the time. So the unit tests run beside it under SCHED_IDLE: the kernel gives them only
 # the CPU nothing else wants and preempts them as soon as an agent process wakes, so
 # the real-time tests see the same machine as when they ran alone. (That is why the
 # two halves used to run one after the other: on a loaded machine agents miss
