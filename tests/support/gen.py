@@ -98,6 +98,41 @@ def perturbed_circle(seed: int, n: int = 10, radius: float = 6.0, duration: floa
     return parse_scenario(data, source=f"circle:{seed}")
 
 
+
+def circling_class_b(seed: int, n: int = 12, radius: float = 8.0, n_b: int = 2,
+                     duration: float = 200.0, channel: dict | None = None) -> Scenario:
+    """A perturbed circle swap of ``n`` class-A agents on a circle of ``radius``,
+    crossed by ``n_b`` class-B that never leave: each circles (``turn_rate`` =
+    ±speed / r) at 0.1-0.3 m/s on a circle of r = 1-3 m centred within 3 m of
+    the middle, where the class-A paths cross. Class-A agents predict a class-B
+    along its sensed velocity, a straight line; these bend by up to 0.3 rad/s."""
+    rng = np.random.default_rng(6000 + seed)
+    agents = []
+    for k in range(n):
+        a = 2 * math.pi * k / n + rng.normal(0, 0.02)
+        jx, jy, kx, ky = rng.normal(0, 0.04, 4)
+        agents.append({"id": f"a{k:02d}", "class": "A",
+                       "start": [radius * math.cos(a) + jx, radius * math.sin(a) + jy, a + math.pi],
+                       "goal": [-radius * math.cos(a) + kx, -radius * math.sin(a) + ky]})
+    starts = []
+    while len(starts) < n_b:  # a class-B start 1 m clear of the others', drawn again if not
+        speed = float(rng.uniform(0.1, 0.3))
+        r = float(rng.uniform(1.0, 3.0))
+        cx, cy = rng.uniform(-3.0, 3.0, 2)
+        ph = float(rng.uniform(-math.pi, math.pi))
+        turn = float(rng.choice([-1.0, 1.0]))
+        s = (float(cx + r * math.cos(ph)), float(cy + r * math.sin(ph)))
+        if all(math.dist(s, q) >= 1.0 for q in starts):
+            starts.append(s)
+            agents.append({"id": f"b{len(starts) - 1:02d}", "class": "B",
+                           "start": [s[0], s[1], ph + turn * math.pi / 2],
+                           "speed": speed, "turn_rate": turn * speed / r})
+    data = {"name": f"circling-b-{seed}", "params": dict(PARAMS),
+            "sim": {"dt": 0.01, "control_period": 0.05, "duration": duration, "seed": seed,
+                    "goal_tolerance": 0.1},
+            "channel": channel or {}, "agents": agents}
+    return parse_scenario(data, source=f"circling-b:{seed}")
+
 def obstacle_crossing(seed: int, n: int = 8, n_obstacles: int = 4, tries: int = 200,
                       channel: dict | None = None) -> Scenario:
     """``n`` class-A agents on a 7 m circle crossing to the far side (goals ± 0.3 m)

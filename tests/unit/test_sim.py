@@ -8,7 +8,13 @@ import math
 import pytest
 
 from protocol.scenario import load_scenario, parse_scenario
-from tests.support.gen import dense_crossing, perturbed_circle, perturbed_starts, random_crossing
+from tests.support.gen import (
+    circling_class_b,
+    dense_crossing,
+    perturbed_circle,
+    perturbed_starts,
+    random_crossing,
+)
 from world.sim import simulate
 
 REQUIRED = {"scenario", "mode", "duration", "agents", "min_distance", "collisions", "violations",
@@ -107,11 +113,26 @@ def test_class_b_traffic_through_random_crowds_is_collision_free_and_all_return(
     still inside at 120 s and push parked agents off their goals (measured, seeds
     0-39: 23.0 of 24 within tolerance at 120 s, each missing one had arrived and was
     yielding to a class-B on its goal; 24 of 24 in all 37 feasible crowds at 250 s).
-    Seeds 0-3 as they come; 4 of 218 feasible crowds collide (docs/reliability.md)."""
+    Seeds 0-3 as they come; 3 of 218 feasible crowds collide (docs/reliability.md)."""
     sc = random_crossing(seed, n=24, n_b=6, duration=250.0)
     s = simulate(sc).summary
     _safe_and_arrived(s)
 
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "channel"), [(0, None), (1, None),
+                                               (2, {"delay": 0.2, "jitter": 0.05, "loss": 0.3})],
+                         ids=["0-ideal", "1-ideal", "2-0.2s-30%"])
+def test_class_b_that_circle_through_a_circle_swap_are_avoided(seed, channel):
+    """Class-B that turn (turn_rate != 0) and never leave: moving obstacles circling
+    where a circle swap crosses. Every class-A predicts a class-B along a straight
+    line; these curve. Seeds as they come (2026-12-23, this generator's seeds 0-15:
+    no collision or violation and every agent arrived, ideal and 0.2 s / 30 %)."""
+    sc = circling_class_b(seed, n=10 + 2 * (seed % 4), n_b=1 + seed % 3, channel=channel)
+    assert all(b.turn_rate != 0.0 for b in sc.class_b)
+    s = simulate(sc).summary
+    _safe_and_arrived(s)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
