@@ -350,6 +350,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     d_min = np.inf
     n_b = 0
     true_b = False  # a class-B that is not a silent class-A
+    blocked = False  # a standing silent body nearer than d_m to the goal (as decide)
     mu = False
     for nb in nbrs:
         r_ki = r - nb.r
@@ -359,6 +360,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if nb.is_b:
             n_b += 1
             true_b = true_b or not nb.silent
+            blocked = blocked or (nb.silent and abs(nb.u) < 0.01
+                                  and float(np.sum((nb.r - goal.r) ** 2)) < (d_m + rb.margin) ** 2)
         elif nb.b:
             mu = True
         geo.append((r_ki, d, de))
@@ -374,7 +377,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.best = dist_g
         mem.jam = 0.0
     u_eps = mem.u_eps if mem.u_eps is not None else u_c
-    if mem.in_conflict and not mem.arrived:
+    if mem.in_conflict and not mem.arrived and not blocked:
         if dist_g < mem.best - 0.1:
             mem.best = dist_g
             mem.jam = 0.0
@@ -382,9 +385,10 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             mem.jam += mem.period
     else:
         mem.jam = 0.0
-    mem.jammed = mem.in_conflict and not mem.arrived and (mem.jammed or mem.jam >= p.jam_time)
+    mem.jammed = (mem.in_conflict and not mem.arrived and not blocked
+                  and (mem.jammed or mem.jam >= p.jam_time))
     # the stall clock, through 2 s out of d_c (as decide)
-    if mem.arrived:
+    if mem.arrived or blocked:
         mem.stall = 0.0
     elif mem.in_conflict:
         mem.stall_out = 0.0
@@ -411,13 +415,13 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     busy_ahead = any(np.dot(r_ki, eta) <= 0.0 for r_ki in busy)
     yielding = False
     if (busy_near and not b_flag and not true_b and p.yield_speed > 0.0
-            and (mem.arrived or dist_g < 0.3)):
+            and (mem.arrived or dist_g < 0.3 or blocked)):
         mem.yield_t = 1.0
         yielding = True
         mem.jam = 0.0
         mem.jammed = False
         mem.stall = 0.0
-    elif (mem.yield_t > 0.0 or mem.arrived or dist_g < 0.3
+    elif (mem.yield_t > 0.0 or mem.arrived or dist_g < 0.3 or blocked
             or (mem.stall >= 2.0 * p.jam_time and jammed_near and min(jammed_near) < mem.owner)):
         if jammed_near and not true_b and p.yield_speed > 0.0:
             mem.yield_t = 1.0
@@ -474,7 +478,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         case = "c"
     else:
         case = "a"
-    nominal = 0.0 if mem.arrived else (u_eps if mem.in_conflict else u_c)
+    nominal = 0.0 if mem.arrived or blocked else (u_eps if mem.in_conflict else u_c)
     if yielding:
         nominal = (p.yield_speed
                    if jammed_near or (busy_near and not busy_ahead and not b_flag) else 0.0)
@@ -538,7 +542,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             F = v / sp
             if low <= high:
                 u = np.clip(uq, low, high)
-    if u == 0.0 and mem.arrived and not mem.in_conflict:
+    if u == 0.0 and (blocked or (mem.arrived and not mem.in_conflict)):
         omega = 0.0
     elif np.dot(F, F) > TINY:
         b_near = any(nb.is_b and de <= d_c for nb, (_r, _d, de) in zip(nbrs, geo, strict=True))

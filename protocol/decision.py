@@ -123,8 +123,8 @@ class Memory:
     """What an agent carries from one control period to the next."""
 
     __slots__ = ("aim", "arrived", "band", "best", "detour", "detour_t", "detours", "escape",
-                 "in_conflict", "jam", "jammed", "n_detour", "n_dropped", "n_escape", "n_guard",
-                 "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield", "orbit",
+                 "in_conflict", "jam", "jammed", "n_blocked", "n_detour", "n_dropped", "n_escape",
+                 "n_guard", "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield", "orbit",
                  "orbit_best", "owner", "period", "seen", "stale", "stall", "stall_best",
                  "stall_out", "stuck", "stuck_best", "u_eps", "vel", "yield_t")
 
@@ -169,6 +169,7 @@ class Memory:
         self.orbit_best = math.inf
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
+        self.n_blocked = 0  # control periods waiting at a goal a silent body covers (decide)
         # s among obstacles, with neighbours, without coming 0.1 m nearer the goal than
         # ever before (stepping aside does not stop it), and that nearest distance (m):
         # the detour's clock. Time alone does not count; progress restarts it, alone or
@@ -515,6 +516,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     jam_first = "\U0010ffff"  # the smallest id among them
     busy_near = False  # some class-A within d_c busy with a class-B, closing in on i
     busy_ahead = False  # ... one of them ahead of i (moving forwards closes on it)
+    blocked = False  # a standing silent body nearer than d_m (+ margin) to our goal (below)
     n_sat = 0
     n_closing_b = 0
     age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
@@ -550,6 +552,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             n_b += 1
             if not silent:
                 true_b = True
+            elif (-_STANDING < nu < _STANDING
+                  and (nbx - goal.x) ** 2 + (nby - goal.y) ** 2 < (d_m + margin) ** 2):
+                blocked = True
             if de > d_c:
                 continue
             b_near = True
@@ -640,7 +645,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.u_eps = None
             memory.jam = 0.0
             memory.jammed = False
-        elif memory.arrived:
+        elif memory.arrived or blocked:
             memory.jam = 0.0
             memory.jammed = False
         elif dist_g < memory.best - _JAM_PROGRESS:
@@ -662,7 +667,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # never jammed long enough). (Keeping jam itself, and so the broadcast flag, through
     # the grace had parked agents step aside for each other in turn: 20 agents, goals
     # 0.9 m apart, 4 of 20 did not arrive.)
-    if memory.arrived:
+    if memory.arrived or blocked:
         memory.stall = 0.0
     elif memory.in_conflict:
         memory.stall_out = 0.0
@@ -704,7 +709,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # then false. (Gated on true class-B only, two parked agents beside a dead robot,
     # both saying b, made way for each other in turn, for good.)
     yielding = False
-    parked = memory.arrived or dist_g < _YIELD_NEAR
+    parked = memory.arrived or dist_g < _YIELD_NEAR or blocked
     if not true_b and params.yield_speed > 0.0 and (
             (busy_near and parked and not n_b)
             or (jam_near and (memory.yield_t > 0.0 or parked
@@ -769,6 +774,16 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # once a class-B is in view)
         nominal = (params.yield_speed
                    if jam_near or (busy_near and not busy_ahead and not n_b) else 0.0)
+    elif blocked:
+        # Our goal lies nearer than d_m (+ margin) to a body that stands and does not
+        # answer (a dead or paused robot, by its silence): the speed law will never let
+        # us reach it. Wait where we are, as if parked, instead of circling it: measured on a
+        # four-way crossing with a kill (bench.scan four-way-kill 2), an agent whose goal
+        # was 0.71 m from the dead robot drove 4-5 m every 20 s round it for 140 s.
+        # The speed law's bounds still move us; once the body moves or talks again,
+        # the goal is ours again.
+        nominal = 0.0
+        memory.n_blocked += 1
     else:
         nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield
@@ -905,8 +920,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # against an obstacle by the next, stalled for good (docs/protocol.md §16).
         fx, fy, phi, keep = _slide(x, y, fx, fy, phi, obstacles)
         phi_dot *= keep
-    if u == 0.0 and memory.arrived and not memory.in_conflict:
-        phi = theta  # parked at the goal: keep the heading the approach gave
+    if u == 0.0 and (blocked or (memory.arrived and not memory.in_conflict)):
+        phi = theta  # parked at the goal (or waiting at a blocked one): keep the heading
         omega = 0.0
     elif fx * fx + fy * fy > TINY:
         fade = params.phi_dot_fade
@@ -1101,6 +1116,8 @@ _ORBIT_REACH = 2.5
 _ORBIT_PROGRESS = 0.25
 _YIELD_HOLD = 1.0  # s, stepping aside lasts this long after its last reason (neighbour)
 _YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
+# m/s: a silent body sensed slower than this stands (a goal it covers is blocked: decide)
+_STANDING = 0.01
 # Of two jammed agents the one with the larger id steps aside, once its own jam has
 # lasted this many times jam_time: the swirl gets its chance first.
 _YIELD_JAMMED = 2.0

@@ -182,7 +182,8 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
                   "plane": sum(a.memory.n_plane for a in agents),
                   "guard": sum(a.memory.n_guard for a in agents),
                   "step_aside": sum(a.memory.n_yield for a in agents),
-                  "detour": sum(a.memory.n_detour for a in agents)},
+                  "detour": sum(a.memory.n_detour for a in agents),
+                  "blocked_goal": sum(a.memory.n_blocked for a in agents)},
         "cases": {name: c for name, c in zip(CASES, case_counts, strict=True)},
         "rejected_by_reason": {"replay": rejected} if rejected else {},
     }

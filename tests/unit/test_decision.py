@@ -586,3 +586,29 @@ def test_a_lone_agent_orbiting_near_its_goal_among_obstacles_homes_after_jam_tim
     decide(goal.x - 1.2, goal.y, th, goal, [], p, Robust(), mem, obs)
     assert mem.orbit == 0.0 and mem.orbit_best == math.inf
     assert decide(x, y, th, goal, [], p, Robust(), mem, obs).phi == phis[0]
+
+
+def test_a_goal_that_a_standing_silent_body_covers_is_waited_at_not_circled():
+    """A goal nearer than d_m to a dead (silent, standing) robot cannot be reached without
+    breaking d_m: the agent waits where it is, heading held, not jammed, not arrived."""
+    goal = Goal.make(1.8, 0.0, 0.0)
+    dead = nb_b(2.3, 0.3, 1.0, u=0.0, ubound=0.0, nid="d")._replace(silent=True)  # 0.58 m off
+    m = Memory()
+    for _ in range(200):  # 10 s: long past jam_time
+        d = run([dead], x=1.2, theta=0.3, goal=goal, memory=m)  # 1.14 m from it
+        assert (d.u, d.omega, d.phi) == (0.0, 0.0, 0.3)
+    assert m.n_blocked == 200 and not m.arrived and not m.jammed and not d.jam
+    # a body not covering the goal, moving, or not silent (a standing class-B, a
+    # class-A still talking) blocks nothing: the agent drives on
+    free = Memory()
+    assert run([dead._replace(x=2.7, y=0.4)], x=1.2, theta=0.3, goal=goal, memory=free).u > 0.0
+    assert run([dead._replace(u=0.2, ubound=0.2)], x=1.2, theta=0.3, goal=goal).u > 0.0
+    assert run([dead._replace(silent=False)], x=1.2, theta=0.3, goal=goal).u > 0.0
+    assert run([nb_a(2.3, 0.3, 1.0, 0.0, nid="d")], x=1.2, theta=0.3, goal=goal).u > 0.0
+    assert free.n_blocked == 0
+    # the body moves off (or talks again): the goal is ours again, at once
+    assert run([dead._replace(silent=False)], x=1.2, theta=0.3, goal=goal, memory=m).u > 0.0
+    # the margin counts: what the speed law keeps us from is d_m + margin
+    near = dead._replace(x=1.8 + 0.85, y=0.0)
+    assert run([near], goal=goal, x=1.5).u > 0.0
+    assert run([near], goal=goal, x=1.5, robust=Robust(inflate=False, margin=0.1)).u == 0.0

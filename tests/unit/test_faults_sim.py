@@ -3,6 +3,7 @@ degrade; each is applied, listed in summary.json, and the fleet stays safe."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from protocol.scenario import load_scenario
@@ -79,3 +80,38 @@ def test_stale_information_stays_safe(name, channel):
         assert s["violations"] == 0
     assert s["converged"] >= 0.9 * s["agents"]["A"]
     assert s["messages"]["age_p99"] > 0.2  # the information really was old
+
+
+def _blocked_goal(fault: str) -> dict:
+    """a00 drives 8 m to a goal 0.42 m from where a01 stands when ``fault`` strikes it
+    (0.1 s in, before it has moved 5 cm); a01's own goal is 6 m north."""
+    from protocol.scenario import parse_scenario
+
+    sc = load_scenario("crossing").to_dict()
+    sc["agents"] = [
+        {"id": "a00", "class": "A", "start": [-6.0, 0.0, 0.0], "goal": [2.0, 0.0]},
+        {"id": "a01", "class": "A", "start": [2.3, 0.3, 1.5708], "goal": [2.3, 6.0]},
+    ]
+    sc["sim"]["duration"] = 80.0
+    sc["faults"] = [dict(at=0.1, targets=["a01"], **({"kind": "kill"} if fault == "kill" else
+                                                      {"kind": "pause", "duration": 40.0}))]
+    res = simulate(parse_scenario(sc, f"blocked-goal:{fault}"))
+    tr = res.world.recorder.finish()
+    i = list(tr.ids).index("a00")
+    late = tr.t >= 50.0
+    xy = tr.poses[late, i, :2]
+    res.summary["late_path"] = float(np.hypot(*(xy[1:] - xy[:-1]).T).sum())
+    return res.summary
+
+
+def test_a_goal_a_dead_robot_covers_is_waited_at_and_a_paused_ones_is_reached_after():
+    """Killed, the robot covers a00's goal for good: a00 waits beside it (it circled it
+    at 0.2-0.25 m/s before, 4-5 m every 20 s: bench.scan four-way-kill 2). Paused, it
+    drives off when it resumes, and a00 then arrives."""
+    dead = _blocked_goal("kill")
+    assert dead["collisions"] == 0 and dead["violations"] == 0
+    assert dead["per_agent"]["a00"]["final_distance_to_goal"] > 0.1
+    assert dead["late_path"] < 0.01 and dead["rules"]["blocked_goal"] > 0
+    paused = _blocked_goal("pause")
+    assert paused["collisions"] == 0 and paused["violations"] == 0
+    assert paused["converged"] == 2, paused["per_agent"]
