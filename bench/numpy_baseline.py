@@ -83,6 +83,7 @@ class MemNp:
     stall: float = 0.0  # s without progress, kept for 2 s out of d_c (the id rule)
     stall_best: float = np.inf  # m, nearest to the goal since the stall began
     stall_out: float = 0.0  # s since the last neighbour left d_c
+    home_dead: bool = False  # homing past a dead robot beside the goal (as decide)
     yield_t: float = 0.0  # s, left of stepping aside
     escape: bool = False  # escaping a pincer of class-B
     stale: bool = False  # stale information seen while class-B are near (plane choice)
@@ -351,6 +352,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     n_b = 0
     true_b = False  # a class-B that is not a silent class-A
     blocked = False  # a standing silent body nearer than d_m to the goal (as decide)
+    dead_near = False  # a standing silent body within d_c (as decide)
     mu = False
     for nb in nbrs:
         r_ki = r - nb.r
@@ -360,6 +362,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if nb.is_b:
             n_b += 1
             true_b = true_b or not nb.silent
+            dead_near = dead_near or (nb.silent and abs(nb.u) < 0.01 and de <= d_c)
             blocked = blocked or (nb.silent and abs(nb.u) < 0.01
                                   and float(np.sum((nb.r - goal.r) ** 2)) < (d_m + rb.margin) ** 2)
         elif nb.b:
@@ -509,7 +512,13 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if esc is None:
         mem.escape = False
         # homing: near a clear goal, the goal term alone (as decide)
-        home = (dist_g < 0.3 and not yielding and not true_b and not mem.arrived
+        home = dist_g < 0.3 and not yielding and not true_b and not mem.arrived
+        # ... and past a dead robot, once jammed beside it near the goal (as decide)
+        if not dead_near or mem.arrived or dist_g > p.d_r:
+            mem.home_dead = False
+        elif mem.jam >= p.jam_time and not yielding and not true_b:
+            mem.home_dead = True
+        home = ((home or (mem.home_dead and not yielding and not true_b))
                 and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs))
         if home:
             F, phi, phi_dot = field_np(r, u * eta, goal, [], [], p, coef, dcoef)

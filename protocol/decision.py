@@ -123,8 +123,9 @@ class Memory:
     """What an agent carries from one control period to the next."""
 
     __slots__ = ("aim", "arrived", "band", "best", "detour", "detour_t", "detours", "escape",
-                 "in_conflict", "jam", "jammed", "n_blocked", "n_detour", "n_dropped", "n_escape",
-                 "n_guard", "n_plane", "n_sat_omega", "n_sat_safe", "n_sat_u", "n_yield", "orbit",
+                 "home_dead", "in_conflict", "jam", "jammed", "n_blocked", "n_detour",
+                 "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
+                 "n_sat_u", "n_yield", "orbit",
                  "orbit_best", "owner", "period", "seen", "stale", "stall", "stall_best",
                  "stall_out", "stuck", "stuck_best", "u_eps", "vel", "yield_t")
 
@@ -170,6 +171,7 @@ class Memory:
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
         self.n_blocked = 0  # control periods waiting at a goal a silent body covers (decide)
+        self.home_dead = False  # homing past a dead robot beside the goal (decide)
         # s among obstacles, with neighbours, without coming 0.1 m nearer the goal than
         # ever before (stepping aside does not stop it), and that nearest distance (m):
         # the detour's clock. Time alone does not count; progress restarts it, alone or
@@ -517,6 +519,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     busy_near = False  # some class-A within d_c busy with a class-B, closing in on i
     busy_ahead = False  # ... one of them ahead of i (moving forwards closes on it)
     blocked = False  # a standing silent body nearer than d_m (+ margin) to our goal (below)
+    dead_near = False  # a standing silent body within d_c (homing past it, below)
     n_sat = 0
     n_closing_b = 0
     age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
@@ -552,9 +555,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             n_b += 1
             if not silent:
                 true_b = True
-            elif (-_STANDING < nu < _STANDING
-                  and (nbx - goal.x) ** 2 + (nby - goal.y) ** 2 < (d_m + margin) ** 2):
-                blocked = True
+            elif -_STANDING < nu < _STANDING:
+                if (nbx - goal.x) ** 2 + (nby - goal.y) ** 2 < (d_m + margin) ** 2:
+                    blocked = True
+                if de <= d_c:
+                    dead_near = True
             if de > d_c:
                 continue
             b_near = True
@@ -836,6 +841,17 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # unchanged, and it is what keeps the distances (docs/protocol.md §8).
         home = (dist_g < (_home_radius(params) if obstacles else _HOME) and not yielding
                 and not true_b and not memory.arrived)
+        # ... and past a dead robot: a goal d_m-d_r from a standing silent body, which
+        # stands between it and us, was orbited 1.1 m off that body for good (the goal
+        # term is off within d_r of it, and homing's 0.3 m is never reached). Jammed
+        # that near the goal beside such a body, home until the goal is reached or
+        # the body is out of d_c.
+        # (Within d_r of the goal: the scale of the trap.)
+        if not dead_near or memory.arrived or obstacles or dist_g > params.d_r:
+            memory.home_dead = False
+        elif memory.jam >= params.jam_time and not yielding and not true_b:
+            memory.home_dead = True
+        home = home or (memory.home_dead and not yielding and not true_b)
         if home:
             gx0, gy0 = goal.x, goal.y
             lim2 = (d_m + _HOME_CLEAR) ** 2

@@ -82,15 +82,17 @@ def test_stale_information_stays_safe(name, channel):
     assert s["messages"]["age_p99"] > 0.2  # the information really was old
 
 
-def _blocked_goal(fault: str) -> dict:
-    """a00 drives 8 m to a goal 0.42 m from where a01 stands when ``fault`` strikes it
-    (0.1 s in, before it has moved 5 cm); a01's own goal is 6 m north."""
+def _blocked_goal(fault: str, body: tuple[float, float] = (2.3, 0.3)) -> dict:
+    """a00 drives 8 m east to a goal at (2, 0); a01 stands at ``body`` (0.42 m from that
+    goal by default) when ``fault`` strikes it, 0.1 s in, before it has moved 5 cm; its
+    own goal is 6 m north."""
     from protocol.scenario import parse_scenario
 
     sc = load_scenario("crossing").to_dict()
     sc["agents"] = [
         {"id": "a00", "class": "A", "start": [-6.0, 0.0, 0.0], "goal": [2.0, 0.0]},
-        {"id": "a01", "class": "A", "start": [2.3, 0.3, 1.5708], "goal": [2.3, 6.0]},
+        {"id": "a01", "class": "A", "start": [body[0], body[1], 1.5708],
+         "goal": [body[0], body[1] + 6.0]},
     ]
     sc["sim"]["duration"] = 80.0
     sc["faults"] = [dict(at=0.1, targets=["a01"], **({"kind": "kill"} if fault == "kill" else
@@ -115,3 +117,18 @@ def test_a_goal_a_dead_robot_covers_is_waited_at_and_a_paused_ones_is_reached_af
     paused = _blocked_goal("pause")
     assert paused["collisions"] == 0 and paused["violations"] == 0
     assert paused["converged"] == 2, paused["per_agent"]
+
+
+@pytest.mark.parametrize(("gap", "angle"), [(0.9, 2.4), (0.9, -1.6), (0.95, -2.4), (1.05, -2.8)])
+def test_a_goal_just_past_a_dead_robot_is_reached(gap, angle):
+    """The dead robot 0.9-1.05 m from a00's goal (about d_r), on the side a00 comes from:
+    within d_r of it (19) has no goal term and homing's 0.3 m was never reached, so a00
+    circled it 1.1 m off for good, 0.37-0.62 m from its goal. Jammed beside a standing
+    silent body, it now homes (docs/reliability.md §2). (Where the body stands nearly
+    straight between a00 and its goal, a00 still does not get there: it stands pressed
+    2-3 cm outside d_m.)"""
+    import math
+
+    s = _blocked_goal("kill", (2.0 + gap * math.cos(angle), gap * math.sin(angle)))
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["per_agent"]["a00"]["final_distance_to_goal"] <= 0.1, s["per_agent"]
