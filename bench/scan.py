@@ -1,0 +1,269 @@
+"""``python -m bench.scan``: scenario families drawn independently of tests/support/gen.py,
+in the style of the acceptance checks, each written as TOML text and read back the
+way ``zfleet sim FILE`` reads a file; one JSON line per run on standard output.
+
+    python -m bench.scan FAMILY[,FAMILY...] FIRST_SEED COUNT [CHANNEL[,CHANNEL...]]
+
+Channels: ``ideal``; ``mid`` (0.2 s delay, 0.05 s jitter, 30 % loss); ``bad`` (0.3 s,
+0.1 s, 50 % loss and Gilbert-Elliott bursts). A draw the validator refuses (two
+starts too near, say) is reported as ``infeasible`` and not run: the checks' own
+scenarios are feasible. docs/reliability.md §4.5 has what it measured.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import tomllib
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+PARAMS = {"rho": 0.4, "rho_eps": 0.0, "d_m": 0.8, "d_r": 1.0, "d_c": 1.2, "R_c": 1.25,
+          "epsilon": 0.05, "epsilon_i": 0.5, "k_u": 0.5, "k_omega": 2.5, "u_max": 1.0,
+          "omega_max": 10.0}
+CHANNELS: dict[str, dict[str, Any]] = {
+    "ideal": {},
+    "mid": {"delay": 0.2, "jitter": 0.05, "loss": 0.3},
+    "bad": {"delay": 0.3, "jitter": 0.1, "loss": 0.5,
+            "burst": {"p_good_bad": 0.02, "p_bad_good": 0.3, "loss_bad": 1.0}},
+}
+Drawn = tuple[list[dict[str, Any]], float, list[dict[str, Any]]]  # agents, duration, faults
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    return repr(float(v))
+
+
+def to_toml(name: str, seed: int, drawn: Drawn, channel: dict[str, Any]) -> str:
+    agents, duration, faults = drawn
+    lines = [f"name = {_value(name)}", "[params]"]
+    lines += [f"{k} = {_value(v)}" for k, v in PARAMS.items()]
+    lines += ["[sim]", "dt = 0.01", "control_period = 0.05", f"duration = {duration!r}",
+              f"seed = {seed}", "goal_tolerance = 0.1", "[channel]"]
+    lines += [f"{k} = {_value(v)}" for k, v in channel.items()]
+    for table, rows in (("agents", agents), ("faults", faults)):
+        for row in rows:
+            lines.append(f"[[{table}]]")
+            lines += [f"{k} = {_value(v)}" for k, v in row.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _a(k: int, s, th: float, g) -> dict[str, Any]:
+    return {"id": f"a{k:02d}", "class": "A", "start": [s[0], s[1], th], "goal": [g[0], g[1]]}
+
+
+def _b(k: int, s, th: float, speed: float, turn: float = 0.0) -> dict[str, Any]:
+    return {"id": f"b{k:02d}", "class": "B", "start": [s[0], s[1], th], "speed": speed,
+            "turn_rate": turn}
+
+
+def _spread(rng: np.random.Generator, n: int, half: float, gap: float) -> list[tuple]:
+    pts: list[tuple] = []
+    while len(pts) < n:
+        p = tuple(float(v) for v in rng.uniform(-half, half, 2))
+        if all(math.dist(p, q) >= gap for q in pts):
+            pts.append(p)
+    return pts
+
+
+def _ring(rng: np.random.Generator, n: int, radius: float) -> list[dict[str, Any]]:
+    """A perturbed circle swap: starts 4 cm off the circle, goals 4 cm off antipodes."""
+    out = []
+    for k in range(n):
+        a = 2 * math.pi * k / n + rng.normal(0, 0.02)
+        jx, jy, kx, ky = (float(v) for v in rng.normal(0, 0.04, 4))
+        out.append(_a(k, (radius * math.cos(a) + jx, radius * math.sin(a) + jy), a + math.pi,
+                      (-radius * math.cos(a) + kx, -radius * math.sin(a) + ky)))
+    return out
+
+
+def circle_b(seed: int, turning: bool = False) -> Drawn:
+    """10-20 agents swapping across a 6-9 m circle, 1-4 class-B at 0.1-0.4 m/s driving
+    in from 3 m outside it through the middle (turning by up to 0.08 rad/s)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(10, 21))
+    radius = max(1.3 / (2 * math.sin(math.pi / n)), float(rng.uniform(6, 9)))
+    agents = _ring(rng, n, radius)
+    for k in range(int(rng.integers(1, 5))):
+        a = float(rng.uniform(0, 2 * math.pi))
+        s = ((radius + 3) * math.cos(a), (radius + 3) * math.sin(a))
+        aim = rng.uniform(-2, 2, 2)
+        turn = float(rng.uniform(-0.08, 0.08)) if turning else 0.0
+        agents.append(_b(k, s, math.atan2(aim[1] - s[1], aim[0] - s[0]),
+                         float(rng.uniform(0.1, 0.4)), turn))
+    return agents, max(150.0, 2 * radius / 0.25 + 40), []
+
+
+def crowd(seed: int, turning: bool = False, speeds=(0.1, 0.3), n_range=(14, 25),
+          b_range=(2, 7), base: int = 1000) -> Drawn:
+    """Random crossings (starts 1.3 m, goals 2.6 m apart in a square that grows with n)
+    and class-B entering from 3 m outside, each on its own line through the middle half."""
+    rng = np.random.default_rng(base + seed)
+    n = int(rng.integers(*n_range))
+    half = max(10.0, 2.6 * math.sqrt(n) * 1.25) / 2
+    starts = _spread(rng, n, half, 1.3)
+    goals = _spread(rng, n, half, 2.6)
+    agents = [_a(k, s, math.atan2(g[1] - s[1], g[0] - s[0]) + float(rng.normal(0, 0.2)), g)
+              for k, (s, g) in enumerate(zip(starts, goals, strict=True))]
+    n_b = int(rng.integers(*b_range))
+    for k in range(n_b):
+        a = 2 * math.pi * (k + rng.uniform(0.2, 0.8)) / n_b
+        s = ((half + 3) * math.cos(a), (half + 3) * math.sin(a))
+        aim = rng.uniform(-half / 2, half / 2, 2)
+        turn = float(rng.choice([-1, 1]) * rng.uniform(0.01, 0.06)) if turning else 0.0
+        agents.append(_b(k, s, math.atan2(aim[1] - s[1], aim[0] - s[0]),
+                         float(rng.uniform(*speeds)), turn))
+    return agents, 200.0, []
+
+
+def four_way(seed: int, kill: bool = False) -> Drawn:
+    """Four streams of 2-5 agents 1.5-2.5 m apart crossing at the origin on lanes
+    0-0.5 m right of centre, 0-2 class-B driving in; with ``kill``, one agent killed
+    while the streams meet."""
+    rng = np.random.default_rng(2000 + seed)
+    per = int(rng.integers(2, 6))
+    gap = float(rng.uniform(1.5, 2.5))
+    off = float(rng.uniform(0.0, 0.5))
+    d0 = float(rng.uniform(5, 9))
+    agents = []
+    for ang in (0.0, math.pi / 2, math.pi, 3 * math.pi / 2):
+        c, s = math.cos(ang), math.sin(ang)
+        for j in range(per):
+            d = d0 + j * gap + float(rng.normal(0, 0.05))
+            lat = off + float(rng.normal(0, 0.03))
+            far = d0 + 3 + (per - 1 - j) * gap
+            start = (-d * c + lat * s, -d * s - lat * c)
+            goal = (far * c + lat * s, far * s - lat * c)
+            agents.append(_a(len(agents), start, ang + float(rng.normal(0, 0.03)), goal))
+    n_b = int(rng.integers(0, 3))
+    faults = []
+    if kill:
+        faults.append({"at": float(rng.uniform(d0 - 3, 2 * d0)), "kind": "kill",
+                       "targets": [f"a{int(rng.integers(0, len(agents))):02d}"]})
+    for k in range(n_b):
+        a = float(rng.uniform(0, 2 * math.pi))
+        s = ((d0 + 4) * math.cos(a), (d0 + 4) * math.sin(a))
+        agents.append(_b(k, s, math.atan2(-s[1], -s[0]) + float(rng.normal(0, 0.2)),
+                         float(rng.uniform(0.1, 0.3))))
+    return agents, 200.0, faults
+
+
+def swap(seed: int) -> Drawn:
+    """Two blocks of 2-4 × 2-3 agents, 1.4-2.2 m apart, swapping sides head on."""
+    rng = np.random.default_rng(3000 + seed)
+    rows, cols = int(rng.integers(2, 5)), int(rng.integers(2, 4))
+    gap = float(rng.uniform(1.4, 2.2))
+    agents = []
+    for side in (-1, 1):
+        for r in range(rows):
+            for c in range(cols):
+                y = (r - (rows - 1) / 2) * gap + float(rng.normal(0, 0.04))
+                x = side * (6 + c * gap) + float(rng.normal(0, 0.04))
+                g = (-side * (6 + (cols - 1 - c) * gap), y + float(rng.normal(0, 0.1)))
+                agents.append(_a(len(agents), (x, y),
+                                 (math.pi if side > 0 else 0.0) + float(rng.normal(0, 0.05)), g))
+    return agents, 200.0, []
+
+
+def dense(seed: int) -> Drawn:
+    """24-30 agents in an 11-14 m square, starts 1.25 m and goals 1.6 m apart, any heading."""
+    rng = np.random.default_rng(4000 + seed)
+    n = int(rng.integers(24, 31))
+    half = float(rng.uniform(11, 14)) / 2
+    starts = _spread(rng, n, half, 1.25)
+    goals = _spread(rng, n, half, 1.6)
+    return ([_a(k, s, float(rng.uniform(-math.pi, math.pi)), g)
+             for k, (s, g) in enumerate(zip(starts, goals, strict=True))], 250.0, [])
+
+
+def loiter(seed: int) -> Drawn:
+    """A circle swap of 8-16 agents (7-9 m) with 1-3 class-B circling for good
+    (0.1-0.3 m/s on circles of 1-3 m within 3 m of the middle)."""
+    rng = np.random.default_rng(5000 + seed)
+    n = int(rng.integers(8, 17))
+    agents = _ring(rng, n, float(rng.uniform(7, 9)))
+    for k in range(int(rng.integers(1, 4))):
+        speed, r = float(rng.uniform(0.1, 0.3)), float(rng.uniform(1.0, 3.0))
+        c = rng.uniform(-3, 3, 2)
+        ph = float(rng.uniform(0, 2 * math.pi))
+        sign = float(rng.choice([-1, 1]))
+        agents.append(_b(k, (c[0] + r * math.cos(ph), c[1] + r * math.sin(ph)),
+                         ph + sign * math.pi / 2, speed, sign * speed / r))
+    return agents, 200.0, []
+
+
+def crowd_kill(seed: int) -> Drawn:
+    """``crowd`` with one class-A killed at 5-20 s."""
+    agents, duration, _ = crowd(seed)
+    rng = np.random.default_rng(9000 + seed)
+    n_a = sum(a["class"] == "A" for a in agents)
+    return agents, duration, [{"at": float(rng.uniform(5, 20)), "kind": "kill",
+                               "targets": [f"a{int(rng.integers(0, n_a)):02d}"]}]
+
+
+FAMILIES: dict[str, Callable[[int], Drawn]] = {
+    "circle-b": circle_b,
+    "circle-b-turning": lambda s: circle_b(s, turning=True),
+    "crowd": crowd,
+    "crowd-turning": lambda s: crowd(s, turning=True),
+    "crowd-fast-b": lambda s: crowd(s, speeds=(0.3, 0.5)),
+    "crowd-many-b": lambda s: crowd(s, n_range=(16, 21), b_range=(6, 9), base=8000),
+    "four-way": four_way,
+    "swap": swap,
+    "dense": dense,
+    "loiter": loiter,
+    "four-way-kill": lambda s: four_way(s, kill=True),
+    "crowd-kill": crowd_kill,
+}
+
+
+def run_one(job: tuple[str, int, str]) -> dict[str, Any]:
+    from protocol.scenario import ScenarioError, parse_scenario
+    from world.sim import simulate
+
+    family, seed, channel = job
+    drawn = FAMILIES[family](seed)
+    out: dict[str, Any] = {"family": family, "seed": seed, "channel": channel}
+    try:
+        sc = parse_scenario(tomllib.loads(to_toml(f"{family}-{seed}", seed, drawn,
+                                                  CHANNELS[channel])), f"{family}:{seed}")
+    except ScenarioError as e:
+        return {**out, "infeasible": str(e).splitlines()[0]}
+    s = simulate(sc).summary
+    killed = sorted(t for f in drawn[2] if f["kind"] == "kill" for t in f["targets"])
+    return {**out, "A": s["agents"]["A"], "B": s["agents"]["B"], "collisions": s["collisions"],
+            "violations": s["violations"], "converged": s["converged"],
+            "min_distance": s["min_distance"], "collision_pairs": s["collision_pairs"],
+            "violation_pairs": s["violation_pairs"], "killed": killed,
+            "short": sorted(k for k, v in s["per_agent"].items()
+                            if v["final_distance_to_goal"] > sc.sim.goal_tolerance)}
+
+
+def main(argv: list[str]) -> int:
+    if (len(argv) not in (3, 4) or any(f not in FAMILIES for f in argv[0].split(","))
+            or (len(argv) == 4 and any(c not in CHANNELS for c in argv[3].split(",")))):
+        print(__doc__.split("\n\n")[1], "\nfamilies:", ", ".join(FAMILIES), "\nchannels:",
+              ", ".join(CHANNELS), file=sys.stderr)
+        return 2
+    channels = argv[3].split(",") if len(argv) == 4 else ["ideal"]
+    first, count = int(argv[1]), int(argv[2])
+    jobs = [(f, s, c) for c in channels for f in argv[0].split(",")
+            for s in range(first, first + count)]
+    with ProcessPoolExecutor(2) as pool:
+        for res in pool.map(run_one, jobs):
+            print(json.dumps(res), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
