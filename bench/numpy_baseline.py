@@ -519,7 +519,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         elif mem.jam >= p.jam_time and not yielding and not true_b:
             mem.home_dead = True
         home = ((home or (mem.home_dead and not yielding and not true_b))
-                and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs))
+                and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs
+                        if not (mem.home_dead and nb.silent and abs(nb.u) < 0.01)))
         if home:
             F, phi, phi_dot = field_np(r, u * eta, goal, [], [], p, coef, dcoef)
         else:

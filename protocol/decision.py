@@ -855,8 +855,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if home:
             gx0, gy0 = goal.x, goal.y
             lim2 = (d_m + _HOME_CLEAR) ** 2
-            for _nid, nbx, nby, *_rest in neighbours:
-                if (nbx - gx0) ** 2 + (nby - gy0) ** 2 < lim2:
+            dead_ok = memory.home_dead  # homing past it: the dead robot does not count
+            for nb in neighbours:
+                if ((nb[1] - gx0) ** 2 + (nb[2] - gy0) ** 2 < lim2
+                        and not (dead_ok and nb[12] and -_STANDING < nb[4] < _STANDING)):
                     home = False
                     break
         if home:
