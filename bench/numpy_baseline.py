@@ -364,7 +364,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             true_b = true_b or not nb.silent
             dead_near = dead_near or (nb.silent and abs(nb.u) < 0.01 and de <= d_c)
             blocked = blocked or (nb.silent and abs(nb.u) < 0.01
-                                  and float(np.sum((nb.r - goal.r) ** 2)) < (d_m + rb.margin) ** 2)
+                                  and float(np.sum((nb.r - goal.r) ** 2))
+                                  < (d_m + rb.margin - p.goal_radius) ** 2)
         elif nb.b:
             mu = True
         geo.append((r_ki, d, de))
@@ -481,7 +482,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         case = "c"
     else:
         case = "a"
-    nominal = 0.0 if mem.arrived or blocked else (u_eps if mem.in_conflict else u_c)
+    nominal = (0.0 if mem.arrived or (blocked and not true_b)
+               else (u_eps if mem.in_conflict else u_c))
     if yielding:
         nominal = (p.yield_speed
                    if jammed_near or (busy_near and not busy_ahead and not b_flag) else 0.0)
@@ -552,7 +554,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             F = v / sp
             if low <= high:
                 u = np.clip(uq, low, high)
-    if u == 0.0 and (blocked or (mem.arrived and not mem.in_conflict)):
+    if u == 0.0 and ((blocked and not true_b) or (mem.arrived and not mem.in_conflict)):
         omega = 0.0
     elif np.dot(F, F) > TINY:
         b_near = any(nb.is_b and de <= d_c for nb, (_r, _d, de) in zip(nbrs, geo, strict=True))

@@ -66,11 +66,15 @@ def agreement(n_sets: int = 200) -> dict:
     whose control differs with the rule off. Every fourth is also run with the agent
     parked on its goal, for stepping aside (``step_aside``: the calls in which it did),
     and every fifth with ω_max = 2 rad/s, for turning at the limit (``turn_first``: the
-    calls whose u it cut; with the default parameters it never acts)."""
+    calls whose u it cut; with the default parameters it never acts). Every sixth is run
+    twice more with a dead robot (a silent standing body) beside a goal 0.9 m off: 0.5 m
+    from the goal (``blocked``: the calls waiting at it), and 0.83 m from it (inside
+    homing's d_m + 5 cm) with the agent already jammed (``home_dead``: the calls homing
+    past it)."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol import decision as dec
-    from protocol.decision import Goal, Memory, decide
+    from protocol.decision import Goal, Memory, Neighbour, decide
     from protocol.fields import AgentBump
     from protocol.params import Params, Robust
 
@@ -81,7 +85,7 @@ def agreement(n_sets: int = 200) -> dict:
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
     worst = {"du": 0.0, "domega": 0.0, "calls": 0}
-    plane = guard = reversals = step_aside = turn_first = 0
+    plane = guard = reversals = step_aside = turn_first = blocked = home_dead = 0
     slow = Params(omega_max=2.0)
 
     def both(theta, goal, g, nbrs, nps, params, m1, m2):
@@ -129,6 +133,27 @@ def agreement(n_sets: int = 200) -> dict:
                 finally:
                     dec._TURN_RADIUS = saved
                 turn_first += d.u < d3.u
+        if k % 6 == 0:
+            # a dead robot beside a goal 0.9 m off: covering it (0.5 m), or just past it
+            # (0.83 m) with the agent jammed in the conflict already
+            a = float(rng.uniform(-math.pi, math.pi))
+            gx, gy = 0.9 * math.cos(a), 0.9 * math.sin(a)
+            dg, dg_np = Goal.make(gx, gy, a), make_goal(gx, gy, a)
+            for gap in (0.5, 0.83):
+                side = a + float(rng.choice([-1.0, 1.0])) * float(rng.uniform(1.2, 2.0))
+                bx, by = gx + gap * math.cos(side), gy + gap * math.sin(side)
+                dead = Neighbour("dead", bx, by, 0.3, 0.0, 0.0, True, False, False, 0.0,
+                                 0.0, False, True)
+                dead_np = NbInfo("dead", np.array([bx, by]), 0.3, 0.0, 0.0, True, False,
+                                 False, 0.0, name="dead", silent=True)
+                m1, m2 = Memory(), MemNp()
+                if gap > 0.5:
+                    for m in (m1, m2):
+                        m.in_conflict, m.u_eps, m.best, m.jam = True, 0.3, 0.0, p.jam_time
+                for _ in range(5):
+                    both(theta, dg, dg_np, [*nbrs, dead], [*nps, dead_np], p, m1, m2)
+                    home_dead += m1.home_dead
+                blocked += m1.n_blocked
         if k % 3:
             continue
         # the same situation again, its class-A neighbours reversing at every call
@@ -145,7 +170,8 @@ def agreement(n_sets: int = 200) -> dict:
         plane += m1.n_plane
         guard += m1.n_guard
     return {**worst, "plane": plane, "guard": guard, "reversals": reversals,
-            "step_aside": step_aside, "turn_first": turn_first}
+            "step_aside": step_aside, "turn_first": turn_first, "blocked": blocked,
+            "home_dead": home_dead}
 
 
 def divergence(horizon: float = 10.0) -> dict:

@@ -519,6 +519,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     busy_near = False  # some class-A within d_c busy with a class-B, closing in on i
     busy_ahead = False  # ... one of them ahead of i (moving forwards closes on it)
     blocked = False  # a standing silent body nearer than d_m (+ margin) to our goal (below)
+    reach_b = d_m + margin - params.goal_radius  # (arriving needs only goal_radius)
     dead_near = False  # a standing silent body within d_c (homing past it, below)
     n_sat = 0
     n_closing_b = 0
@@ -556,7 +557,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             if not silent:
                 true_b = True
             elif -_STANDING < nu < _STANDING:
-                if (nbx - goal.x) ** 2 + (nby - goal.y) ** 2 < (d_m + margin) ** 2:
+                if (nbx - goal.x) ** 2 + (nby - goal.y) ** 2 < reach_b * reach_b:
                     blocked = True
                 if de <= d_c:
                     dead_near = True
@@ -664,7 +665,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.in_conflict = True
         memory.u_eps = u_c
         memory.best = dist_g
-        memory.jam = 0.0 if memory.arrived else memory.period
+        memory.jam = 0.0 if memory.arrived or blocked else memory.period
     # The stall clock goes on through _JAM_GRACE out of d_c: an agent stalled at the
     # edge of a neighbour's d_c crosses it every second or so, and its jam restarted
     # each time never reached the id rule's 2 × jam_time below (8 agents crossing 4
@@ -779,14 +780,16 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # once a class-B is in view)
         nominal = (params.yield_speed
                    if jam_near or (busy_near and not busy_ahead and not n_b) else 0.0)
-    elif blocked:
-        # Our goal lies nearer than d_m (+ margin) to a body that stands and does not
-        # answer (a dead or paused robot, by its silence): the speed law will never let
-        # us reach it. Wait where we are, as if parked, instead of circling it: measured on a
-        # four-way crossing with a kill (bench.scan four-way-kill 2), an agent whose goal
-        # was 0.71 m from the dead robot drove 4-5 m every 20 s round it for 140 s.
-        # The speed law's bounds still move us; once the body moves or talks again,
-        # the goal is ours again.
+    elif blocked and not true_b:
+        # Our goal lies nearer than d_m (+ margin, − goal_radius) to a body that stands
+        # and does not answer (a dead or paused robot, by its silence): the speed law
+        # will never let us reach it. Wait where we are, as if parked, instead of
+        # circling it: measured on a four-way crossing with a kill (bench.scan
+        # four-way-kill 2), an agent whose goal was 0.71 m from the dead robot drove
+        # 4-5 m every 20 s round it for 140 s. The speed law's bounds still move us;
+        # once the body moves or talks again, the goal is ours again. (Not with a
+        # class-B in view: fleeing one, from a pincer say, the speed must follow the
+        # escape, not stand.)
         nominal = 0.0
         memory.n_blocked += 1
     else:
@@ -938,7 +941,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # against an obstacle by the next, stalled for good (docs/protocol.md §16).
         fx, fy, phi, keep = _slide(x, y, fx, fy, phi, obstacles)
         phi_dot *= keep
-    if u == 0.0 and (blocked or (memory.arrived and not memory.in_conflict)):
+    if u == 0.0 and ((blocked and not true_b) or (memory.arrived and not memory.in_conflict)):
         phi = theta  # parked at the goal (or waiting at a blocked one): keep the heading
         omega = 0.0
     elif fx * fx + fy * fy > TINY:

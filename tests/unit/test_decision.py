@@ -612,3 +612,51 @@ def test_a_goal_that_a_standing_silent_body_covers_is_waited_at_not_circled():
     near = dead._replace(x=1.8 + 0.85, y=0.0)
     assert run([near], goal=goal, x=1.5).u > 0.0
     assert run([near], goal=goal, x=1.5, robust=Robust(inflate=False, margin=0.1)).u == 0.0
+
+
+def test_a_blocked_goal_gives_way_to_a_class_b_and_to_a_jammed_neighbour():
+    """Waiting at a blocked goal is parking, not a reason to stand in everyone's way:
+    with class-B closing in the speed follows the escape (a hold there cut a pincer's
+    clearance from 0.98 to 0.55 m without the guard, review of 2026-12-23), and a
+    jammed class-A neighbour is made way for as a parked agent would."""
+    goal = Goal.make(1.8, 0.0, 0.0)
+    dead = nb_b(2.3, 0.3, 1.0, u=0.0, ubound=0.0, nid="d")._replace(silent=True)
+    b1 = nb_b(0.3, -0.7, math.atan2(0.7, 0.9), u=0.3, nid="b1")
+    b2 = nb_b(0.4, 0.8, math.atan2(-0.8, 0.8), u=0.3, nid="b2")
+    m = Memory()
+    for _ in range(3):
+        d = run([dead, b1, b2], x=1.2, theta=0.3, goal=goal, memory=m)
+    assert m.n_blocked == 0 and m.escape and d.u != 0.0 and d.phi != 0.3
+    jammed = Neighbour("j", 0.2, 0.1, 0.0, 0.0, 0.0, False, False, False, P.u_max, jam=True)
+    m = Memory()
+    d = run([dead, jammed], x=1.2, theta=0.3, goal=goal, memory=m)
+    assert m.n_yield == 1 and m.n_blocked == 0 and d.u > 0.0
+
+
+def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_beyond_d_r():
+    goal = Goal.make(1.8, 0.0, 0.0)
+    dead = nb_b(0.9, 0.0, 1.0, u=0.0, ubound=0.0, nid="d")._replace(silent=True)  # 0.9 m off
+
+    def jammed() -> Memory:
+        m = Memory()
+        m.in_conflict, m.u_eps, m.best, m.jam = True, 0.3, 0.0, P.jam_time
+        return m
+
+    m = jammed()
+    run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m)  # 0.95 m from the goal
+    assert m.home_dead and m.n_blocked == 0
+    # homing steers by the goal term alone: the dead body does not count as on the goal
+    home = run([], x=1.5, y=0.9, theta=0.0, goal=goal)
+    assert run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m).phi == pytest.approx(
+        home.phi)
+    run([dead], x=0.9, y=1.15, theta=0.0, goal=goal, memory=m)  # 1.46 m: beyond d_r
+    # (still within d_c of the body: it is the distance to the goal that ends it)
+    assert not m.home_dead
+    m = jammed()
+    run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m)
+    run([dead], x=1.8, y=0.01, theta=0.0, goal=goal, memory=m)  # at the goal: arrived
+    assert m.arrived and not m.home_dead
+    # not jammed yet: no homing
+    fresh = Memory()
+    run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=fresh)
+    assert not fresh.home_dead
