@@ -296,6 +296,17 @@ def plane_np(vd, nbrs, geo, p, gamma):
     return v
 
 
+def in_the_way_np(r, g, b, clear):
+    """Whether the segment r -> g passes nearer than ``clear`` to b (as decide)."""
+    gb = np.linalg.norm(g - b)
+    if gb < clear:
+        clear = gb - 0.01
+    s = g - r
+    ss = float(np.dot(s, s))
+    t = float(np.clip(np.dot(b - r, s) / ss, 0.0, 1.0)) if ss > TINY else 0.0
+    return float(np.linalg.norm(r + s * t - b)) < clear
+
+
 def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     """One control step: returns (u, ω, b, nc, jam)."""
     u_max = p.u_max
@@ -352,7 +363,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     n_b = 0
     true_b = False  # a class-B that is not a silent class-A
     blocked = False  # a standing silent body nearer than d_m to the goal (as decide)
-    dead_near = False  # a standing silent body within d_c (as decide)
+    dead_near = False  # a standing silent body within d_c of us and of the goal (as decide)
+    dead_de, dead_r = np.inf, None  # the nearest of them
     mu = False
     for nb in nbrs:
         r_ki = r - nb.r
@@ -362,7 +374,11 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if nb.is_b:
             n_b += 1
             true_b = true_b or not nb.silent
-            dead_near = dead_near or (nb.silent and abs(nb.u) < 0.01 and de <= d_c)
+            if (nb.silent and abs(nb.u) < 0.01 and de <= d_c
+                    and np.linalg.norm(nb.r - goal.r) <= d_c):
+                dead_near = True
+                if de < dead_de:
+                    dead_de, dead_r = de, nb.r
             blocked = blocked or (nb.silent and abs(nb.u) < 0.01
                                   and float(np.sum((nb.r - goal.r) ** 2))
                                   < (d_m + rb.margin - p.goal_radius) ** 2)
@@ -516,14 +532,21 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         # homing: near a clear goal, the goal term alone (as decide)
         home = dist_g < 0.3 and not yielding and not true_b and not mem.arrived
         # ... and past a dead robot, once jammed beside it near the goal (as decide)
-        if not dead_near or mem.arrived or dist_g > p.d_r:
+        if not dead_near or mem.arrived:
             mem.home_dead = False
         elif mem.jam >= p.jam_time and not yielding and not true_b:
             mem.home_dead = True
         home = ((home or (mem.home_dead and not yielding and not true_b))
                 and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs
                         if not (mem.home_dead and nb.silent and abs(nb.u) < 0.01)))
-        if home:
+        if home and mem.home_dead and in_the_way_np(r, goal.r, dead_r, p.d_m + 0.05):
+            # round the dead robot in the way, on the goal's side (as decide)
+            t = np.array([-(r[1] - dead_r[1]), r[0] - dead_r[0]])
+            if np.dot(t, goal.r - r) < 0.0:
+                t = -t
+            F = t / np.linalg.norm(t)
+            phi, phi_dot = np.arctan2(F[1], F[0]), 0.0
+        elif home:
             F, phi, phi_dot = field_np(r, u * eta, goal, [], [], p, coef, dcoef)
         else:
             F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl,

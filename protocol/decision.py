@@ -521,6 +521,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     blocked = False  # a standing silent body nearer than d_m (+ margin) to our goal (below)
     reach_b = d_m + margin - params.goal_radius  # (arriving needs only goal_radius)
     dead_near = False  # a standing silent body within d_c (homing past it, below)
+    dead_de = math.inf  # ... the nearest of them, and where it stands
+    dead_x = dead_y = 0.0
     n_sat = 0
     n_closing_b = 0
     age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
@@ -557,10 +559,15 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             if not silent:
                 true_b = True
             elif -_STANDING < nu < _STANDING:
-                if (nbx - goal.x) ** 2 + (nby - goal.y) ** 2 < reach_b * reach_b:
+                g2 = (nbx - goal.x) ** 2 + (nby - goal.y) ** 2
+                if g2 < reach_b * reach_b:
                     blocked = True
-                if de <= d_c:
+                if de <= d_c and g2 <= d_c * d_c:
                     dead_near = True
+                    if de < dead_de:
+                        dead_de = de
+                        dead_x = nbx
+                        dead_y = nby
             if de > d_c:
                 continue
             b_near = True
@@ -844,13 +851,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # unchanged, and it is what keeps the distances (docs/protocol.md §8).
         home = (dist_g < (_home_radius(params) if obstacles else _HOME) and not yielding
                 and not true_b and not memory.arrived)
-        # ... and past a dead robot: a goal d_m-d_r from a standing silent body, which
-        # stands between it and us, was orbited 1.1 m off that body for good (the goal
-        # term is off within d_r of it, and homing's 0.3 m is never reached). Jammed
-        # that near the goal beside such a body, home until the goal is reached or
-        # the body is out of d_c.
-        # (Within d_r of the goal: the scale of the trap.)
-        if not dead_near or memory.arrived or obstacles or dist_g > params.d_r:
+        # ... and past a dead robot: a goal 0.8-1.1 m from a standing silent body was
+        # orbited 1.1 m off that body for good (the goal term is off within d_r of it,
+        # and homing's 0.3 m is never reached). Jammed within d_c of such a body that
+        # stands within d_c of the goal, home until the goal is reached or the body
+        # is out of d_c (below: round the body first where it stands in the way).
+        if not dead_near or memory.arrived or obstacles:
             memory.home_dead = False
         elif memory.jam >= params.jam_time and not yielding and not true_b:
             memory.home_dead = True
@@ -864,7 +870,21 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                         and not (dead_ok and nb[12] and -_STANDING < nb[4] < _STANDING)):
                     home = False
                     break
-        if home:
+        if home and memory.home_dead and _in_the_way(x, y, goal.x, goal.y, dead_x, dead_y,
+                                                     d_m + _HOME_CLEAR):
+            # Homing past a dead robot that stands in the straight way to the goal
+            # (the field's local minimum: straight homing pressed us against it). Go
+            # round it along the tangent on the goal's side until the way is clear.
+            tx = -(y - dead_y)
+            ty = x - dead_x
+            if tx * (goal.x - x) + ty * (goal.y - y) < 0.0:
+                tx = -tx
+                ty = -ty
+            nt = math.sqrt(tx * tx + ty * ty)
+            fx, fy = tx / nt, ty / nt
+            phi = math.atan2(fy, fx)
+            phi_dot = 0.0
+        elif home:
             fx, fy, phi, phi_dot = field_and_rate(x, y, u * ct, u * st, goal, (), params)
         else:
             # Jammed among class-A only (no class-B sensed by us, none reported by a
@@ -1002,6 +1022,23 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
 # in agent radii ϱ: a turn at ω_max sweeping a circle this wide (5 cm for 0.4 m
 # agents) is left alone (_turn_first)
 _TURN_RADIUS = 0.125
+
+
+def _in_the_way(x: float, y: float, gx: float, gy: float, bx: float, by: float,
+                clear: float) -> bool:
+    """Whether the straight way from (x, y) to the goal (gx, gy) passes nearer than
+    ``clear`` (m) to a body at (bx, by)."""
+    gb = math.sqrt((gx - bx) ** 2 + (gy - by) ** 2)
+    if gb < clear:
+        clear = gb - 0.01  # a goal itself that near: only the way before it counts
+    sx = gx - x
+    sy = gy - y
+    ss = sx * sx + sy * sy
+    t = ((bx - x) * sx + (by - y) * sy) / ss if ss > TINY else 0.0
+    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+    dx = x + sx * t - bx
+    dy = y + sy * t - by
+    return dx * dx + dy * dy < clear * clear
 
 
 def _turn_first(theta: float, phi: float, phi_dot: float, u: float, omega: float,

@@ -633,7 +633,7 @@ def test_a_blocked_goal_gives_way_to_a_class_b_and_to_a_jammed_neighbour():
     assert m.n_yield == 1 and m.n_blocked == 0 and d.u > 0.0
 
 
-def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_beyond_d_r():
+def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_out_of_d_c():
     goal = Goal.make(1.8, 0.0, 0.0)
     dead = nb_b(0.9, 0.0, 1.0, u=0.0, ubound=0.0, nid="d")._replace(silent=True)  # 0.9 m off
 
@@ -649,8 +649,12 @@ def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_be
     home = run([], x=1.5, y=0.9, theta=0.0, goal=goal)
     assert run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m).phi == pytest.approx(
         home.phi)
-    run([dead], x=0.9, y=1.15, theta=0.0, goal=goal, memory=m)  # 1.46 m: beyond d_r
-    # (still within d_c of the body: it is the distance to the goal that ends it)
+    # with the body in the straight way to the goal: round it, along its tangent
+    behind = jammed()
+    run([dead], x=0.0, y=0.3, theta=0.0, goal=goal, memory=behind)  # 0.95 m from it
+    d = run([dead], x=0.0, y=0.3, theta=0.0, goal=goal, memory=behind)
+    assert behind.home_dead and d.phi == pytest.approx(math.atan2(0.9, 0.3))
+    run([dead], x=0.9, y=1.3, theta=0.0, goal=goal, memory=m)  # the body 1.3 m off: out of d_c
     assert not m.home_dead
     m = jammed()
     run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m)

@@ -120,15 +120,15 @@ def test_a_goal_a_dead_robot_covers_is_waited_at_and_a_paused_ones_is_reached_af
 
 
 @pytest.mark.parametrize(("gap", "angle"), [(0.9, 2.4), (0.9, -1.6), (0.95, -2.4), (1.05, -2.8),
-                                            (0.82, 0.0)])
+                                            (0.82, 0.0), (0.9, 3.1416), (1.0, 3.1416), (0.95, -2.8)])
 def test_a_goal_just_past_a_dead_robot_is_reached(gap, angle):
     """The dead robot 0.82-1.05 m from a00's goal (d_m to about d_r): within d_r of it (19)
     has no goal term and homing's 0.3 m was never reached, so a00 circled it 1.1 m off
     for good, 0.3-0.62 m from its goal. Jammed beside a standing silent body, it now
     homes, and does not count that body as occupying the goal (homing's own check asks
     for d_m + 5 cm round the goal: at 0.82 m it would never home) (docs/reliability.md
-    §2). (Where the body stands nearly straight between a00 and its goal, a00 still does
-    not get there: it stands pressed 2-3 cm outside d_m.)"""
+    §2). Where the body stands in the straight way (the last two), homing pressed a00
+    against it: it now goes round along the body's tangent first."""
     import math
 
     s = _blocked_goal("kill", (2.0 + gap * math.cos(angle), gap * math.sin(angle)))
