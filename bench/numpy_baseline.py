@@ -339,6 +339,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
 
     if not nbrs:
         mem.vel = {}
+        mem.home_dead = False
         mem.in_conflict = False
         mem.u_eps = None
         mem.band = set()
@@ -364,6 +365,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     true_b = False  # a class-B that is not a silent class-A
     blocked = False  # a standing silent body nearer than d_m to the goal (as decide)
     dead_near = False  # a standing silent body within d_c of us and of the goal (as decide)
+    dead_seen = False  # ... one in view, within d_c of the goal
     dead_de, dead_r = np.inf, None  # the nearest of them
     mu = False
     for nb in nbrs:
@@ -374,9 +376,9 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if nb.is_b:
             n_b += 1
             true_b = true_b or not nb.silent
-            if (nb.silent and abs(nb.u) < 0.01 and de <= d_c
-                    and np.linalg.norm(nb.r - goal.r) <= d_c):
-                dead_near = True
+            if nb.silent and abs(nb.u) < 0.01 and np.linalg.norm(nb.r - goal.r) <= d_c:
+                dead_seen = True
+                dead_near = dead_near or de <= d_c
                 if de < dead_de:
                     dead_de, dead_r = de, nb.r
             blocked = blocked or (nb.silent and abs(nb.u) < 0.01
@@ -532,18 +534,21 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         # homing: near a clear goal, the goal term alone (as decide)
         home = dist_g < 0.3 and not yielding and not true_b and not mem.arrived
         # ... and past a dead robot, once jammed beside it near the goal (as decide)
-        if not dead_near or mem.arrived:
+        if not dead_seen or mem.arrived:
             mem.home_dead = False
-        elif mem.jam >= p.jam_time and not yielding and not true_b:
+        elif (dead_near and max(mem.jam, mem.stall) >= p.jam_time
+              and not yielding and not true_b):
             mem.home_dead = True
         home = ((home or (mem.home_dead and not yielding and not true_b))
                 and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs
                         if not (mem.home_dead and nb.silent and abs(nb.u) < 0.01)))
         if home and mem.home_dead and in_the_way_np(r, goal.r, dead_r, p.d_m + 0.05):
             # round the dead robot in the way, on the goal's side (as decide)
-            t = np.array([-(r[1] - dead_r[1]), r[0] - dead_r[0]])
+            n = (r - dead_r) / np.linalg.norm(r - dead_r)
+            t = np.array([-n[1], n[0]])
             if np.dot(t, goal.r - r) < 0.0:
                 t = -t
+            t = t - 2.0 * (np.linalg.norm(r - dead_r) - p.d_m - 0.25) * n
             F = t / np.linalg.norm(t)
             phi, phi_dot = np.arctan2(F[1], F[0]), 0.0
         elif home:

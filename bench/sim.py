@@ -67,10 +67,11 @@ def agreement(n_sets: int = 200) -> dict:
     parked on its goal, for stepping aside (``step_aside``: the calls in which it did),
     and every fifth with ω_max = 2 rad/s, for turning at the limit (``turn_first``: the
     calls whose u it cut; with the default parameters it never acts). Every sixth is run
-    twice more with a dead robot (a silent standing body) beside a goal 0.9 m off: 0.5 m
-    from the goal (``blocked``: the calls waiting at it), and 0.83 m from it (inside
-    homing's d_m + 5 cm) with the agent already jammed (``home_dead``: the calls homing
-    past it)."""
+    three times more with a dead robot (a silent standing body) beside a goal 0.9 m off:
+    0.5 m from the goal (``blocked``: the calls waiting at it); 0.83 m from it (inside
+    homing's d_m + 5 cm) with the agent already jammed, by the jam clock or the stall
+    clock (``home_dead``: the calls homing past it); and homing past it already with the
+    body beyond d_c."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol import decision as dec
@@ -148,12 +149,26 @@ def agreement(n_sets: int = 200) -> dict:
                                  False, 0.0, name="dead", silent=True)
                 m1, m2 = Memory(), MemNp()
                 if gap > 0.5:
+                    # jammed by the jam clock, or by the stall clock alone (every other)
+                    by_stall = bool(k % 12)
                     for m in (m1, m2):
-                        m.in_conflict, m.u_eps, m.best, m.jam = True, 0.3, 0.0, p.jam_time
+                        m.in_conflict, m.u_eps, m.best = True, 0.3, 0.0
+                        m.jam = 0.0 if by_stall else p.jam_time
+                        m.stall, m.stall_best = (p.jam_time, 0.0) if by_stall else (0.0, np.inf)
                 for _ in range(5):
                     both(theta, dg, dg_np, [*nbrs, dead], [*nps, dead_np], p, m1, m2)
                     home_dead += m1.home_dead
                 blocked += m1.n_blocked
+            # homing past it already, with the body beyond d_c but in view: it goes on
+            far = Neighbour("dead", gx - 0.9 * math.cos(a), gy - 0.9 * math.sin(a) + 1.25,
+                            0.3, 0.0, 0.0, True, False, False, 0.0, 0.0, False, True)
+            far_np = NbInfo("dead", np.array([far.x, far.y]), 0.3, 0.0, 0.0, True, False,
+                            False, 0.0, name="dead", silent=True)
+            m1, m2 = Memory(), MemNp()
+            m1.home_dead = m2.home_dead = True
+            for _ in range(3):
+                both(theta, dg, dg_np, [*nbrs, far], [*nps, far_np], p, m1, m2)
+                home_dead += m1.home_dead
         if k % 3:
             continue
         # the same situation again, its class-A neighbours reversing at every call

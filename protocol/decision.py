@@ -396,6 +396,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.jammed = False
         memory.stall = 0.0
         memory.yield_t = 0.0
+        if memory.home_dead:
+            memory.home_dead = False  # the dead robot is out of view
         if obstacles:
             _stuck_clock(memory, dist_g, memory.arrived, False)  # alone: no count
             if memory.detour is not None:
@@ -520,7 +522,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     busy_ahead = False  # ... one of them ahead of i (moving forwards closes on it)
     blocked = False  # a standing silent body nearer than d_m (+ margin) to our goal (below)
     reach_b = d_m + margin - params.goal_radius  # (arriving needs only goal_radius)
-    dead_near = False  # a standing silent body within d_c (homing past it, below)
+    dead_near = False  # a standing silent body within d_c of us and of the goal (below)
+    dead_seen = False  # ... one in view, within d_c of the goal
     dead_de = math.inf  # ... the nearest of them, and where it stands
     dead_x = dead_y = 0.0
     n_sat = 0
@@ -562,8 +565,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 g2 = (nbx - goal.x) ** 2 + (nby - goal.y) ** 2
                 if g2 < reach_b * reach_b:
                     blocked = True
-                if de <= d_c and g2 <= d_c * d_c:
-                    dead_near = True
+                if g2 <= d_c * d_c:
+                    dead_seen = True  # (keeps homing past it going: below)
+                    if de <= d_c:
+                        dead_near = True
                     if de < dead_de:
                         dead_de = de
                         dead_x = nbx
@@ -856,9 +861,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # and homing's 0.3 m is never reached). Jammed within d_c of such a body that
         # stands within d_c of the goal, home until the goal is reached or the body
         # is out of d_c (below: round the body first where it stands in the way).
-        if not dead_near or memory.arrived or obstacles:
+        # (The stall clock too: circling at the edge of d_c, the jam clock restarts each
+        # time the body leaves it. Once homing, it goes on while the body is in view.)
+        if not dead_seen or memory.arrived or obstacles:
             memory.home_dead = False
-        elif memory.jam >= params.jam_time and not yielding and not true_b:
+        elif (dead_near and (memory.jam >= params.jam_time or memory.stall >= params.jam_time)
+              and not yielding and not true_b):
             memory.home_dead = True
         home = home or (memory.home_dead and not yielding and not true_b)
         if home:
@@ -874,12 +882,20 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                                                      d_m + _HOME_CLEAR):
             # Homing past a dead robot that stands in the straight way to the goal
             # (the field's local minimum: straight homing pressed us against it). Go
-            # round it along the tangent on the goal's side until the way is clear.
-            tx = -(y - dead_y)
-            ty = x - dead_x
+            # round it on the goal's side, along its tangent turned in or out so as to
+            # keep _ROUND from it, until the way is clear.
+            nx = x - dead_x
+            ny = y - dead_y
+            r = math.sqrt(nx * nx + ny * ny)
+            nx /= r
+            ny /= r
+            tx, ty = -ny, nx
             if tx * (goal.x - x) + ty * (goal.y - y) < 0.0:
                 tx = -tx
                 ty = -ty
+            k = _ROUND_GAIN * (r - d_m - _ROUND)
+            tx -= k * nx
+            ty -= k * ny
             nt = math.sqrt(tx * tx + ty * ty)
             fx, fy = tx / nt, ty / nt
             phi = math.atan2(fy, fx)
@@ -1176,6 +1192,10 @@ _YIELD_HOLD = 1.0  # s, stepping aside lasts this long after its last reason (ne
 _YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
 # m/s: a silent body sensed slower than this stands (a goal it covers is blocked: decide)
 _STANDING = 0.01
+# going round a dead robot (decide): this far beyond d_m (m), and how hard a metre off
+# that circle turns the heading in or out (1/m)
+_ROUND = 0.25
+_ROUND_GAIN = 2.0
 # Of two jammed agents the one with the larger id steps aside, once its own jam has
 # lasted this many times jam_time: the swirl gets its chance first.
 _YIELD_JAMMED = 2.0

@@ -20,11 +20,12 @@ def test_the_baseline_and_decide_give_the_same_controls():
     # reversal rule; every fourth (35) again parked on its goal, for stepping aside for a
     # neighbour busy with a class-B (a broken mirror of it gave du = 0.5 m/s here)
     # every fifth (28) again turning at 2 rad/s, for turning at the limit (with the
-    # default parameters it never acts); every sixth (24) twice more with a dead robot
-    # beside a goal 0.9 m off, covering it or just past it (removing any of the
-    # baseline's three mirrors of those rules gave du 0.34 m/s or dω 7 rad/s)
+    # default parameters it never acts); every sixth (24) three times more with a dead
+    # robot beside a goal 0.9 m off: covering it, just past it (jammed by either clock),
+    # and homed past already from beyond d_c (removing any of the baseline's mirrors of
+    # those rules gave du 0.34 m/s or dω 0.5-7 rad/s)
     ag = agreement(n_sets=140)
-    assert ag["calls"] == 700 + 47 * 5 + 35 * 5 + 28 * 5 + 24 * 10
+    assert ag["calls"] == 700 + 47 * 5 + 35 * 5 + 28 * 5 + 24 * (5 + 5 + 3)
     assert ag["blocked"] >= 30 and ag["home_dead"] >= 15
     assert ag["plane"] > 50 and ag["guard"] > 100
     assert ag["reversals"] > 10

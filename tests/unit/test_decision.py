@@ -633,7 +633,7 @@ def test_a_blocked_goal_gives_way_to_a_class_b_and_to_a_jammed_neighbour():
     assert m.n_yield == 1 and m.n_blocked == 0 and d.u > 0.0
 
 
-def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_out_of_d_c():
+def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_out_of_view():
     goal = Goal.make(1.8, 0.0, 0.0)
     dead = nb_b(0.9, 0.0, 1.0, u=0.0, ubound=0.0, nid="d")._replace(silent=True)  # 0.9 m off
 
@@ -653,8 +653,17 @@ def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_ou
     behind = jammed()
     run([dead], x=0.0, y=0.3, theta=0.0, goal=goal, memory=behind)  # 0.95 m from it
     d = run([dead], x=0.0, y=0.3, theta=0.0, goal=goal, memory=behind)
-    assert behind.home_dead and d.phi == pytest.approx(math.atan2(0.9, 0.3))
-    run([dead], x=0.9, y=1.3, theta=0.0, goal=goal, memory=m)  # the body 1.3 m off: out of d_c
+    r = math.hypot(0.9, 0.3)  # the tangent (0.3, 0.9) / r, turned out to 0.25 m beyond d_m
+    k = 2.0 * (r - P.d_m - 0.25)
+    assert behind.home_dead and d.phi == pytest.approx(
+        math.atan2(0.9 / r - k * 0.3 / r, 0.3 / r + k * 0.9 / r))
+    run([dead], x=0.9, y=1.3, theta=0.0, goal=goal, memory=m)  # 1.3 m off: still in view
+    assert m.home_dead
+    run([], x=0.9, y=1.5, theta=0.0, goal=goal, memory=m)  # out of view
+    assert not m.home_dead
+    m = jammed()
+    run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m)
+    run([dead._replace(silent=False)], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m)  # it talks
     assert not m.home_dead
     m = jammed()
     run([dead], x=1.5, y=0.9, theta=0.0, goal=goal, memory=m)

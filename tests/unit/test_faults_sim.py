@@ -119,8 +119,9 @@ def test_a_goal_a_dead_robot_covers_is_waited_at_and_a_paused_ones_is_reached_af
     assert paused["converged"] == 2, paused["per_agent"]
 
 
-@pytest.mark.parametrize(("gap", "angle"), [(0.9, 2.4), (0.9, -1.6), (0.95, -2.4), (1.05, -2.8),
-                                            (0.82, 0.0), (0.9, 3.1416), (1.0, 3.1416), (0.95, -2.8)])
+@pytest.mark.parametrize(("gap", "angle"), [
+    (0.9, 2.4), (0.9, -1.6), (0.95, -2.4), (1.05, -2.8), (0.82, 0.0),
+    (0.9, 3.1416), (1.0, 3.1416), (0.95, -2.8)])
 def test_a_goal_just_past_a_dead_robot_is_reached(gap, angle):
     """The dead robot 0.82-1.05 m from a00's goal (d_m to about d_r): within d_r of it (19)
     has no goal term and homing's 0.3 m was never reached, so a00 circled it 1.1 m off
