@@ -859,10 +859,10 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # ... and past a dead robot: a goal 0.8-1.1 m from a standing silent body was
         # orbited 1.1 m off that body for good (the goal term is off within d_r of it,
         # and homing's 0.3 m is never reached). Jammed within d_c of such a body that
-        # stands within d_c of the goal, home until the goal is reached or the body
-        # is out of d_c (below: round the body first where it stands in the way).
-        # (The stall clock too: circling at the edge of d_c, the jam clock restarts each
-        # time the body leaves it. Once homing, it goes on while the body is in view.)
+        # stands within d_c of the goal, home until the goal is reached or no such
+        # body is in view (below: round the body first where it stands in the way).
+        # (Jammed by the stall clock too: circling at the edge of d_c, the jam clock
+        # restarts each time the body leaves it.)
         if not dead_seen or memory.arrived or obstacles:
             memory.home_dead = False
         elif (dead_near and (memory.jam >= params.jam_time or memory.stall >= params.jam_time)
@@ -878,26 +878,15 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                         and not (dead_ok and nb[12] and -_STANDING < nb[4] < _STANDING)):
                     home = False
                     break
+        way = None
         if home and memory.home_dead and _in_the_way(x, y, goal.x, goal.y, dead_x, dead_y,
                                                      d_m + _HOME_CLEAR):
+            way = _round_dead(x, y, goal.x, goal.y, dead_x, dead_y, d_m)
+        if way is not None:
             # Homing past a dead robot that stands in the straight way to the goal
-            # (the field's local minimum: straight homing pressed us against it). Go
-            # round it on the goal's side, along its tangent turned in or out so as to
-            # keep _ROUND from it, until the way is clear.
-            nx = x - dead_x
-            ny = y - dead_y
-            r = math.sqrt(nx * nx + ny * ny)
-            nx /= r
-            ny /= r
-            tx, ty = -ny, nx
-            if tx * (goal.x - x) + ty * (goal.y - y) < 0.0:
-                tx = -tx
-                ty = -ty
-            k = _ROUND_GAIN * (r - d_m - _ROUND)
-            tx -= k * nx
-            ty -= k * ny
-            nt = math.sqrt(tx * tx + ty * ty)
-            fx, fy = tx / nt, ty / nt
+            # (the field's local minimum: straight homing pressed us against it): round
+            # it first.
+            fx, fy = way
             phi = math.atan2(fy, fx)
             phi_dot = 0.0
         elif home:
@@ -1055,6 +1044,28 @@ def _in_the_way(x: float, y: float, gx: float, gy: float, bx: float, by: float,
     dx = x + sx * t - bx
     dy = y + sy * t - by
     return dx * dx + dy * dy < clear * clear
+
+
+def _round_dead(x: float, y: float, gx: float, gy: float, bx: float, by: float,
+                d_m: float) -> tuple[float, float] | None:
+    """The unit direction round a body at (bx, by) on the goal's side: its tangent,
+    turned in or out so as to hold d_m + _ROUND from it; None on top of it."""
+    nx = x - bx
+    ny = y - by
+    r = math.sqrt(nx * nx + ny * ny)
+    if r <= TINY:
+        return None
+    nx /= r
+    ny /= r
+    tx, ty = -ny, nx
+    if tx * (gx - x) + ty * (gy - y) < 0.0:
+        tx = -tx
+        ty = -ty
+    k = _ROUND_GAIN * (r - d_m - _ROUND)
+    tx -= k * nx
+    ty -= k * ny
+    nt = math.sqrt(tx * tx + ty * ty)  # ≥ 1: t and n are orthogonal unit vectors
+    return tx / nt, ty / nt
 
 
 def _turn_first(theta: float, phi: float, phi_dot: float, u: float, omega: float,

@@ -19,6 +19,7 @@ from protocol.decision import (
     Memory,
     Neighbour,
     Sensed,
+    _round_dead,
     _turn_first,
     build_neighbours,
     decide,
@@ -657,6 +658,7 @@ def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_ou
     k = 2.0 * (r - P.d_m - 0.25)
     assert behind.home_dead and d.phi == pytest.approx(
         math.atan2(0.9 / r - k * 0.3 / r, 0.3 / r + k * 0.9 / r))
+    assert _round_dead(0.9, 0.0, 1.8, 0.0, 0.9, 0.0, P.d_m) is None  # on top of it: no way
     run([dead], x=0.9, y=1.3, theta=0.0, goal=goal, memory=m)  # 1.3 m off: still in view
     assert m.home_dead
     run([], x=0.9, y=1.5, theta=0.0, goal=goal, memory=m)  # out of view
