@@ -363,7 +363,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     d_min = np.inf
     n_b = 0
     true_b = False  # a class-B that is not a silent class-A
-    blocked = False  # a standing silent body nearer than d_m to the goal (as decide)
+    blocked = False  # a standing silent body nearer than d_m + margin - goal_radius to the goal
     dead_near = False  # a standing silent body within d_c of us and of the goal (as decide)
     dead_seen = False  # ... one in view, within d_c of the goal
     dead_de, dead_r = np.inf, None  # the nearest of them
