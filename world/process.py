@@ -37,6 +37,10 @@ from world.faults import FaultClock, degraded_link
 from world.summary import AgeStats
 
 log = logging.getLogger(__name__)
+# s: how long the world keeps saying the run is over while agents are still there,
+# and how often
+END_GRACE = 2.0
+END_REPEAT = 0.2
 
 PROCESS_FAULTS = ("kill", "pause", "resume", "restart")  # applied by the launcher
 
@@ -195,9 +199,18 @@ class WorldProcess:
                     self.core.write_outputs(out, summary, plots=plots)
                 session.put(wire.summary_key(self.fleet), json.dumps(summary).encode())
                 # The end of the run, which agents exit on: never dropped for congestion.
-                session.put(wire.clock_key(self.fleet),
-                            wire.encode(wire.Clock(self.core.t, self.core.tick, self.speed, False)),
+                end = wire.encode(wire.Clock(self.core.t, self.core.tick, self.speed, False))
+                session.put(wire.clock_key(self.fleet), end,
                             congestion_control=zenoh.CongestionControl.BLOCK)
+                # Said again until every agent has left, for at most END_GRACE: an agent
+                # whose link to the router was down at that moment (its lease lost under
+                # 20 % loss, netns test) otherwise waited --world-timeout for a world
+                # that was gone.
+                deadline = time.monotonic() + END_GRACE
+                while self.alive and not stop.is_set() and time.monotonic() < deadline:
+                    await asyncio.sleep(END_REPEAT)
+                    session.put(wire.clock_key(self.fleet), end,
+                                congestion_control=zenoh.CongestionControl.BLOCK)
                 return summary
             finally:
                 for b in bridges:

@@ -68,3 +68,46 @@ async def test_world_counts_malformed_controls(endpoint):
     assert by.get("id_mismatch", 0) >= 1
     assert summary["messages"]["rejected"] >= 3
     assert summary["collisions"] == 0
+
+
+async def test_the_world_repeats_the_end_of_the_run_to_an_agent_that_missed_it(endpoint):
+    """An agent whose link was down when the world said the run was over (a lease lost
+    under 20 % loss, netns) waited --world-timeout (40 s) for a world that was gone. The
+    world now says it again while any agent's token is there, for at most END_GRACE."""
+    from protocol.scenario import parse_scenario
+    from world.process import END_GRACE
+
+    data = load_scenario("crossing").to_dict()
+    data["agents"] = [{"id": "a00", "class": "A", "start": [0.0, 0.0, 0.0], "goal": [5.0, 0.0]}]
+    data["sim"]["duration"] = 0.5
+    sc = parse_scenario(data, "one-agent")
+    world = WorldProcess(sc, start_timeout=20)
+    stop = asyncio.Event()
+    wtask = asyncio.create_task(world.run(zconf(listen=endpoint), stop=stop))
+    loop = asyncio.get_running_loop()
+    ended, summary = asyncio.Event(), asyncio.Event()
+
+    def on_clock(sample):
+        if not wire.decode(bytes(sample.payload), wire.Clock).running:
+            loop.call_soon_threadsafe(ended.set)
+
+    s = zenoh.open(zconf(connect=endpoint))
+    try:
+        # a stand-in agent: it is there (its token), but not listening to the clock
+        token = s.liveliness().declare_token(wire.alive_key(sc.net.fleet, "a00"))
+        done_sub = s.declare_subscriber(wire.summary_key(sc.net.fleet),
+                                        lambda _s: loop.call_soon_threadsafe(summary.set))
+        async with asyncio.timeout(30):
+            await summary.wait()  # the run is over, and its end was said once, unheard
+        clock_sub = s.declare_subscriber(wire.clock_key(sc.net.fleet), on_clock)
+        async with asyncio.timeout(END_GRACE):
+            await ended.wait()  # heard again
+        assert not wtask.done()  # the world waits for its agents (at most END_GRACE)
+        token.undeclare()
+        async with asyncio.timeout(5):
+            await wtask
+        clock_sub.undeclare()
+        done_sub.undeclare()
+    finally:
+        s.close()
+        stop.set()
