@@ -45,7 +45,7 @@ import re
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -188,28 +188,6 @@ def pick_fault(world: Any, d_c: float, min_t: float = 1.0) -> tuple[str, float] 
     return best[2], round(best[1], 2)
 
 
-def _dead_b(pairs: Iterable[str], killed: str | None, class_b: Iterable[str]) -> int:
-    if killed is None:
-        return 0
-    hits = {f"{killed}-{b}" for b in class_b} | {f"{b}-{killed}" for b in class_b}
-    return sum(1 for p in pairs if p in hits)
-
-
-def _dead_b_after(pairs: Mapping[tuple[str, str], float], killed: str | None,
-                  class_b: Iterable[str], faults: Iterable[Mapping[str, Any]]) -> int:
-    """Pairs of ``pairs`` (each with the first time it came near) that are a class-B
-    and the robot killed, from the time it was killed on."""
-    if killed is None:
-        return 0
-    at = min((f["applied_at"] for f in faults if f["kind"] == "kill" and killed in f["targets"]),
-             default=None)
-    if at is None:
-        return 0
-    bs = set(class_b)
-    return sum(1 for (i, j), t in pairs.items()
-               if t >= at and ((i == killed and j in bs) or (j == killed and i in bs)))
-
-
 def fault_override(kind: str, target: str, at: float, duration: float | None) -> str:
     dur = "" if duration is None else f", duration = {duration!r}"
     return f'faults=[{{at = {at!r}, kind = "{kind}", targets = ["{target}"]{dur}}}]'
@@ -234,7 +212,6 @@ def run_job(job: Job) -> dict[str, Any]:
     s = res.summary
     tol = sc.sim.goal_tolerance
     can_arrive = [k for k in s["per_agent"] if k != job.killed]
-    class_b = {a.id for a in sc.class_b}
     arrived = sum(1 for k in can_arrive if s["per_agent"][k]["final_distance_to_goal"] <= tol)
     out = {
         "scenario": job.scenario, "instance": job.instance, "seed": job.seed, "cell": job.cell,
@@ -243,13 +220,13 @@ def run_job(job: Job) -> dict[str, Any]:
         "arrived": arrived, "can_arrive": len(can_arrive),
         "age_p99": s["messages"]["age_p99"], "stalled": len(s.get("stalled", [])),
         "violation_pairs": s.get("violation_pairs", []),
-        # a class-B (which avoids no one) driving into the robot we killed, after the
-        # kill: no protocol can prevent that, so it is counted apart as well
-        "dead_b": _dead_b_after(res.world.safety.violation_pairs, job.killed, class_b,
-                                s.get("faults", [])),
+        # a class-B (which avoids no one) driving into the robot we killed or paused,
+        # after the fault: a B–B pair, which summary.json keeps out of its counts
+        # (world.safety) and lists under "uncounted"
+        "dead_b": s["uncounted"]["violations"],
         "collision_pairs": s.get("collision_pairs", []),
-        "dead_b_collisions": _dead_b_after(res.world.safety.collision_pairs, job.killed,
-                                           class_b, s.get("faults", [])),
+        "dead_b_collisions": s["uncounted"]["collisions"],
+        "uncounted_pairs": s["uncounted"]["violation_pairs"],
         "first_violation": s.get("first_violation"),
         "faults": [f["kind"] for f in s.get("faults", [])],
         "wall": time.perf_counter() - t0,
@@ -391,8 +368,8 @@ class CellStats:
     arrived_min: float  # %
     age_p99: float  # s, worst run
     stalled: int
-    dead_b: int = 0  # violation pairs: a class-B drove into the killed robot
-    dead_b_coll: int = 0  # collision pairs of the same kind
+    dead_b: int = 0  # uncounted pairs within d_m: a class-B and the stopped robot
+    dead_b_coll: int = 0  # ... and touching
 
     @property
     def min_d(self) -> float | None:
@@ -426,9 +403,9 @@ def _f(v: float | None, nd: int = 3) -> str:
 
 
 def _count(n: int, runs_with: int, runs: int, dead_b: int = 0) -> str:
+    note = f" (+{dead_b} not counted: a class-B into the stopped robot)" if dead_b else ""
     if n == 0:
-        return "0"
-    note = f" ({dead_b} of them: a class-B into the killed robot)" if dead_b else ""
+        return f"0{note}"
     return f"**{n}** in {runs_with}/{runs}{note}"
 
 
@@ -473,8 +450,6 @@ def headline(sw: Sweep, scenario: str) -> dict[str, Any]:
         "viol_runs": sum(v.viol_runs for v in per.values()),
         "dead_b": sum(v.dead_b for v in per.values()),
         "dead_b_coll": sum(v.dead_b_coll for v in per.values()),
-        # runs with a violation other than a class-B driving into the killed robot
-        "viol_runs_protocol": sum(1 for r in runs if r["violations"] > r.get("dead_b", 0)),
         "viol_mild": sum(per[k].violations for k in mild),
         "arrived_mean": float(np.mean([r["arrived"] / r["can_arrive"] * 100 for r in runs]))
         if runs else None,
@@ -496,16 +471,15 @@ def summary_line(h: dict[str, Any]) -> str:
             f"{h['violations']} violation pairs in {h['viol_runs']} runs "
             f"({_cells(h['viol_cells'], h['cells'])})")
     if h.get("dead_b"):
-        viol += (f", {h['dead_b']} of them a class-B driving into the killed robot "
-                 f"({h['viol_runs_protocol']} run{'' if h['viol_runs_protocol'] == 1 else 's'} "
-                 "with any other violation)")
+        viol += (f" (and {h['dead_b']} pairs not counted: a class-B driving into the robot "
+                 "a fault had stopped, a B–B pair)")
     if h.get("viol_by_instance"):
         viol += "; violating runs by crowd: " + ", ".join(
             f"#{k}: {v}" for k, v in sorted(h["viol_by_instance"].items(), key=lambda kv: -kv[1]))
     coll = ("0 collisions" if not h["collisions"] else
             f"{h['collisions']} collision pairs ({_cells(h['coll_cells'], h['cells'])})")
-    if h["collisions"] and h.get("dead_b_coll"):
-        coll += f", {h['dead_b_coll']} of them a class-B driving into the killed robot"
+    if h.get("dead_b_coll"):
+        coll += f" (and {h['dead_b_coll']} not counted, of the same kind)"
     return (f"{h['scenario']}: {h['cells']} cells, {h['runs']} runs; min distance "
             f"{_f(h['min_d'])} m ({h['min_d_cell']}); {coll}; {viol}; class-A arrived "
             f"{h['arrived_mean']:.1f} % (worst cell {h['arrived_worst_cell']}: "
@@ -660,23 +634,12 @@ def load_json(path: Path) -> tuple[Sweep, str, bool]:
     for k, v in d["picks"].items():
         scen, inst = k.rsplit(":", 1)
         sw.picks[(scen, int(inst))] = None if v is None else (v[0], v[1])
-    for r in sw.runs:  # files written before "dead_b" existed
-        if "dead_b" not in r and r["cell"].startswith("kill"):
-            pick = sw.picks.get((r["scenario"], r["instance"]))
-            sc = build_scenario(r["scenario"], r["instance"], ())
-            r["dead_b"] = _dead_b(r["violation_pairs"], pick[0] if pick else None,
-                                  [a.id for a in sc.class_b])
-        if "dead_b_collisions" not in r:  # ... or "collision_pairs": known only where
-            # none collided, or where every violation pair was a class-B into the killed
-            # robot in a scenario without obstacles (then every collision pair is one of
-            # them); otherwise unknown, and not excused
-            if r["collisions"] == 0:
-                r["dead_b_collisions"] = 0
-            elif (r.get("dead_b", 0) == r["violations"]
-                  and not build_scenario(r["scenario"], r["instance"], ()).obstacles):
-                r["dead_b_collisions"] = r["collisions"]
-            else:
-                r["dead_b_collisions"] = None
+    old = [r for r in sw.runs if "uncounted_pairs" not in r]
+    if old:
+        # its counts still hold a class-B driving into the stopped robot, which
+        # summary.json now leaves out (world.safety): its tables would not compare
+        raise SystemExit(f"{path}: written before the sweep kept B–B pairs of a stopped "
+                         f"robot out of its counts ({len(old)} runs); run the sweep again")
     return sw, d.get("info", ""), bool(d.get("quick", False))
 
 

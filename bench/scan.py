@@ -245,6 +245,7 @@ def run_one(job: tuple[str, int, str]) -> dict[str, Any]:
             "violations": s["violations"], "converged": s["converged"],
             "min_distance": s["min_distance"], "collision_pairs": s["collision_pairs"],
             "violation_pairs": s["violation_pairs"], "killed": killed,
+            "uncounted": s["uncounted"]["violation_pairs"],
             "short": sorted(k for k, v in s["per_agent"].items()
                             if v["final_distance_to_goal"] > sc.sim.goal_tolerance)}
 

@@ -89,6 +89,11 @@ def _print_outcome(summary: dict, out: Path) -> None:
           f"violations {summary['violations']}, converged {summary['converged']}/"
           f"{summary['agents']['A']}, min distance AA {md['AA']} AB {md['AB']}, "
           f"time to converge {summary['time_to_converge']}")
+    un = summary.get("uncounted") or {}
+    if un.get("violations"):
+        print(f"not counted: {un['violations']} pair(s) within d_m in which no body avoids "
+              f"(a class-B and a robot a fault had stopped; {un['collisions']} touching), "
+              f"closest {un['min_distance']}: {', '.join(un['violation_pairs'])}")
     print(f"outputs in {out}")
 
 

@@ -89,6 +89,31 @@ class WorldCore:
         # Definitions 4–7 over close pairs at every recorded instant (telemetry).
         self.encounters = dict.fromkeys(KINDS, 0)
         self.d_c = p.d_c
+        self._killed: set[int] = set()
+        self._paused: set[int] = set()
+
+    # -- process faults ---------------------------------------------------------
+    def note_process_fault(self, kind: str, targets: Any) -> None:
+        """A kill, pause, resume or restart of class-A processes, as the safety
+        record sees it: a robot whose process is stopped avoids no one, so with a
+        class-B it makes a pair that is not counted (world.safety). Other kinds
+        and ids that are not class-A are ignored."""
+        for aid in targets:
+            k = self.index.get(aid)
+            if k is None or not self.is_a[k]:
+                continue
+            if kind == "kill":
+                self._killed.add(k)
+            elif kind == "pause":
+                self._paused.add(k)
+            elif kind == "resume":
+                self._paused.discard(k)
+            elif kind == "restart":
+                self._killed.discard(k)
+                self._paused.discard(k)
+            else:
+                continue
+            self.safety.set_avoiding(k, k not in self._killed and k not in self._paused)
 
     # -- controls ---------------------------------------------------------------
     def set_control(self, k: int, u: float, omega: float) -> None:
@@ -219,6 +244,7 @@ class WorldCore:
             ex["first_collision"] = round(self.safety.first_collision, 6)
         ex["violation_pairs"] = sorted("-".join(p) for p in self.safety.violation_pairs)
         ex["collision_pairs"] = sorted("-".join(p) for p in self.safety.collision_pairs)
+        ex["uncounted"] = self.safety.uncounted_summary()
         if extra:
             ex.update(extra)
         return build_summary(scenario=sc.name, mode=mode, duration=self.t, n_a=len(a),

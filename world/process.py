@@ -99,6 +99,10 @@ class WorldProcess:
         self.misses = 0
         self.absent: dict[str, int] = {}  # consecutive lock-step misses per agent
         self.faults = FaultClock([f for f in scenario.faults if f.kind not in PROCESS_FAULTS])
+        # The launcher signals the processes; the world only needs to know, at the
+        # same simulated times, whose robot has stopped avoiding (world.safety).
+        self.process_faults = FaultClock([f for f in scenario.faults
+                                          if f.kind in PROCESS_FAULTS])
         self.now = 0.0
         self.step = 0
         self._wake: asyncio.Event | None = None
@@ -241,6 +245,8 @@ class WorldProcess:
             for ev in self.faults.due(t):
                 self._apply_fault(ev)
                 self.faults.mark(ev, t)
+            for ev in self.process_faults.due(t):
+                self.core.note_process_fault(ev.kind, ev.targets)
             if self.lockstep:
                 await self._deliver_lockstep(t)
             else:

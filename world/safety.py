@@ -6,6 +6,13 @@ Definitions (interfaces.md §3): a collision is a distinct pair (A–A, A–B or
 A–obstacle) that ever came closer than touching (2ϱ, or clearance < 0); a
 violation is a distinct A–A or A–B pair that ever came closer than d_m. B–B
 pairs are not counted: class-B agents do not avoid each other.
+
+A class-A robot whose process a scenario fault has stopped (kill, or pause until
+resume) avoids no one either: protocol.md reads a crashed class-A as "exactly a
+class-B agent". So from the fault on, a pair of it and a class-B (or of two such
+robots) is a B–B pair and is not counted; it is kept apart, in ``uncounted``, so
+that a class-B driving into a dead robot is still reported. A pair of it and a
+running class-A is counted as before: that one must avoid it.
 """
 
 from __future__ import annotations
@@ -115,6 +122,23 @@ class SafetyRecord:
         self.last_d_aa = math.nan
         self.last_d_ab = math.nan
         self.steps = 0
+        # Which bodies avoid (class-A with a running process), and the pairs in
+        # which none does (module docstring), each with its first time that near.
+        self._avoids = list(self._a)
+        self._avoids_np = self.is_a.copy()
+        self._stopped = False  # some class-A has stopped: the masks above differ
+        self.min_uncounted = math.inf
+        self.uncounted_violations: dict[tuple[str, str], float] = {}
+        self.uncounted_collisions: dict[tuple[str, str], float] = {}
+
+    def set_avoiding(self, k: int, avoids: bool) -> None:
+        """Body ``k`` (class-A) stops avoiding (its process was killed or paused) or
+        avoids again (resumed, restarted)."""
+        if not self._a[k]:
+            raise ValueError(f"set_avoiding: {self.ids[k]} is class-B, which never avoids")
+        self._avoids[k] = bool(avoids)
+        self._avoids_np[k] = bool(avoids)
+        self._stopped = not all(self._avoids[i] for i in range(self.n) if self._a[i])
 
     def update(self, t: float, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Measure one instant; returns the close pairs (I, J, D) for reuse."""
@@ -130,6 +154,15 @@ class SafetyRecord:
             aj = self.is_a[J]
             aa = ai & aj
             ab = ai ^ aj
+            if self._stopped:
+                avoid = self._avoids_np[I] | self._avoids_np[J]
+                silent = ~avoid & (ai | aj)
+                if silent.any():
+                    for i, j, d in zip(I[silent].tolist(), J[silent].tolist(),
+                                       D[silent].tolist(), strict=True):
+                        self._uncounted(t, i, j, d)
+                aa &= avoid
+                ab &= avoid
             if aa.any():
                 d_aa = float(D[aa].min())
                 self.min_aa = min(self.min_aa, d_aa)
@@ -165,6 +198,7 @@ class SafetyRecord:
         masks and reductions, which cost a microsecond or so each however few the
         pairs (measured: a step of the 30-agent reference scenario has 1–5)."""
         is_a = self._a
+        avoids = self._avoids
         per = self.per_agent_min
         d_m = self.d_m
         d_aa = d_ab = math.inf
@@ -172,17 +206,18 @@ class SafetyRecord:
         bad_j: list[int] = []
         bad_d: list[float] = []
         for i, j, d in zip(I, J, D, strict=True):
+            if not (avoids[i] or avoids[j]):
+                if is_a[i] or is_a[j]:
+                    self._uncounted(t, i, j, d)
+                continue  # B–B: not counted
             if is_a[i]:
                 if is_a[j]:
                     if d < d_aa:
                         d_aa = d
                 elif d < d_ab:
                     d_ab = d
-            elif is_a[j]:
-                if d < d_ab:
-                    d_ab = d
-            else:
-                continue  # B–B: not counted
+            elif d < d_ab:  # is_a[j], or the pair would have been skipped above
+                d_ab = d
             if d < per[i]:
                 per[i] = d
             if d < per[j]:
@@ -212,6 +247,15 @@ class SafetyRecord:
                 if self.first_collision is None:
                     self.first_collision = t
 
+    def _uncounted(self, t: float, i: int, j: int, d: float) -> None:
+        if d < self.min_uncounted:
+            self.min_uncounted = d
+        if d < self.d_m:
+            pair = (self.ids[i], self.ids[j])
+            self.uncounted_violations.setdefault(pair, t)
+            if d < 2.0 * self.rho:
+                self.uncounted_collisions.setdefault(pair, t)
+
     def observe_far(self, poses: np.ndarray) -> None:
         """Exact smallest distances when no pair came within the cutoff (rare, cheap)."""
         if math.isfinite(self.min_aa) and (math.isfinite(self.min_ab) or self._only_a):
@@ -220,6 +264,9 @@ class SafetyRecord:
         diff = p[:, None, :] - p[None, :, :]
         d = np.sqrt((diff ** 2).sum(-1))
         np.fill_diagonal(d, math.inf)
+        if self._stopped:
+            av = self._avoids_np
+            d = np.where(av[:, None] | av[None, :], d, math.inf)
         a = self.is_a
         if a.sum() > 1:
             self.min_aa = min(self.min_aa, float(d[np.ix_(a, a)].min()))
@@ -240,4 +287,16 @@ class SafetyRecord:
             },
             "collisions": len(self.collision_pairs),
             "violations": len(self.violation_pairs),
+        }
+
+    def uncounted_summary(self) -> dict:
+        """The pairs left out of the counts because no body in them avoids
+        (module docstring): in summary.json as ``uncounted``."""
+        return {
+            "min_distance": (round(self.min_uncounted, 6)
+                             if math.isfinite(self.min_uncounted) else None),
+            "collisions": len(self.uncounted_collisions),
+            "violations": len(self.uncounted_violations),
+            "collision_pairs": sorted("-".join(p) for p in self.uncounted_collisions),
+            "violation_pairs": sorted("-".join(p) for p in self.uncounted_violations),
         }

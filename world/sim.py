@@ -92,6 +92,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
         t = step * cp
         for ev in faults.due(t):
             _apply_fault(ev, t, by_id, link, sc)
+            world.note_process_fault(ev.kind, ev.targets)
             faults.mark(ev, t)
         for rcv, snd, h in line.pop_due(t + 1e-9):
             ag = agents[rcv]

@@ -8,6 +8,7 @@ import subprocess
 import pytest
 
 from tests.e2e.conftest import ENV, ZFLEET, alive
+from tests.support.scenarios import dead_in_the_road
 
 
 def _run(scenario, tmp_path, *sets, speed="4"):
@@ -66,3 +67,17 @@ def test_restart_with_the_same_id_rejoins(small_scenario, tmp_path):
     assert [e["event"] for e in s["presence"] if e["id"] == "a03"] == ["left", "joined"]
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == 4, s["per_agent"]
+
+
+def test_a_class_b_into_the_killed_robot_is_reported_apart(tmp_path):
+    """zfleet run keeps the killed robot's B–B pair out of the counts as zfleet sim
+    does (world.safety): the world knows the launcher's schedule. b01 drives over the
+    spot where a01 was killed at 1 s; a02, far off, arrives."""
+    f = tmp_path / "road.toml"
+    f.write_text(dead_in_the_road(20.0))
+    s = _run(f, tmp_path, 'faults=[{at = 1.0, kind = "kill", targets = ["a01"]}]', speed="4")
+    (kill,) = [x for x in s["faults"] if x["kind"] == "kill"]
+    assert kill["by"] == "launcher"
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["uncounted"]["collision_pairs"] == ["a01-b01"]
+    assert s["per_agent"]["a02"]["final_distance_to_goal"] <= 0.1

@@ -65,3 +65,29 @@ radius = 0.4
 center = [-1.7, -1.8]
 radius = 0.4
 '''
+
+
+def dead_in_the_road(duration: float) -> str:
+    """a01 starts on b01's road, a class-B driving east that reaches it at 16 s;
+    a02 parks far off. Faults on a01 say whether b01 drives into a robot that still
+    avoids."""
+    return f'''
+name = "dead-in-the-road"
+[sim]
+duration = {duration}
+[[agents]]
+id = "a01"
+class = "A"
+start = [0.0, 0.0, 1.5708]
+goal = [0.0, 8.0]
+[[agents]]
+id = "a02"
+class = "A"
+start = [6.0, 6.0, 0.0]
+goal = [9.0, 6.0]
+[[agents]]
+id = "b01"
+class = "B"
+start = [-8.0, 0.05, 0.0]
+speed = 0.5
+'''

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from protocol.scenario import load_scenario
+from tests.support.scenarios import dead_in_the_road
 from world.sim import simulate
 
 
@@ -135,3 +136,35 @@ def test_a_goal_just_past_a_dead_robot_is_reached(gap, angle):
     s = _blocked_goal("kill", (2.0 + gap * math.cos(angle), gap * math.sin(angle)))
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["per_agent"]["a00"]["final_distance_to_goal"] <= 0.1, s["per_agent"]
+
+
+
+
+@pytest.mark.parametrize("fault", ['{at = 0.1, kind = "kill", targets = ["a01"]}',
+                                   '{at = 0.1, kind = "pause", targets = ["a01"], '
+                                   'duration = 25.0}'])
+def test_a_class_b_driving_into_a_stopped_robot_is_reported_but_not_counted(tmp_path, fault):
+    """protocol.md: a crashed class-A is, to everyone else, exactly a class-B; and
+    B–B pairs are not counted. b01 drives over the spot where a01 stopped at 0.1 s:
+    summary.json lists that pair under "uncounted", not in its collisions."""
+    f = tmp_path / "road.toml"
+    f.write_text(dead_in_the_road(30.0))
+    s = simulate(load_scenario(str(f), [f"faults=[{fault}]"])).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["collision_pairs"] == [] and s["min_distance"]["AB"] > 0.8
+    un = s["uncounted"]
+    assert un["collision_pairs"] == ["a01-b01"] and un["violation_pairs"] == ["a01-b01"]
+    assert un["min_distance"] < 0.1
+
+
+def test_a_robot_that_still_runs_its_process_avoids_the_class_b_and_is_counted(tmp_path):
+    """The same road with a01 only partitioned: it still senses b01 and avoids it, so
+    every pair of it is counted (and none is left out)."""
+    f = tmp_path / "road.toml"
+    f.write_text(dead_in_the_road(30.0).replace("goal = [0.0, 8.0]", "goal = [0.0, 0.3]"))
+    s = simulate(load_scenario(str(f), [
+        'faults=[{at = 0.1, kind = "partition", targets = ["a01"], duration = 25.0}]'])).summary
+    assert s["uncounted"] == {"min_distance": None, "collisions": 0, "violations": 0,
+                              "collision_pairs": [], "violation_pairs": []}
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["min_distance"]["AB"] is not None and s["min_distance"]["AB"] < 2.0

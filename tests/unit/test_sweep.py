@@ -102,38 +102,26 @@ def test_class_b_crowd_has_no_violation_up_to_0_2_s_delay_with_30_percent_loss()
 
 
 @pytest.mark.slow
-def test_no_collision_in_the_class_b_sweeps_but_a_class_b_into_the_killed_robot():
-    """The sweep's class-B scenarios on every cell: the only collisions are a class-B
-    (which avoids no one) driving into the robot a kill cell killed, after it died; each kill
-    cell's other agents all arrive. One seed of each (`make faults` runs eight; the
-    full sweep of docs/reliability.md §7 has no other collision in 780 runs). Both hold
-    for these runs; in the full sweep the worst random kill cell has 91 % arriving."""
+def test_no_collision_in_the_class_b_sweeps():
+    """The sweep's class-B scenarios on every cell: no collision, and each kill cell's
+    other agents all arrive. One seed of each (`make faults` runs eight). A class-B
+    driving into the robot a kill cell killed (it avoids no one, and neither does a
+    dead robot: a B–B pair, world.safety) is not a collision; the sweep reports it
+    apart, and it does happen here."""
     cells = default_cells()
     sw = run_sweep(["paper-20-classB", faults.RANDOM], cells, [2], workers=2)
     assert {r["scenario"] for r in sw.runs} == {"paper-20-classB", faults.RANDOM}
     assert len(sw.runs) == 2 * len(cells)
-    other, dead = [], 0
+    hits, dead = [], 0
     for r in sw.runs:
-        if r["collisions"] != r["dead_b_collisions"]:
-            other.append((r["scenario"], r["instance"], r["cell"], r["collision_pairs"]))
+        if r["collisions"] or r["violations"]:
+            hits.append((r["scenario"], r["instance"], r["cell"], r["violation_pairs"]))
         dead += r["dead_b_collisions"]
+        if r["dead_b"]:
+            assert r["cell"].startswith(("kill", "pause")), r  # only where a robot stopped
         if r["cell"].startswith("kill"):
             assert r["faults"] == ["kill"]
             assert r["arrived"] == r["can_arrive"], (r["scenario"], r["cell"])
-    assert not other, other
-    # the exception is real: in paper-20-classB b04 drives over the spot where a11 died
+    assert not hits, hits
+    # what is left out is real: in paper-20-classB b04 drives over the spot where a11 died
     assert dead >= 1
-
-
-def test_only_a_class_b_into_the_robot_after_its_kill_is_excused():
-    from bench.faults import _dead_b_after
-
-    kill = [{"kind": "kill", "targets": ["a03"], "at": 5.0, "applied_at": 5.0}]
-    pairs = {("a03", "b01"): 7.5,  # after the kill: excused
-             ("b00", "a03"): 6.0,  # either order
-             ("a03", "b02"): 4.9,  # before it: the protocol's to prevent
-             ("a03", "a04"): 8.0,  # a class-A: never
-             ("a05", "b01"): 9.0}  # not the killed robot
-    assert _dead_b_after(pairs, "a03", ["b00", "b01", "b02"], kill) == 2
-    assert _dead_b_after(pairs, None, ["b00", "b01", "b02"], kill) == 0
-    assert _dead_b_after(pairs, "a03", ["b00", "b01", "b02"], []) == 0  # never applied
