@@ -542,13 +542,18 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         home = ((home or (mem.home_dead and not yielding and not true_b))
                 and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs
                         if not (mem.home_dead and nb.silent and abs(nb.u) < 0.01)))
-        if home and mem.home_dead and in_the_way_np(r, goal.r, dead_r, p.d_m + 0.05):
-            # round the dead robot in the way, on the goal's side (as decide)
+        gb = np.linalg.norm(goal.r - dead_r) if dead_r is not None else np.inf
+        if home and mem.home_dead and (gb < p.d_m + 0.05
+                                       or in_the_way_np(r, goal.r, dead_r, p.d_m + 0.05)):
+            # round the dead robot in the way, on the goal's side, at d_m + 0.25, or at
+            # the goal's own radius for a goal on its d_m ring (as decide)
+            hold = (gb + 0.25 * min(dist_g / 0.5, 1.0) if gb < p.d_m + 0.05
+                    else p.d_m + 0.25)
             n = (r - dead_r) / np.linalg.norm(r - dead_r)
             t = np.array([-n[1], n[0]])
             if np.dot(t, goal.r - r) < 0.0:
                 t = -t
-            t = t - 2.0 * (np.linalg.norm(r - dead_r) - p.d_m - 0.25) * n
+            t = t - 2.0 * (np.linalg.norm(r - dead_r) - hold) * n
             F = t / np.linalg.norm(t)
             phi, phi_dot = np.arctan2(F[1], F[0]), 0.0
         elif home:

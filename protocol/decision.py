@@ -879,9 +879,19 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                     home = False
                     break
         way = None
-        if home and memory.home_dead and _in_the_way(x, y, goal.x, goal.y, dead_x, dead_y,
-                                                     d_m + _HOME_CLEAR):
-            way = _round_dead(x, y, goal.x, goal.y, dead_x, dead_y, d_m)
+        if home and memory.home_dead:
+            gb = math.sqrt((goal.x - dead_x) ** 2 + (goal.y - dead_y) ** 2)
+            if gb < d_m + _HOME_CLEAR:
+                # A goal on the body's d_m ring: the goal term's curves reach it only
+                # through the ring, where the speed law stops the agent (5 of 70
+                # lone agents stood pressed 0.18-0.2 m short of goals 0.82 m off).
+                # Go round it, closing in on the goal's own radius as the goal nears:
+                # that ring passes through it, and the speed law crawls near d_m
+                # (at the goal's radius all the way round: 60 s for 0.8 m).
+                hold = gb + _ROUND * (dist_g / _RING_IN if dist_g < _RING_IN else 1.0)
+                way = _round_dead(x, y, goal.x, goal.y, dead_x, dead_y, hold)
+            elif _in_the_way(x, y, goal.x, goal.y, dead_x, dead_y, d_m + _HOME_CLEAR):
+                way = _round_dead(x, y, goal.x, goal.y, dead_x, dead_y, d_m + _ROUND)
         if way is not None:
             # Homing past a dead robot that stands in the straight way to the goal
             # (the field's local minimum: straight homing pressed us against it): round
@@ -1047,9 +1057,9 @@ def _in_the_way(x: float, y: float, gx: float, gy: float, bx: float, by: float,
 
 
 def _round_dead(x: float, y: float, gx: float, gy: float, bx: float, by: float,
-                d_m: float) -> tuple[float, float] | None:
+                hold: float) -> tuple[float, float] | None:
     """The unit direction round a body at (bx, by) on the goal's side: its tangent,
-    turned in or out so as to hold d_m + _ROUND from it; None on top of it."""
+    turned in or out so as to hold ``hold`` (m) from it; None on top of it."""
     nx = x - bx
     ny = y - by
     r = math.sqrt(nx * nx + ny * ny)
@@ -1061,7 +1071,7 @@ def _round_dead(x: float, y: float, gx: float, gy: float, bx: float, by: float,
     if tx * (gx - x) + ty * (gy - y) < 0.0:
         tx = -tx
         ty = -ty
-    k = _ROUND_GAIN * (r - d_m - _ROUND)
+    k = _ROUND_GAIN * (r - hold)
     tx -= k * nx
     ty -= k * ny
     nt = math.sqrt(tx * tx + ty * ty)  # ≥ 1: t and n are orthogonal unit vectors
@@ -1206,6 +1216,7 @@ _STANDING = 0.01
 # going round a dead robot (decide): this far beyond d_m (m), and how hard a metre off
 # that circle turns the heading in or out (1/m)
 _ROUND = 0.25
+_RING_IN = 0.5  # m: a goal on a dead robot's ring is closed in on from this far from it
 _ROUND_GAIN = 2.0
 # Of two jammed agents the one with the larger id steps aside, once its own jam has
 # lasted this many times jam_time: the swirl gets its chance first.

@@ -658,7 +658,22 @@ def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_ou
     k = 2.0 * (r - P.d_m - 0.25)
     assert behind.home_dead and d.phi == pytest.approx(
         math.atan2(0.9 / r - k * 0.3 / r, 0.3 / r + k * 0.9 / r))
-    assert _round_dead(0.9, 0.0, 1.8, 0.0, 0.9, 0.0, P.d_m) is None  # on top of it: no way
+    assert _round_dead(0.9, 0.0, 1.8, 0.0, 0.9, 0.0, P.d_m + 0.25) is None  # on top: no way
+    # a goal on the body's d_m ring (0.82 m off): round it even where the straight way
+    # is clear (the goal term's curves dip inside d_m), 0.25 m beyond the goal's radius
+    # while 0.5 m or more from the goal, then closing in on that radius
+    ring = dead._replace(x=1.8 - 0.82, y=0.0)
+    on = jammed()
+    run([ring], x=0.98, y=-0.9, theta=0.0, goal=goal, memory=on)
+    d = run([ring], x=0.98, y=-0.9, theta=0.0, goal=goal, memory=on)  # 1.22 m from the goal
+    assert on.home_dead and d.phi == pytest.approx(math.atan2(-2.0 * (1.07 - 0.9), 1.0))
+    a = -0.3
+    x, y = 0.98 + 0.9 * math.cos(a), 0.9 * math.sin(a)
+    d = run([ring], x=x, y=y, theta=0.0, goal=goal, memory=on)
+    hold = 0.82 + 0.25 * math.hypot(1.8 - x, y) / 0.5
+    tx, ty = -math.sin(a), math.cos(a)  # the tangent towards the goal
+    k = 2.0 * (0.9 - hold)
+    assert d.phi == pytest.approx(math.atan2(ty - k * math.sin(a), tx - k * math.cos(a)))
     run([dead], x=0.9, y=1.3, theta=0.0, goal=goal, memory=m)  # 1.3 m off: still in view
     assert m.home_dead
     run([], x=0.9, y=1.5, theta=0.0, goal=goal, memory=m)  # out of view

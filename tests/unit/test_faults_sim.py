@@ -122,7 +122,7 @@ def test_a_goal_a_dead_robot_covers_is_waited_at_and_a_paused_ones_is_reached_af
 
 @pytest.mark.parametrize(("gap", "angle"), [
     (0.9, 2.4), (0.9, -1.6), (0.95, -2.4), (1.05, -2.8), (0.82, 0.0),
-    (0.9, 3.1416), (1.0, 3.1416), (0.95, -2.8)])
+    (0.9, 3.1416), (1.0, 3.1416), (0.95, -2.8), (0.82, 2.8), (0.81, -3.0)])
 def test_a_goal_just_past_a_dead_robot_is_reached(gap, angle):
     """The dead robot 0.82-1.05 m from a00's goal (d_m to about d_r): within d_r of it (19)
     has no goal term and homing's 0.3 m was never reached, so a00 circled it 1.1 m off
@@ -130,7 +130,9 @@ def test_a_goal_just_past_a_dead_robot_is_reached(gap, angle):
     homes, and does not count that body as occupying the goal (homing's own check asks
     for d_m + 5 cm round the goal: at 0.82 m it would never home) (docs/reliability.md
     §2). Where the body stands in the straight way (the last two), homing pressed a00
-    against it: it now goes round along the body's tangent first."""
+    against it: it now goes round along the body's tangent first. A goal on the body's
+    d_m ring (the last two): the goal term's curves reach it only through the ring, and
+    a00 stood pressed 0.18 m short; it now goes round at the goal's own radius."""
     import math
 
     s = _blocked_goal("kill", (2.0 + gap * math.cos(angle), gap * math.sin(angle)))
