@@ -547,14 +547,22 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
                                        or in_the_way_np(r, goal.r, dead_r, p.d_m + 0.05)):
             # round the dead robot in the way, on the goal's side, at d_m + 0.25, or at
             # the goal's own radius for a goal on its d_m ring (as decide)
-            hold = (gb + 0.25 * min(dist_g / 0.5, 1.0) if gb < p.d_m + 0.05
-                    else p.d_m + 0.25)
+            ring = gb < p.d_m + 0.05
+            hold = gb + 0.25 * min(dist_g / 0.5, 1.0) if ring else p.d_m + 0.25
             n = (r - dead_r) / np.linalg.norm(r - dead_r)
             t = np.array([-n[1], n[0]])
-            if np.dot(t, goal.r - r) < 0.0:
+            if ring:  # the tangent scaled by the angle to the goal's bearing over 0.5 rad
+                q = goal.r - dead_r
+                t = t * np.clip(np.arctan2(n[0] * q[1] - n[1] * q[0], np.dot(n, q)) / 0.5,
+                                -1.0, 1.0)
+            elif np.dot(t, goal.r - r) < 0.0:
                 t = -t
             t = t - 2.0 * (np.linalg.norm(r - dead_r) - hold) * n
-            F = t / np.linalg.norm(t)
+            way = t / np.linalg.norm(t) if np.linalg.norm(t) > TINY else None
+        else:
+            way = None
+        if way is not None:
+            F = way
             phi, phi_dot = np.arctan2(F[1], F[0]), 0.0
         elif home:
             F, phi, phi_dot = field_np(r, u * eta, goal, [], [], p, coef, dcoef)

@@ -888,8 +888,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 # Go round it, closing in on the goal's own radius as the goal nears:
                 # that ring passes through it, and the speed law crawls near d_m
                 # (at the goal's radius all the way round: 60 s for 0.8 m).
+                # Less of the tangent as the goal's bearing nears ours (lined up with
+                # the goal, straight in: a full tangent chose its side by a hair, and
+                # flipped for good; random-12A4B crowd 8, kill).
                 hold = gb + _ROUND * (dist_g / _RING_IN if dist_g < _RING_IN else 1.0)
-                way = _round_dead(x, y, goal.x, goal.y, dead_x, dead_y, hold)
+                way = _round_dead(x, y, goal.x, goal.y, dead_x, dead_y, hold, _RING_ALIGN)
             elif _in_the_way(x, y, goal.x, goal.y, dead_x, dead_y, d_m + _HOME_CLEAR):
                 way = _round_dead(x, y, goal.x, goal.y, dead_x, dead_y, d_m + _ROUND)
         if way is not None:
@@ -1057,9 +1060,12 @@ def _in_the_way(x: float, y: float, gx: float, gy: float, bx: float, by: float,
 
 
 def _round_dead(x: float, y: float, gx: float, gy: float, bx: float, by: float,
-                hold: float) -> tuple[float, float] | None:
+                hold: float, align: float = 0.0) -> tuple[float, float] | None:
     """The unit direction round a body at (bx, by) on the goal's side: its tangent,
-    turned in or out so as to hold ``hold`` (m) from it; None on top of it."""
+    turned in or out so as to hold ``hold`` (m) from it. With ``align`` (rad) > 0 the
+    tangent is scaled by the angle from our bearing to the goal's round the body over
+    ``align`` (at most 1), so that lined up with the goal only the turn in or out is
+    left. None on top of the body, or where nothing is left (held and lined up)."""
     nx = x - bx
     ny = y - by
     r = math.sqrt(nx * nx + ny * ny)
@@ -1068,13 +1074,22 @@ def _round_dead(x: float, y: float, gx: float, gy: float, bx: float, by: float,
     nx /= r
     ny /= r
     tx, ty = -ny, nx
-    if tx * (gx - x) + ty * (gy - y) < 0.0:
+    if align > 0.0:
+        qx = gx - bx
+        qy = gy - by
+        w = math.atan2(nx * qy - ny * qx, nx * qx + ny * qy) / align
+        w = 1.0 if w > 1.0 else (-1.0 if w < -1.0 else w)
+        tx *= w
+        ty *= w
+    elif tx * (gx - x) + ty * (gy - y) < 0.0:
         tx = -tx
         ty = -ty
     k = _ROUND_GAIN * (r - hold)
     tx -= k * nx
     ty -= k * ny
-    nt = math.sqrt(tx * tx + ty * ty)  # ≥ 1: t and n are orthogonal unit vectors
+    nt = math.sqrt(tx * tx + ty * ty)  # ≥ 1 without ``align``: t ⟂ n, both unit
+    if nt <= TINY:
+        return None
     return tx / nt, ty / nt
 
 
@@ -1217,6 +1232,7 @@ _STANDING = 0.01
 # that circle turns the heading in or out (1/m)
 _ROUND = 0.25
 _RING_IN = 0.5  # m: a goal on a dead robot's ring is closed in on from this far from it
+_RING_ALIGN = 0.5  # rad: ... and gone round at full tangent from this far round it
 _ROUND_GAIN = 2.0
 # Of two jammed agents the one with the larger id steps aside, once its own jam has
 # lasted this many times jam_time: the swirl gets its chance first.

@@ -93,7 +93,7 @@ def _print_outcome(summary: dict, out: Path) -> None:
     if un.get("violations"):
         print(f"not counted: {un['violations']} pair(s) within d_m in which no body avoids "
               f"(a class-B and a robot a fault had stopped; {un['collisions']} touching), "
-              f"closest {un['min_distance']}: {', '.join(un['violation_pairs'])}")
+              f"closest {un['min_distance']:.3f} m: {', '.join(un['violation_pairs'])}")
     print(f"outputs in {out}")
 
 

@@ -23,6 +23,21 @@ def test_sim_writes_summary_trajectories_and_plots(tmp_path):
         assert (out / f).stat().st_size > 0, f
     assert (out / "trajectories.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "collisions 0" in r.stdout
+    assert "not counted" not in r.stdout
+
+
+def test_sim_says_what_it_left_out_of_the_counts(tmp_path):
+    """A class-B driving into a killed robot is a B–B pair: not in the counts, but in
+    the summary and in what the command prints."""
+    from tests.support.scenarios import dead_in_the_road
+
+    f = tmp_path / "road.toml"
+    f.write_text(dead_in_the_road(25.0))
+    r = run("sim", str(f), "--no-plots", "--out", str(tmp_path / "out"), "--set",
+            'faults=[{at = 0.1, kind = "kill", targets = ["a01"]}]')
+    assert r.returncode == 0, r.stderr
+    assert "collisions 0, violations 0" in r.stdout
+    assert "not counted: 1 pair(s) within d_m" in r.stdout and "a01-b01" in r.stdout
 
 
 def test_validate_good_and_bad(tmp_path):

@@ -661,7 +661,8 @@ def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_ou
     assert _round_dead(0.9, 0.0, 1.8, 0.0, 0.9, 0.0, P.d_m + 0.25) is None  # on top: no way
     # a goal on the body's d_m ring (0.82 m off): round it even where the straight way
     # is clear (the goal term's curves dip inside d_m), 0.25 m beyond the goal's radius
-    # while 0.5 m or more from the goal, then closing in on that radius
+    # while 0.5 m or more from the goal, then closing in on that radius, and with less
+    # of the tangent within 0.5 rad of the goal's bearing
     ring = dead._replace(x=1.8 - 0.82, y=0.0)
     on = jammed()
     run([ring], x=0.98, y=-0.9, theta=0.0, goal=goal, memory=on)
@@ -671,9 +672,13 @@ def test_homing_past_a_dead_robot_latches_once_jammed_and_ends_at_the_goal_or_ou
     x, y = 0.98 + 0.9 * math.cos(a), 0.9 * math.sin(a)
     d = run([ring], x=x, y=y, theta=0.0, goal=goal, memory=on)
     hold = 0.82 + 0.25 * math.hypot(1.8 - x, y) / 0.5
-    tx, ty = -math.sin(a), math.cos(a)  # the tangent towards the goal
+    w = 0.3 / 0.5  # 0.3 rad round from the goal's bearing: that share of the tangent
+    tx, ty = -w * math.sin(a), w * math.cos(a)  # the tangent towards the goal
     k = 2.0 * (0.9 - hold)
     assert d.phi == pytest.approx(math.atan2(ty - k * math.sin(a), tx - k * math.cos(a)))
+    # lined up with the goal, beyond it: straight in, no side to choose
+    d = run([ring], x=1.8 + 0.2, y=0.0, theta=0.0, goal=goal, memory=on)
+    assert d.phi == pytest.approx(math.pi)
     run([dead], x=0.9, y=1.3, theta=0.0, goal=goal, memory=m)  # 1.3 m off: still in view
     assert m.home_dead
     run([], x=0.9, y=1.5, theta=0.0, goal=goal, memory=m)  # out of view

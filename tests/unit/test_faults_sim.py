@@ -170,3 +170,20 @@ def test_a_robot_that_still_runs_its_process_avoids_the_class_b_and_is_counted(t
                               "collision_pairs": [], "violation_pairs": []}
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["min_distance"]["AB"] is not None and s["min_distance"]["AB"] < 2.0
+
+
+def test_a_goal_on_a_dead_robots_ring_is_reached_from_beyond_it():
+    """The fault sweep's random-12A4B crowd 8, a06 killed at 2.15 s (ideal channel): a04's
+    goal is 0.797 m east of the body and a04 came back to it from further east, lined up
+    with it. Going round the ring at a full tangent, it chose its side by a hair and
+    flipped for 110 s, 0.2 m short; with the tangent scaled down near the goal's
+    bearing it goes straight in."""
+    from bench.faults import build_scenario, fault_override
+
+    sc = build_scenario("random-12A4B", 8, ["sim.seed=8", fault_override("kill", "a06", 2.15,
+                                                                         None)])
+    s = simulate(sc).summary
+    assert s["collisions"] == 0 and s["violations"] == 0
+    short = {k: v["final_distance_to_goal"] for k, v in s["per_agent"].items()
+             if k != "a06" and v["final_distance_to_goal"] > sc.sim.goal_tolerance}
+    assert not short, short
