@@ -92,6 +92,8 @@ class Fleet:
             argv.append("--lockstep")
         if not self.plots:
             argv.append("--no-plots")
+        if any(f.kind in ("kill", "pause", "resume", "restart") for f in self.sc.faults):
+            argv.append("--signalled")  # we apply them (Fleet.apply)
         self.world = self._spawn(argv, None)  # its progress and errors go to our terminal
 
     def start_agent(self, agent_id: str) -> None:

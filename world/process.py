@@ -57,7 +57,8 @@ class WorldProcess:
 
     def __init__(self, scenario: Scenario, *, speed: float = 1.0, lockstep: bool = False,
                  start_timeout: float = 30.0, step_timeout: float = 2.0,
-                 progress: Any = None, endpoints: str = "") -> None:
+                 progress: Any = None, endpoints: str = "",
+                 signalled: bool = False) -> None:
         if not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"--speed must be > 0, got {speed}")
         self.sc = scenario
@@ -99,10 +100,16 @@ class WorldProcess:
         self.misses = 0
         self.absent: dict[str, int] = {}  # consecutive lock-step misses per agent
         self.faults = FaultClock([f for f in scenario.faults if f.kind not in PROCESS_FAULTS])
-        # The launcher signals the processes; the world only needs to know, at the
-        # same simulated times, whose robot has stopped avoiding (world.safety).
-        self.process_faults = FaultClock([f for f in scenario.faults
-                                          if f.kind in PROCESS_FAULTS])
+        # zfleet run's launcher signals the processes at these simulated times; then
+        # (``signalled``) the world marks whose robot has stopped avoiding
+        # (world.safety). A world started on its own does not know whether anyone
+        # signals them, so it counts every pair as always.
+        process = [f for f in scenario.faults if f.kind in PROCESS_FAULTS]
+        if process and not signalled:
+            log.warning("the scenario's process faults (%s) are applied only by zfleet run; "
+                        "this world counts every pair as if the robots still ran",
+                        ", ".join(sorted({f.kind for f in process})))
+        self.process_faults = FaultClock(process if signalled else [])
         self.now = 0.0
         self.step = 0
         self._wake: asyncio.Event | None = None
@@ -480,6 +487,10 @@ def add_world_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step-timeout", type=float, default=2.0,
                    help="lock-step: wall seconds to wait for a period's controls")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--signalled", action="store_true",
+                   help="the scenario's kill/pause/resume/restart faults are really applied "
+                        "(zfleet run's launcher sets this): robots they stop are then "
+                        "counted as class-B")
     add_zenoh_args(p)
 
 
@@ -496,7 +507,8 @@ def run_world(args: argparse.Namespace) -> int:
         w = WorldProcess(sc, speed=args.speed, lockstep=args.lockstep,
                          start_timeout=args.start_timeout, step_timeout=args.step_timeout,
                          progress=progress,
-                         endpoints=", ".join(args.listen + args.connect))
+                         endpoints=", ".join(args.listen + args.connect),
+                         signalled=args.signalled)
     except ScenarioError as e:
         for path, msg in e.problems:
             print(f"error: {path}: {msg}", file=sys.stderr)

@@ -159,13 +159,18 @@ def test_a_class_b_driving_into_a_stopped_robot_is_reported_but_not_counted(tmp_
     assert un["min_distance"] < 0.1
 
 
-def test_a_robot_that_still_runs_its_process_avoids_the_class_b_and_is_counted(tmp_path):
-    """The same road with a01 only partitioned: it still senses b01 and avoids it, so
-    every pair of it is counted (and none is left out)."""
+@pytest.mark.parametrize("faults", [
+    '{at = 0.1, kind = "partition", targets = ["a01"], duration = 25.0}',
+    '{at = 0.1, kind = "pause", targets = ["a01"], duration = 9.9}',
+    '{at = 0.1, kind = "kill", targets = ["a01"]}, {at = 10.0, kind = "restart", '
+    'targets = ["a01"]}'])
+def test_a_robot_that_runs_its_process_avoids_the_class_b_and_is_counted(tmp_path, faults):
+    """The same road with a01 parked on it, partitioned (it still senses b01 and avoids
+    it), or stopped but running again, resumed or restarted, at 10 s, before b01 comes
+    at 16 s: every pair of it is counted, and none is left out."""
     f = tmp_path / "road.toml"
     f.write_text(dead_in_the_road(30.0).replace("goal = [0.0, 8.0]", "goal = [0.0, 0.3]"))
-    s = simulate(load_scenario(str(f), [
-        'faults=[{at = 0.1, kind = "partition", targets = ["a01"], duration = 25.0}]'])).summary
+    s = simulate(load_scenario(str(f), [f"faults=[{faults}]"])).summary
     assert s["uncounted"] == {"min_distance": None, "collisions": 0, "violations": 0,
                               "collision_pairs": [], "violation_pairs": []}
     assert s["collisions"] == 0 and s["violations"] == 0

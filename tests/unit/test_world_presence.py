@@ -26,3 +26,24 @@ def test_presence_logs_departures_and_returns_in_simulated_time():
                           {"t": 4.5, "id": "a01", "event": "joined"}]
     assert w.alive == {"a01", "a02"}
     assert w._summary(1.0)["presence"] == w.presence
+
+
+def test_only_a_signalled_world_counts_a_faulted_robot_as_stopped(caplog):
+    """A world started on its own (by hand, in compose) cannot know whether anyone
+    kills the robots its scenario names, so it counts their pairs as always, and says
+    so; zfleet run's launcher, which signals them, starts it with --signalled."""
+    import logging
+
+    faults = ['faults=[{at = 2.0, kind = "kill", targets = ["a01"]},'
+              '{at = 3.0, kind = "pause", targets = ["a02"], duration = 1.0},'
+              '{at = 4.0, kind = "partition", targets = ["a03"]}]']
+    sc = load_scenario("circle", faults)
+    with caplog.at_level(logging.WARNING, logger="world.process"):
+        alone = WorldProcess(sc)
+    assert alone.process_faults.events == []
+    assert "kill, pause" in caplog.text and "zfleet run" in caplog.text
+    signalled = WorldProcess(sc, signalled=True)
+    assert [(e.kind, e.at) for e in signalled.process_faults.events] == [
+        ("kill", 2.0), ("pause", 3.0), ("resume", 4.0)]
+    # the link faults are the world's own either way
+    assert [e.kind for e in alone.faults.events] == ["partition"]
