@@ -70,8 +70,9 @@ def agreement(n_sets: int = 200) -> dict:
     three times more with a dead robot (a silent standing body) beside a goal 0.9 m off:
     0.5 m from the goal (``blocked``: the calls waiting at it); 0.83 m from it (inside
     homing's d_m + 5 cm) with the agent already jammed, by the jam clock or the stall
-    clock (``home_dead``: the calls homing past it); and homing past it already with the
-    body beyond d_c."""
+    clock (``home_dead``: the calls homing past it); homing past it already with the
+    body beyond d_c; and, alone with it, a goal 0.3 m off on its ring, lined up with the
+    body or 0.3 rad round (the ring's closing in and scaled tangent)."""
     from bench.decision import _situation
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
     from protocol import decision as dec
@@ -169,6 +170,24 @@ def agreement(n_sets: int = 200) -> dict:
             for _ in range(3):
                 both(theta, dg, dg_np, [*nbrs, far], [*nps, far_np], p, m1, m2)
                 home_dead += m1.home_dead
+            # a goal 0.3 m off on a dead robot's ring (0.82 m from it), alone: the body
+            # lined up beyond the goal, or 0.3 rad round it, so that the ring's closing in
+            # and its scaled tangent are exercised (at 0.9 m neither is)
+            rg, rg_np = Goal.make(0.3 * math.cos(a), 0.3 * math.sin(a), a), \
+                make_goal(0.3 * math.cos(a), 0.3 * math.sin(a), a)
+            for turn in (0.0, 0.3 * float(rng.choice([-1.0, 1.0]))):
+                bx = rg.x + 0.82 * math.cos(a + turn)
+                by = rg.y + 0.82 * math.sin(a + turn)
+                ring = Neighbour("dead", bx, by, 0.3, 0.0, 0.0, True, False, False, 0.0,
+                                 0.0, False, True)
+                ring_np = NbInfo("dead", np.array([bx, by]), 0.3, 0.0, 0.0, True, False,
+                                 False, 0.0, name="dead", silent=True)
+                m1, m2 = Memory(), MemNp()
+                for m in (m1, m2):
+                    m.in_conflict, m.u_eps, m.best, m.jam = True, 0.3, 0.0, p.jam_time
+                for _ in range(3):
+                    both(theta, rg, rg_np, [ring], [ring_np], p, m1, m2)
+                    home_dead += m1.home_dead
         if k % 3:
             continue
         # the same situation again, its class-A neighbours reversing at every call

@@ -22,10 +22,11 @@ def test_the_baseline_and_decide_give_the_same_controls():
     # every fifth (28) again turning at 2 rad/s, for turning at the limit (with the
     # default parameters it never acts); every sixth (24) three times more with a dead
     # robot beside a goal 0.9 m off: covering it, just past it (jammed by either clock),
-    # and homed past already from beyond d_c (removing any of the baseline's mirrors of
-    # those rules gave du 0.34 m/s or dω 0.5-7 rad/s)
+    # homed past already from beyond d_c, and a goal 0.3 m off on its ring (removing any
+    # of the baseline's mirrors of those rules gave du 0.34 m/s or dω 0.5-7 rad/s; the
+    # ring's closing in or scaled tangent, dω 0.4 rad/s or more)
     ag = agreement(n_sets=140)
-    assert ag["calls"] == 700 + 47 * 5 + 35 * 5 + 28 * 5 + 24 * (5 + 5 + 3)
+    assert ag["calls"] == 700 + 47 * 5 + 35 * 5 + 28 * 5 + 24 * (5 + 5 + 3 + 3 + 3)
     assert ag["blocked"] >= 30 and ag["home_dead"] >= 15
     assert ag["plane"] > 50 and ag["guard"] > 100
     assert ag["reversals"] > 10
