@@ -47,7 +47,8 @@ does NOT match these keys; filters and ACLs must say ``<fleet>/@v1/**``.
   same content split, for tools), ``<fleet>/@v1/world/clock`` (world → all),
   ``<fleet>/@v1/world/summary`` (the final summary JSON bytes).
 - Presence is Zenoh liveliness: ``<fleet>/@v1/alive/<id>`` per agent,
-  ``<fleet>/@v1/world/alive`` for the world.
+  ``<fleet>/@v1/world/alive`` for the world, ``<fleet>/@v1/launcher/alive`` for
+  zfleet run's launcher.
 
 Receivers compare the id in the key with the sender in the payload
 (``id_mismatch``), then run ``SeqFilter`` (``replay``, ``old_incarnation``);
@@ -728,6 +729,13 @@ def alive_sub_key(fleet: str) -> str:
 def world_alive_key(fleet: str) -> str:
     """Liveliness token of the world process."""
     return f"{_fleet(fleet)}/@v1/world/alive"
+
+
+def launcher_alive_key(fleet: str) -> str:
+    """Liveliness token of zfleet run's launcher, once it watches the world's clock (a
+    world started with --signalled waits for it: the launcher applies the process
+    faults at the clock's times)."""
+    return f"{_fleet(fleet)}/@v1/launcher/alive"
 
 
 def _split(key: str, n: int) -> list[str]:

@@ -15,6 +15,9 @@ from typing import Any
 from world.channel import LinkConfig
 
 UNDO = {"pause": "resume", "partition": "heal", "degrade": "restore"}
+# The faults on processes: zfleet run's launcher applies them with real signals;
+# the world applies the rest (link faults) itself.
+PROCESS_FAULTS = ("kill", "pause", "resume", "restart")
 
 
 @dataclass(frozen=True, slots=True)

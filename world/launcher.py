@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.scenario import Scenario, load_scenario
+from world.faults import PROCESS_FAULTS
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +93,7 @@ class Fleet:
             argv.append("--lockstep")
         if not self.plots:
             argv.append("--no-plots")
-        if any(f.kind in ("kill", "pause", "resume", "restart") for f in self.sc.faults):
+        if any(f.kind in PROCESS_FAULTS for f in self.sc.faults):
             argv.append("--signalled")  # we apply them (Fleet.apply)
         self.world = self._spawn(argv, None)  # its progress and errors go to our terminal
 
@@ -133,6 +134,10 @@ class Fleet:
                 done.append(aid)
             except (ProcessLookupError, subprocess.TimeoutExpired) as e:
                 log.warning("fault %s on %s failed: %s", kind, aid, e)
+        if t - at > 2.0 * self.sc.sim.control_period:
+            # the world marked the robots at ``at`` (world.safety): say it was late
+            log.warning("fault %s on %s applied at %.2f s, %.2f s after its time",
+                        kind, ",".join(targets), t, t - at)
         self.applied.append({"at": round(at, 6), "kind": kind, "targets": done,
                              "applied_at": round(t, 6), "by": "launcher"})
 
@@ -176,8 +181,12 @@ class _ClockWatch:
                 pass
 
         self._sub = self._session.declare_subscriber(wire.clock_key(fleet), on_clock)
+        # After the subscriber: a world started --signalled waits for this token before
+        # its clock starts, so no fault's time passes before we can see it.
+        self._token = self._session.liveliness().declare_token(wire.launcher_alive_key(fleet))
 
     def close(self) -> None:
+        self._token.undeclare()
         self._sub.undeclare()
         self._session.close()
 
@@ -196,7 +205,7 @@ def run_fleet(args: argparse.Namespace) -> int:
     fleet = Fleet(sc, args.scenario, args.overrides, out, speed=args.speed,
                   lockstep=args.lockstep, endpoint=endpoint, plots=not args.no_plots,
                   verbose=args.verbose)
-    events = [e for e in expand(sc.faults) if e.kind in ("kill", "pause", "resume", "restart")]
+    events = [e for e in expand(sc.faults) if e.kind in PROCESS_FAULTS]
     stopping: list[int] = []
 
     def on_signal(signum: int, _frame: Any) -> None:

@@ -33,7 +33,7 @@ from protocol import wire
 from protocol.scenario import Scenario, ScenarioError, load_scenario
 from world.channel import DelayLine, LinkConfig, LinkModel
 from world.core import WorldCore
-from world.faults import FaultClock, degraded_link
+from world.faults import PROCESS_FAULTS, FaultClock, degraded_link
 from world.summary import AgeStats
 
 log = logging.getLogger(__name__)
@@ -42,7 +42,6 @@ log = logging.getLogger(__name__)
 END_GRACE = 2.0
 END_REPEAT = 0.2
 
-PROCESS_FAULTS = ("kill", "pause", "resume", "restart")  # applied by the launcher
 
 
 _SETTLE = 0.3  # s of wall time between "all agents present" and the first period
@@ -106,10 +105,14 @@ class WorldProcess:
         # signals them, so it counts every pair as always.
         process = [f for f in scenario.faults if f.kind in PROCESS_FAULTS]
         if process and not signalled:
-            log.warning("the scenario's process faults (%s) are applied only by zfleet run; "
-                        "this world counts every pair as if the robots still ran",
+            log.warning("the scenario's process faults (%s) are applied by zfleet run's "
+                        "launcher; started on its own, without --signalled, this world "
+                        "counts every pair as if the robots still ran",
                         ", ".join(sorted({f.kind for f in process})))
         self.process_faults = FaultClock(process if signalled else [])
+        # ... and, signalled, it starts its clock only once the launcher watches it
+        self.await_launcher = bool(process) and signalled
+        self.launcher_seen = False
         self.now = 0.0
         self.step = 0
         self._wake: asyncio.Event | None = None
@@ -143,6 +146,11 @@ class WorldProcess:
             self.tx.append((key, payload, msg))
             self.tx_step[msg.sender] = round(msg.t / self.period)
         self._poke()
+
+    def on_launcher(self, key: str, alive: bool) -> None:
+        if alive:
+            self.launcher_seen = True
+            self._poke()
 
     def on_alive(self, key: str, alive: bool) -> None:
         try:
@@ -185,7 +193,8 @@ class WorldProcess:
             ctrl_bridge = LatestBridge(loop, self.on_control)
             tx_bridge = QueueBridge(loop, self.on_tx)
             alive_bridge = EventBridge(loop, self.on_alive)
-            bridges = (ctrl_bridge, tx_bridge, alive_bridge)
+            launcher_bridge = EventBridge(loop, self.on_launcher)
+            bridges = (ctrl_bridge, tx_bridge, alive_bridge, launcher_bridge)
             cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
             self._cc = cc
             obs_pubs = {i: session.declare_publisher(wire.obs_key(self.fleet, i),
@@ -199,6 +208,10 @@ class WorldProcess:
                 session.liveliness().declare_subscriber(wire.alive_sub_key(self.fleet),
                                                         alive_bridge.callback, history=True),
             ]
+            if self.await_launcher:
+                subs.append(session.liveliness().declare_subscriber(
+                    wire.launcher_alive_key(self.fleet), launcher_bridge.callback,
+                    history=True))
             token = session.liveliness().declare_token(wire.world_alive_key(self.fleet))
             self._session = session
             try:
@@ -235,6 +248,7 @@ class WorldProcess:
 
     async def _main(self, stop: asyncio.Event, obs_pubs: dict[str, Any], clock_pub: Any) -> None:
         await self._wait_for_agents(stop)
+        await self._wait_for_launcher(stop)
         if not self.lockstep:
             # The last agents to appear were still starting up (imports, first
             # routes) a moment ago: let them settle before the clock starts, or the
@@ -270,6 +284,30 @@ class WorldProcess:
             if self.progress is not None:
                 self.progress(self.core.t, self.sc.sim.duration, self.core.min_distance_so_far,
                               self.core.arrivals.count, len(self.a_ids))
+
+    async def _wait_for_launcher(self, stop: asyncio.Event) -> None:
+        """Started --signalled, the world marks the process faults' robots at their
+        times (world.safety): the launcher that applies them must be watching the
+        clock before it starts, or an early fault is applied late (seen: a kill at
+        1 s applied at 3.45 s, under load)."""
+        if not self.await_launcher:
+            return
+        deadline = time.monotonic() + self.start_timeout
+        while not stop.is_set() and not self.launcher_seen:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise WorldError(
+                    f"started with --signalled, but zfleet run's launcher (liveliness "
+                    f"{wire.launcher_alive_key(self.fleet)}) did not appear within "
+                    f"{self.start_timeout:g} s; without it nobody applies the scenario's "
+                    "process faults: drop --signalled, or start the run with zfleet run")
+            self._wake.clear()
+            try:
+                async with asyncio.timeout(min(left, 0.5)):
+                    await self._wake.wait()
+            except TimeoutError:
+                pass
+        log.info("world: the launcher watches the clock")
 
     async def _wait_for_agents(self, stop: asyncio.Event) -> None:
         deadline = time.monotonic() + self.start_timeout
@@ -488,9 +526,10 @@ def add_world_args(p: argparse.ArgumentParser) -> None:
                    help="lock-step: wall seconds to wait for a period's controls")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--signalled", action="store_true",
-                   help="the scenario's kill/pause/resume/restart faults are really applied "
-                        "(zfleet run's launcher sets this): robots they stop are then "
-                        "counted as class-B")
+                   help="zfleet run's launcher sets this when it applies the scenario's "
+                        "kill/pause/resume/restart faults: the world then waits for the "
+                        "launcher's liveliness token before its clock starts, and counts "
+                        "the robots those faults stop as class-B")
     add_zenoh_args(p)
 
 

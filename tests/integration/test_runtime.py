@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 
+import pytest
 import zenoh
 
 from agent.process import Agent
@@ -111,3 +112,38 @@ async def test_the_world_repeats_the_end_of_the_run_to_an_agent_that_missed_it(e
     finally:
         s.close()
         stop.set()
+
+
+async def test_a_signalled_world_starts_its_clock_only_once_the_launcher_watches(endpoint):
+    """A world started --signalled marks the robots of the scenario's process faults at
+    their times; the launcher that applies them must be watching the clock first (a
+    kill at 1 s was applied at 3.45 s under load when it was not). Without the
+    launcher's token the world refuses after --start-timeout, saying why; with it, the
+    run goes."""
+    from protocol.scenario import parse_scenario
+    from world.process import WorldError
+
+    data = load_scenario("crossing").to_dict()
+    data["agents"] = [{"id": "a00", "class": "A", "start": [0.0, 0.0, 0.0], "goal": [5.0, 0.0]}]
+    data["sim"]["duration"] = 0.5
+    data["faults"] = [{"at": 0.2, "kind": "kill", "targets": ["a00"]}]
+    sc = parse_scenario(data, "one-agent")
+    s = zenoh.open(zconf(connect=endpoint))
+    try:
+        agent = s.liveliness().declare_token(wire.alive_key(sc.net.fleet, "a00"))
+        world = WorldProcess(sc, start_timeout=2, signalled=True)
+        with pytest.raises(ExceptionGroup) as eg:  # from the world's TaskGroup
+            async with asyncio.timeout(20):
+                await world.run(zconf(listen=endpoint))
+        assert eg.group_contains(WorldError, match="launcher")
+        assert world.core.t == 0.0  # the clock never started
+        launcher = s.liveliness().declare_token(wire.launcher_alive_key(sc.net.fleet))
+        world = WorldProcess(sc, start_timeout=10, signalled=True)
+        async with asyncio.timeout(30):
+            summary = await world.run(zconf(listen=endpoint))
+        assert summary["duration"] == pytest.approx(0.5)
+        assert world.launcher_seen
+        launcher.undeclare()
+        agent.undeclare()
+    finally:
+        s.close()
