@@ -364,8 +364,10 @@ def section(m: dict, quick: bool) -> str:
         f"reversing at every call, {ag['reversals']} controls changed by the guard's reversal "
         "rule; every fourth run again parked on its goal, "
         f"{ag.get('step_aside', 0)} calls stepping aside; every fifth run again turning at "
-        f"2 rad/s, {ag.get('turn_first', 0)} speeds cut while turning at the limit) the "
-        "baseline's "
+        f"2 rad/s, {ag.get('turn_first', 0)} speeds cut while turning at the limit; every "
+        "sixth again beside a dead robot, covering the goal, just past it, and with the "
+        f"goal on its d_m ring: {ag.get('blocked', 0)} calls waiting, "
+        f"{ag.get('home_dead', 0)} homing past it) the baseline's "
         f"controls agree with `decide()` to {max(ag['du'], 1e-300):.1e} m/s in u and "
         f"{max(ag['domega'], 1e-300):.1e} rad/s in ω. {_divergence_text(m['divergence'])}",
     ]
