@@ -26,6 +26,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -292,42 +293,40 @@ class WorldProcess:
         1 s applied at 3.45 s, under load)."""
         if not self.await_launcher:
             return
-        deadline = time.monotonic() + self.start_timeout
-        while not stop.is_set() and not self.launcher_seen:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise WorldError(
-                    f"started with --signalled, but zfleet run's launcher (liveliness "
-                    f"{wire.launcher_alive_key(self.fleet)}) did not appear within "
-                    f"{self.start_timeout:g} s; without it nobody applies the scenario's "
-                    "process faults: drop --signalled, or start the run with zfleet run")
-            self._wake.clear()
-            try:
-                async with asyncio.timeout(min(left, 0.5)):
-                    await self._wake.wait()
-            except TimeoutError:
-                pass
+        await self._wait_until(stop, lambda: self.launcher_seen, lambda: (
+            f"started with --signalled, but zfleet run's launcher (liveliness "
+            f"{wire.launcher_alive_key(self.fleet)}) did not appear within "
+            f"{self.start_timeout:g} s; without it nobody applies the scenario's "
+            "process faults: drop --signalled, or start the run with zfleet run"))
         log.info("world: the launcher watches the clock")
 
     async def _wait_for_agents(self, stop: asyncio.Event) -> None:
-        deadline = time.monotonic() + self.start_timeout
-        while not stop.is_set() and set(self.a_ids) - self.alive:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                missing = sorted(set(self.a_ids) - self.alive)
-                raise WorldError(
-                    f"{len(missing)} of {len(self.a_ids)} agents never appeared within "
-                    f"{self.start_timeout:g} s: {', '.join(missing[:10])}"
-                    f"{' ...' if len(missing) > 10 else ''} (world endpoints: "
+        def missing() -> str:
+            gone = sorted(set(self.a_ids) - self.alive)
+            return (f"{len(gone)} of {len(self.a_ids)} agents never appeared within "
+                    f"{self.start_timeout:g} s: {', '.join(gone[:10])}"
+                    f"{' ...' if len(gone) > 10 else ''} (world endpoints: "
                     f"{self.endpoints or 'zenoh defaults'}; multicast scouting is off, so "
                     "agents must --connect to them)")
+
+        await self._wait_until(stop, lambda: not set(self.a_ids) - self.alive, missing)
+        log.info("world: all %d agents present", len(self.a_ids))
+
+    async def _wait_until(self, stop: asyncio.Event, ready: Callable[[], bool],
+                          why: Callable[[], str]) -> None:
+        """Until ``ready()`` (woken by presence events), at most --start-timeout; then
+        WorldError(why())."""
+        deadline = time.monotonic() + self.start_timeout
+        while not stop.is_set() and not ready():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise WorldError(why())
             self._wake.clear()
             try:
                 async with asyncio.timeout(min(left, 0.5)):
                     await self._wake.wait()
             except TimeoutError:
                 pass
-        log.info("world: all %d agents present", len(self.a_ids))
 
     async def _deliver_lockstep(self, t: float) -> None:
         """Lock-step delivery: a receiver's subscription to a cell it has just

@@ -147,3 +147,18 @@ async def test_a_signalled_world_starts_its_clock_only_once_the_launcher_watches
         agent.undeclare()
     finally:
         s.close()
+
+
+async def test_a_world_whose_agents_never_appear_says_which_and_where(endpoint):
+    """Multicast scouting is off: agents that do not --connect to the world are never
+    seen. The world gives up after --start-timeout, naming them and its endpoints."""
+    from world.process import WorldError
+
+    sc = load_scenario("circle", ["sim.duration=1"])
+    world = WorldProcess(sc, start_timeout=1, endpoints=endpoint)
+    with pytest.raises(ExceptionGroup) as eg:
+        async with asyncio.timeout(20):
+            await world.run(zconf(listen=endpoint))
+    assert eg.group_contains(WorldError, match=r"8 of 8 agents never appeared within 1 s: "
+                                               r"a01, a02, .*" + endpoint.replace(".", r"\."))
+    assert world.core.t == 0.0
