@@ -298,9 +298,6 @@ def plane_np(vd, nbrs, geo, p, gamma):
 
 def in_the_way_np(r, g, b, clear):
     """Whether the segment r -> g passes nearer than ``clear`` to b (as decide)."""
-    gb = np.linalg.norm(g - b)
-    if gb < clear:
-        clear = gb - 0.01
     s = g - r
     ss = float(np.dot(s, s))
     t = float(np.clip(np.dot(b - r, s) / ss, 0.0, 1.0)) if ss > TINY else 0.0

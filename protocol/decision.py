@@ -1045,10 +1045,8 @@ _TURN_RADIUS = 0.125
 def _in_the_way(x: float, y: float, gx: float, gy: float, bx: float, by: float,
                 clear: float) -> bool:
     """Whether the straight way from (x, y) to the goal (gx, gy) passes nearer than
-    ``clear`` (m) to a body at (bx, by)."""
-    gb = math.sqrt((gx - bx) ** 2 + (gy - by) ** 2)
-    if gb < clear:
-        clear = gb - 0.01  # a goal itself that near: only the way before it counts
+    ``clear`` (m) to a body at (bx, by). (A goal itself nearer than ``clear`` is on
+    the body's ring: decide goes round the ring there and does not ask.)"""
     sx = gx - x
     sy = gy - y
     ss = sx * sx + sy * sy
