@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from protocol.scenario import Scenario, load_scenario
+from protocol.scenario import DEFAULT_SCENARIO, Scenario, load_scenario
 from world.faults import PROCESS_FAULTS
 
 log = logging.getLogger(__name__)
@@ -70,7 +70,9 @@ class Fleet:
         self.logs = out / "logs"
 
     def _common(self) -> list[str]:
-        args = [self.spec] if self.spec else []
+        # Always named: a child given none would read $ZFLEET_SCENARIO (the compose
+        # images' default) and could run another scenario than the one we loaded.
+        args = [self.spec or DEFAULT_SCENARIO]
         for o in self.overrides:
             args += ["--set", o]
         return args + ["-v"] * self.verbose

@@ -111,6 +111,9 @@ class WorldProcess:
                         "counts every pair as if the robots still ran",
                         ", ".join(sorted({f.kind for f in process})))
         self.process_faults = FaultClock(process if signalled else [])
+        # Said in summary.json, so a reader knows which of the two ways were counted
+        self.process_fault_mode = None if not process else (
+            "signalled" if signalled else "unsignalled")
         # ... and, signalled, it starts its clock only once the launcher watches it
         self.await_launcher = bool(process) and signalled
         self.launcher_seen = False
@@ -501,7 +504,8 @@ class WorldProcess:
                  "pacing": "lockstep" if self.lockstep else f"speed {self.speed:g}",
                  "agents_seen": sorted(self.ever_alive),
                  "presence": self.presence,
-                 "relayed": self.delivered}
+                 "relayed": self.delivered,
+                 "process_faults": self.process_fault_mode}
         return self.core.summary(mode="run", messages=messages, runtime=runtime, extra=extra)
 
 

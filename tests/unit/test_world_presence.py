@@ -47,3 +47,7 @@ def test_only_a_signalled_world_counts_a_faulted_robot_as_stopped(caplog):
         ("kill", 2.0), ("pause", 3.0), ("resume", 4.0)]
     # the link faults are the world's own either way
     assert [e.kind for e in alone.faults.events] == ["partition"]
+    # and the summary says which way the run counted them
+    assert alone._summary(1.0)["process_faults"] == "unsignalled"
+    assert signalled._summary(1.0)["process_faults"] == "signalled"
+    assert WorldProcess(load_scenario("circle"))._summary(1.0)["process_faults"] is None
