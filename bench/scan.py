@@ -31,7 +31,12 @@ CHANNELS: dict[str, dict[str, Any]] = {
     "bad": {"delay": 0.3, "jitter": 0.1, "loss": 0.5,
             "burst": {"p_good_bad": 0.02, "p_bad_good": 0.3, "loss_bad": 1.0}},
 }
-Drawn = tuple[list[dict[str, Any]], float, list[dict[str, Any]]]  # agents, duration, faults
+# agents, duration, faults; obstacle fields add their obstacles and parameter overrides
+Drawn = tuple[list[dict[str, Any]], float, list[dict[str, Any]]] | tuple[
+    list[dict[str, Any]], float, list[dict[str, Any]], list[dict[str, Any]], dict[str, Any]]
+
+
+_SIM_KEYS = {"dt", "control_period", "duration", "goal_tolerance"}
 
 
 def _value(v: Any) -> str:
@@ -45,13 +50,17 @@ def _value(v: Any) -> str:
 
 
 def to_toml(name: str, seed: int, drawn: Drawn, channel: dict[str, Any]) -> str:
-    agents, duration, faults = drawn
+    agents, duration, faults = drawn[:3]
+    obstacles, over = (drawn[3], drawn[4]) if len(drawn) == 5 else ([], {})
+    params = {**PARAMS, **{k: v for k, v in over.items() if k not in _SIM_KEYS}}
+    sim = {"dt": 0.01, "control_period": 0.05, "duration": duration, "seed": seed,
+           "goal_tolerance": 0.1, **{k: v for k, v in over.items() if k in _SIM_KEYS}}
     lines = [f"name = {_value(name)}", "[params]"]
-    lines += [f"{k} = {_value(v)}" for k, v in PARAMS.items()]
-    lines += ["[sim]", "dt = 0.01", "control_period = 0.05", f"duration = {duration!r}",
-              f"seed = {seed}", "goal_tolerance = 0.1", "[channel]"]
+    lines += [f"{k} = {_value(v)}" for k, v in params.items()]
+    lines += ["[sim]"] + [f"{k} = {v if k == 'seed' else _value(v)}" for k, v in sim.items()]
+    lines += ["[channel]"]
     lines += [f"{k} = {_value(v)}" for k, v in channel.items()]
-    for table, rows in (("agents", agents), ("faults", faults)):
+    for table, rows in (("agents", agents), ("faults", faults), ("obstacles", obstacles)):
         for row in rows:
             lines.append(f"[[{table}]]")
             lines += [f"{k} = {_value(v)}" for k, v in row.items()]
@@ -211,7 +220,92 @@ def crowd_kill(seed: int) -> Drawn:
                                "targets": [f"a{int(rng.integers(0, n_a)):02d}"]}]
 
 
+def _feasible(seed: int, draw: Callable[[np.random.Generator], Drawn], tries: int = 500) -> Drawn:
+    """The first of ``draw``'s fields that the validator accepts (obstacle zones that
+    break (16), or starts and goals inside a zone, are drawn again)."""
+    from protocol.scenario import ScenarioError, parse_scenario
+
+    rng = np.random.default_rng(seed)
+    for _ in range(tries):
+        drawn = draw(rng)
+        try:
+            parse_scenario(tomllib.loads(to_toml("probe", 0, drawn, {})), "probe")
+        except ScenarioError:
+            continue
+        return drawn
+    raise RuntimeError(f"no feasible field for seed {seed} in {tries} tries")
+
+
+def _obstacles(rng: np.random.Generator, n: int, half: float, radius: tuple[float, float],
+               blend: tuple[float, float], rho: float) -> list[dict[str, Any]]:
+    """``n`` obstacles over the square ±``half``, each drawn again (up to 100 times)
+    until its blending zone, widened by the robot's diameter, clears the others'
+    (the validator still has the last word on (16))."""
+    out: list[dict[str, Any]] = []
+    for _ in range(100 * n):
+        if len(out) == n:
+            break
+        c = [float(v) for v in rng.uniform(-half, half, 2)]
+        r, b = float(rng.uniform(*radius)), float(rng.uniform(*blend))
+        if all(math.dist(c, o["center"]) >= r + b + o["radius"] + o["blend"] + 2 * rho
+               for o in out):
+            out.append({"center": c, "radius": r, "blend": b})
+    return out
+
+
+def field(seed: int) -> Drawn:
+    """One robot of the default size (ϱ = 0.4 m) crossing 12 m through 4-10 obstacles
+    of 0.3-0.9 m (blend 0.2-0.5 m) in the middle 8 m, from any start heading to a goal
+    pose of any heading."""
+    def draw(rng):
+        obstacles = _obstacles(rng, int(rng.integers(4, 11)), 4.0, (0.3, 0.9), (0.2, 0.5), 0.4)
+        s = (-6.0, float(rng.uniform(-3, 3)))
+        g = (6.0, float(rng.uniform(-3, 3)))
+        a = _a(0, s, float(rng.uniform(-math.pi, math.pi)), g)
+        a["goal"].append(float(rng.uniform(-math.pi, math.pi)))
+        return [a], 200.0, [], obstacles, {}
+    return _feasible(7000 + seed, draw)
+
+
+def field_fig5(seed: int) -> Drawn:
+    """Fig. 5's scale (ϱ = 2 cm, k_u = 0.075): 6-10 obstacles of 2-4 cm over
+    0.6 m × 0.6 m, start and goal poses on either side, any headings."""
+    small = {"rho": 0.02, "d_m": 0.04, "d_r": 0.06, "d_c": 0.08, "R_c": 0.1,
+             "epsilon": 0.005, "goal_radius": 0.002, "k_u": 0.075, "control_period": 0.01,
+             "goal_tolerance": 0.01}
+
+    def draw(rng):
+        obstacles = _obstacles(rng, int(rng.integers(6, 11)), 0.3, (0.02, 0.04), (0.01, 0.03), 0.02)
+        s = (-0.45, float(rng.uniform(-0.3, 0.3)))
+        g = (0.45, float(rng.uniform(-0.3, 0.3)))
+        a = _a(0, s, float(rng.uniform(-math.pi, math.pi)), g)
+        a["goal"].append(float(rng.uniform(-math.pi, math.pi)))
+        return [a], 150.0, [], obstacles, small
+    return _feasible(7500 + seed, draw)
+
+
+def field_crowd(seed: int) -> Drawn:
+    """4-8 robots on a 6-7 m circle swapping sides through 3-6 obstacles of 0.3-0.8 m
+    in the middle 6 m (goals to ± 0.3 m)."""
+    def draw(rng):
+        n = int(rng.integers(4, 9))
+        radius = float(rng.uniform(6, 7))
+        obstacles = _obstacles(rng, int(rng.integers(3, 7)), 3.0, (0.3, 0.8), (0.2, 0.4), 0.4)
+        agents = []
+        for k in range(n):
+            a = 2 * math.pi * k / n + float(rng.normal(0, 0.05))
+            j = rng.normal(0, 0.3, 2)
+            agents.append(_a(k, (radius * math.cos(a), radius * math.sin(a)),
+                             a + math.pi + float(rng.normal(0, 0.2)),
+                             (-radius * math.cos(a) + j[0], -radius * math.sin(a) + j[1])))
+        return agents, 200.0, [], obstacles, {}
+    return _feasible(7800 + seed, draw)
+
+
 FAMILIES: dict[str, Callable[[int], Drawn]] = {
+    "field": field,
+    "field-fig5": field_fig5,
+    "field-crowd": field_crowd,
     "circle-b": circle_b,
     "circle-b-turning": lambda s: circle_b(s, turning=True),
     "crowd": crowd,

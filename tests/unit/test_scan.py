@@ -1,0 +1,36 @@
+"""bench.scan's drawn families: each is a scenario the validator accepts, written as
+the TOML text ``zfleet sim FILE`` would read (the scan's figures are in
+docs/reliability.md §4.5)."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from bench import scan
+from protocol.scenario import parse_scenario
+
+
+@pytest.mark.parametrize("family", ["field", "field-fig5", "field-crowd"])
+def test_obstacle_fields_are_feasible_and_keep_their_obstacles_and_scale(family):
+    for seed in range(3):
+        drawn = scan.FAMILIES[family](seed)
+        sc = parse_scenario(tomllib.loads(scan.to_toml(f"{family}-{seed}", seed, drawn,
+                                                       scan.CHANNELS["bad"])), family)
+        assert len(sc.obstacles) == len(drawn[3]) >= 3
+        assert [o.center for o in sc.obstacles] == [tuple(o["center"]) for o in drawn[3]]
+        assert sc.channel.loss == 0.5 and sc.sim.seed == seed
+        if family != "field-crowd":  # one robot, to a goal pose of any heading
+            assert len(sc.class_a) == 1 and sc.class_a[0].goal[2] == drawn[0][0]["goal"][2]
+        if family == "field-fig5":  # the figure's scale, not the default robot's
+            assert sc.params.rho == 0.02 and sc.params.k_u == 0.075
+            assert sc.sim.control_period == 0.01 and sc.sim.goal_tolerance == 0.01
+        else:
+            assert sc.params.rho == 0.4 and sc.sim.control_period == 0.05
+
+
+def test_a_field_run_reaches_every_goal_without_touching_an_obstacle():
+    res = scan.run_one(("field", 1, "mid"))
+    assert res["collisions"] == 0 and res["violations"] == 0
+    assert res["converged"] == res["A"] == 1 and res["min_distance"]["obstacle"] > 0.0
