@@ -66,6 +66,8 @@ _KINDS_WITH_DURATION = ("pause", "partition", "degrade")
 
 # Defaults needed while parsing: slots dataclasses keep no class-level defaults.
 _DEFAULT_SPEED = 0.3  # m/s
+_MAX_STEPS = 1e10  # integration steps of dt in one run, or in one control period
+_MAX_COORD = 1e6  # m, the largest |x| or |y| of a start, goal or obstacle (and a radius)
 _DEFAULT_BLEND = 0.02  # m
 
 Vec2 = tuple[float, float]
@@ -367,6 +369,10 @@ def _vector(table: Mapping[str, Any], key: str, path: str, out: Problems,
     if None in xs:
         out.append((p, f"must be finite numbers, got {_brief(v)}"))
         return None
+    if not all(-_MAX_COORD <= c <= _MAX_COORD for c in xs[:2]):
+        # (finite, but its squares overflow: distances came out inf in the safety record)
+        out.append((p, f"must have x and y within ±{_MAX_COORD:.0e} m, got {_brief(v)}"))
+        return None
     return xs
 
 
@@ -429,9 +435,20 @@ def _parse_sim(raw: dict[str, Any], out: Problems) -> SimConfig | None:
     _at_least(duration, 0.0, "sim.duration", out, strict=True)
     _at_least(tol, 0.0, "sim.goal_tolerance", out, strict=True)
     if dt is not None and dt > 0:
+        if duration is not None and duration > 0 and not duration / dt <= _MAX_STEPS:
+            # (a run that long never ends; 1e308 s overflowed the step count)
+            out.append(("sim.duration", f"must be at most {_MAX_STEPS:.0e} steps of dt = {dt}, "
+                                        f"got {_brief(duration)} s"))
         if cp is not None:
             if cp < dt:
                 out.append(("sim.control_period", f"must be >= dt = {dt}, got {cp}"))
+            elif duration is not None and duration > 0 and cp > duration:
+                out.append(("sim.control_period",
+                            f"must be <= sim.duration = {duration}, got {cp}"))
+            elif not cp / dt <= _MAX_STEPS:
+                out.append(("sim.control_period",
+                            f"must be at most {_MAX_STEPS:.0e} steps of dt = {dt}, "
+                            f"got {_brief(cp)}"))
             elif abs(cp - round(cp / dt) * dt) > 1e-9 * cp:
                 # The world advances whole steps; a fractional ratio would make
                 # the control instants drift against the integration grid.
@@ -439,6 +456,9 @@ def _parse_sim(raw: dict[str, Any], out: Problems) -> SimConfig | None:
                             f"must be an integer multiple of dt = {dt}, got {cp}"))
         if rec is not None and rec < dt:
             out.append(("sim.record_every", f"must be >= dt = {dt}, got {rec}"))
+        elif rec is not None and not rec / dt <= _MAX_STEPS:
+            out.append(("sim.record_every",
+                        f"must be at most {_MAX_STEPS:.0e} steps of dt = {dt}, got {_brief(rec)}"))
     if len(out) > n0:
         return None
     return SimConfig(dt=dt, control_period=cp, duration=duration, seed=seed,
@@ -551,6 +571,9 @@ def _parse_obstacle(raw: Any, i: int, out: Problems) -> Obstacle | None:
     blend = _number(raw, "blend", path, out, _DEFAULT_BLEND)
     _at_least(radius, 0.0, f"{path}.radius", out, strict=True)
     _at_least(blend, 0.0, f"{path}.blend", out, strict=True)
+    for key, v in (("radius", radius), ("blend", blend)):
+        if v is not None and v > _MAX_COORD:
+            out.append((f"{path}.{key}", f"must be <= {_MAX_COORD:.0e} m, got {_brief(v)}"))
     if len(out) > n0:
         return None
     return Obstacle(center=center, radius=radius, blend=blend)
@@ -697,12 +720,13 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
     keys anywhere; wrong types (a boolean is not a number, ints stand for
     floats, `sim.seed` is an integer); NaN and infinities; `[params]` and
     `[robust]` by their own `problems()`; `[sim]` timing (dt > 0, control_period
-    a whole number of steps, duration, goal_tolerance > 0, record_every >= dt);
+    a whole number of steps and <= duration, duration, goal_tolerance > 0,
+    record_every >= dt; at most 1e10 steps of dt in any of them);
     `[channel]` (delays >= 0, probabilities in [0, 1], range > 0); `[net]`;
     agents (at least one class-A, ids unique and well formed, starts pairwise
     >= d_m, class-A goals pairwise >= d_m, class-A starts and goals outside
-    every obstacle zone ϱ_Z); obstacles (radius and blend > 0, zones
-    disjoint, (16)); faults (kind, class-A targets, duration and channel only
+    every obstacle zone ϱ_Z, x and y within ±1e6 m); obstacles (radius and blend
+    > 0 and <= 1e6 m, centres within ±1e6 m, zones disjoint, (16)); faults (kind, class-A targets, duration and channel only
     where they apply).
     """
     out: Problems = []
