@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.params import Params, Robust
+from protocol.wire import MAX_ANGLE, MAX_POS, MAX_RATE
 
 __all__ = [
     "DEFAULT_SCENARIO",
@@ -67,7 +68,10 @@ _KINDS_WITH_DURATION = ("pause", "partition", "degrade")
 # Defaults needed while parsing: slots dataclasses keep no class-level defaults.
 _DEFAULT_SPEED = 0.3  # m/s
 _MAX_STEPS = 1e10  # integration steps of dt in one run, or in one control period
-_MAX_COORD = 1e6  # m, the largest |x| or |y| of a start, goal or obstacle (and a radius)
+# Within a tenth of what the wire accepts (protocol.wire: an observation or state
+# beyond it is rejected as absurd), so that a run has room to move.
+_MAX_COORD = 0.1 * MAX_POS  # m, the largest |x| or |y| of a start, goal or obstacle
+_MAX_HEADING = 0.1 * MAX_ANGLE  # rad, |theta| of a start or goal (the world wraps it)
 _DEFAULT_BLEND = 0.02  # m
 
 Vec2 = tuple[float, float]
@@ -373,6 +377,9 @@ def _vector(table: Mapping[str, Any], key: str, path: str, out: Problems,
         # (finite, but its squares overflow: distances came out inf in the safety record)
         out.append((p, f"must have x and y within ±{_MAX_COORD:.0e} m, got {_brief(v)}"))
         return None
+    if len(xs) == 3 and not -_MAX_HEADING <= xs[2] <= _MAX_HEADING:
+        out.append((p, f"must have theta within ±{_MAX_HEADING:.0e} rad, got {_brief(v)}"))
+        return None
     return xs
 
 
@@ -546,6 +553,9 @@ def _parse_agent(raw: Any, i: int, params: Params | None, out: Problems) -> Agen
         speed = _number(raw, "speed", path, out, _DEFAULT_SPEED)
         turn_rate = _number(raw, "turn_rate", path, out, 0.0)
         _at_least(speed, 0.0, f"{path}.speed", out)
+        if turn_rate is not None and not -MAX_RATE <= turn_rate <= MAX_RATE:
+            out.append((f"{path}.turn_rate",
+                        f"must be within ±{MAX_RATE:g} rad/s, got {_brief(turn_rate)}"))
         if speed is not None and params is not None and speed > params.u_max:
             out.append((f"{path}.speed", f"must be <= u_max = {params.u_max}, got {speed}"))
     if len(out) > n0:
@@ -725,8 +735,9 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
     `[channel]` (delays >= 0, probabilities in [0, 1], range > 0); `[net]`;
     agents (at least one class-A, ids unique and well formed, starts pairwise
     >= d_m, class-A goals pairwise >= d_m, class-A starts and goals outside
-    every obstacle zone ϱ_Z, x and y within ±1e6 m); obstacles (radius and blend
-    > 0 and <= 1e6 m, centres within ±1e6 m, zones disjoint, (16)); faults (kind, class-A targets, duration and channel only
+    every obstacle zone ϱ_Z, x and y within ±1e5 m, theta ±1e5 rad, a class-B's
+    turn_rate ±1e3 rad/s); obstacles (radius and blend > 0 and <= 1e5 m, centres
+    within ±1e5 m, zones disjoint, (16)); faults (kind, class-A targets, duration and channel only
     where they apply).
     """
     out: Problems = []
