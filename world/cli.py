@@ -7,7 +7,9 @@ say; 2 bad input, with a message naming the field; 1 anything else.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import os
 import sys
 import time
 from datetime import datetime
@@ -27,6 +29,33 @@ def default_out(name: str, mode: str) -> Path:
         k += 1
         out = Path(f"{base}-{k}")
     return out
+
+
+def prepare_out(out: Path) -> str | None:
+    """Create the output folder before a run, so that a bad ``--out`` is refused at
+    once instead of after the run (whose results it would lose). Returns what is
+    wrong with it, or None."""
+    if out.exists() and not out.is_dir():
+        return "exists and is not a folder"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        return f"cannot create the output folder: {e.strerror or e}"
+    if not os.access(out, os.W_OK | os.X_OK):
+        return "the output folder is not writable"
+    return None
+
+
+def write_or_keep(world, out: Path, summary: dict, plots: bool) -> str | None:
+    """``world.write_outputs``; if that fails after all (disk full, folder removed
+    during the run), the summary goes to stdout so that the run is not lost, and
+    the reason is returned."""
+    try:
+        world.write_outputs(out, summary, plots=plots)
+    except OSError as e:
+        print(json.dumps(summary, indent=2))
+        return f"cannot write the outputs: {e} (the summary is above)"
+    return None
 
 
 class ProgressLine:
@@ -102,12 +131,19 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     sc = _load(args)
     out = args.out or default_out(sc.name, "sim")
+    bad = prepare_out(out)
+    if bad:
+        print(f"error: --out {out}: {bad}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     progress = ProgressLine()
     try:
         res = simulate(sc, progress=progress)
     finally:
         progress.close()
-    res.world.write_outputs(out, res.summary, plots=not args.no_plots)
+    bad = write_or_keep(res.world, out, res.summary, not args.no_plots)
+    if bad:
+        print(f"error: --out {out}: {bad}", file=sys.stderr)
+        return EXIT_ERROR
     _print_outcome(res.summary, out)
     return EXIT_OK
 

@@ -484,6 +484,12 @@ def cmd_compose(args: argparse.Namespace) -> int:
     if args.lockstep:
         argv.append("--lockstep")
     command = shlex.join(argv)
+    from world.cli import prepare_out
+
+    bad = prepare_out(args.out)
+    if bad:
+        print(f"error: --out {args.out}: {bad}", file=sys.stderr)
+        return 2
     written = write_project(sc, args.out, overrides=args.overrides, image=args.image,
                             router_image=args.router_image, speed=args.speed,
                             lockstep=args.lockstep, command=command)

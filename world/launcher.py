@@ -194,7 +194,7 @@ class _ClockWatch:
 
 
 def run_fleet(args: argparse.Namespace) -> int:
-    from world.cli import default_out
+    from world.cli import default_out, prepare_out
     from world.faults import expand
 
     sc = load_scenario(args.scenario, args.overrides)  # ScenarioError → exit 2 in main()
@@ -202,7 +202,10 @@ def run_fleet(args: argparse.Namespace) -> int:
         print("error: --speed: must be > 0", file=sys.stderr)
         return 2
     out = args.out or default_out(sc.name, "run")
-    out.mkdir(parents=True, exist_ok=True)
+    bad = prepare_out(out)
+    if bad:
+        print(f"error: --out {out}: {bad}", file=sys.stderr)
+        return 2
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     fleet = Fleet(sc, args.scenario, args.overrides, out, speed=args.speed,
                   lockstep=args.lockstep, endpoint=endpoint, plots=not args.no_plots,

@@ -117,6 +117,7 @@ class WorldProcess:
         # ... and, signalled, it starts its clock only once the launcher watches it
         self.await_launcher = bool(process) and signalled
         self.launcher_seen = False
+        self.write_error: str | None = None  # writing the outputs failed (run_world)
         self.now = 0.0
         self.step = 0
         self._wake: asyncio.Event | None = None
@@ -224,7 +225,12 @@ class WorldProcess:
                                    name="world.main")
                 summary = self._summary(time.perf_counter() - wall0)
                 if out is not None:
-                    self.core.write_outputs(out, summary, plots=plots)
+                    try:
+                        self.core.write_outputs(out, summary, plots=plots)
+                    except OSError as e:
+                        # the summary still goes out below, and run_world prints it
+                        self.write_error = f"cannot write the outputs: {e}"
+                        log.error("--out %s: %s", out, self.write_error)
                 session.put(wire.summary_key(self.fleet), json.dumps(summary).encode())
                 # The end of the run, which agents exit on: never dropped for congestion.
                 end = wire.encode(wire.Clock(self.core.t, self.core.tick, self.speed, False))
@@ -538,7 +544,7 @@ def add_world_args(p: argparse.ArgumentParser) -> None:
 
 def run_world(args: argparse.Namespace) -> int:
     from agent.net import config_from_args
-    from world.cli import ProgressLine, _print_outcome, default_out
+    from world.cli import ProgressLine, _print_outcome, default_out, prepare_out
 
     try:
         sc = load_scenario(args.scenario, args.overrides)
@@ -559,6 +565,10 @@ def run_world(args: argparse.Namespace) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = args.out or default_out(sc.name, "run")
+    bad = prepare_out(out)
+    if bad:
+        print(f"error: --out {out}: {bad}", file=sys.stderr)
+        return 2
     import zenoh
 
     try:
@@ -577,6 +587,10 @@ def run_world(args: argparse.Namespace) -> int:
             print(f"error: {e}", file=sys.stderr)
         return 1
     progress.close()
+    if w.write_error:
+        print(json.dumps(summary, indent=2))
+        print(f"error: --out {out}: {w.write_error} (the summary is above)", file=sys.stderr)
+        return 1
     _print_outcome(summary, out)
     return 0
 

@@ -162,3 +162,28 @@ async def test_a_world_whose_agents_never_appear_says_which_and_where(endpoint):
     assert eg.group_contains(WorldError, match=r"8 of 8 agents never appeared within 1 s: "
                                                r"a01, a02, .*" + endpoint.replace(".", r"\."))
     assert world.core.t == 0.0
+
+
+async def test_a_world_that_cannot_write_its_outputs_still_ends_the_run(endpoint, tmp_path,
+                                                                          monkeypatch):
+    """Disk full at the end: the summary is still returned and published (zfleet world
+    then prints it, exit 1), and the agents still hear that the run is over."""
+    from world.core import WorldCore
+
+    def full(self, out, summary, plots=True):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(WorldCore, "write_outputs", full)
+    sc = load_scenario("circle", ["sim.duration=2"])
+    world = WorldProcess(sc, lockstep=True, start_timeout=20)
+    agents = [Agent(sc, a.id, world_timeout=20, lockstep=True) for a in sc.class_a]
+    stop = asyncio.Event()
+    wtask = asyncio.create_task(world.run(zconf(listen=endpoint), stop=stop,
+                                          out=tmp_path / "run", plots=False))
+    atasks = [asyncio.create_task(a.run(zconf(connect=endpoint), stop=stop)) for a in agents]
+    async with asyncio.timeout(60):
+        summary = await wtask
+        codes = await asyncio.gather(*atasks)
+    assert summary["scenario"] == "circle" and summary["runtime"]["control_steps"] > 0
+    assert "No space left on device" in world.write_error
+    assert codes == [0] * len(agents)

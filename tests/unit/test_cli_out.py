@@ -1,0 +1,54 @@
+"""``--out``: a folder that cannot take the outputs is refused before the run (exit 2,
+naming it), and a write that fails after the run prints the summary instead of losing
+it (exit 1). In process, through ``world.cli.main``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from world.cli import main, prepare_out
+
+SHORT = ["--set", "sim.duration=0.5", "--no-plots"]
+
+
+@pytest.mark.parametrize("command", [["sim"], ["run"], ["world"], ["compose"]])
+def test_an_out_that_is_a_file_is_refused_before_anything_runs(tmp_path, capsys, command,
+                                                               monkeypatch):
+    import world.sim
+
+    monkeypatch.setattr(world.sim, "simulate", lambda *a, **k: pytest.fail("it ran"))
+    a_file = tmp_path / "taken"
+    a_file.write_text("keep me")
+    extra = SHORT if command[0] != "compose" else []
+    assert main([*command, "circle", "--out", str(a_file), *extra]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {a_file}: exists and is not a folder" in err
+    assert a_file.read_text() == "keep me"
+
+
+def test_an_out_that_cannot_be_created_is_named(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    assert main(["sim", "circle", "--out", str(tmp_path / "file" / "run"), *SHORT]) == 2
+    assert "cannot create the output folder" in capsys.readouterr().err
+
+
+def test_prepare_out_makes_the_folder_and_its_parents(tmp_path):
+    out = tmp_path / "a" / "b"
+    assert prepare_out(out) is None and out.is_dir()
+    assert prepare_out(out) is None  # an existing folder is fine
+
+
+def test_a_write_that_fails_after_the_run_prints_the_summary(tmp_path, capsys, monkeypatch):
+    from world.core import WorldCore
+
+    def full(self, out, summary, plots=True):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(WorldCore, "write_outputs", full)
+    assert main(["sim", "circle", "--out", str(tmp_path / "run"), *SHORT]) == 1
+    cap = capsys.readouterr()
+    summary = json.loads(cap.out)
+    assert summary["scenario"] == "circle" and summary["agents"]["A"] == 8
+    assert "No space left on device" in cap.err and "the summary is above" in cap.err
