@@ -15,7 +15,9 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import os
+import re
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -54,6 +56,18 @@ def one_thread_runtime() -> None:
     os.environ.setdefault("ZENOH_RUNTIME", ONE_THREAD_RUNTIME)
 
 
+def positive(text: str) -> float:
+    """argparse type: a finite number > 0 (seconds, time factors). A NaN timeout made
+    every "waited long enough?" test false: the world started without its agents."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     """The zenoh-python examples' flags (examples/common/common.py), same meaning."""
     g = p.add_argument_group("zenoh")
@@ -74,6 +88,16 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
                         "'transport/link/tx/lease:3000' (repeatable)")
 
 
+def zenoh_reason(e: Exception) -> str:
+    """Zenoh's message without its Rust source location, on one line."""
+    text = re.sub(r" at /\S+:\d+\.?", "", str(e))
+    m = re.search(r'Json5Err\(Message \{ msg: "(.*?)", location', text, re.S)
+    if m:  # the JSON5 parser's own words, without the Rust debug dress
+        text = m.group(1).replace("\\n", " ").replace("-->", "at")
+    text = re.sub(r"\s+", " ", text).strip()
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
 def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer"):
     """A ``zenoh.Config`` from the flags: file or $ZENOH_CONFIG, then our defaults
     for keys the file does not set, then the flags (flags win). A peer or client
@@ -82,25 +106,36 @@ def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer"):
     import zenoh
 
 
-    if args.config:
-        conf = zenoh.Config.from_file(args.config)
-        from_file = True
-    elif os.environ.get("ZENOH_CONFIG"):
-        conf = zenoh.Config.from_env()
-        from_file = True
-    else:
-        conf = zenoh.Config()
-        from_file = False
+    def insert(key: str, value: str, flag: str) -> None:
+        try:
+            conf.insert_json5(key, value)
+        except zenoh.ZError as e:
+            raise ValueError(f"{flag}: {zenoh_reason(e)}") from None
+
+    try:
+        if args.config:
+            where = f"--config {args.config}"
+            conf = zenoh.Config.from_file(args.config)
+            from_file = True
+        elif os.environ.get("ZENOH_CONFIG"):
+            where = f"$ZENOH_CONFIG={os.environ['ZENOH_CONFIG']}"
+            conf = zenoh.Config.from_env()
+            from_file = True
+        else:
+            conf = zenoh.Config()
+            from_file = False
+    except zenoh.ZError as e:
+        raise ValueError(f"{where}: cannot use this zenoh config: {zenoh_reason(e)}") from None
     if not from_file:
         for key, value in DEFAULT_OVERRIDES.items():
             conf.insert_json5(key, json.dumps(value))
     mode = args.mode or (None if from_file else default_mode)
     if mode:
-        conf.insert_json5("mode", json.dumps(mode))
+        insert("mode", json.dumps(mode), f"--mode {mode}")
     if args.connect:
-        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+        insert("connect/endpoints", json.dumps(args.connect), f"--connect {args.connect}")
     if args.listen:
-        conf.insert_json5("listen/endpoints", json.dumps(args.listen))
+        insert("listen/endpoints", json.dumps(args.listen), f"--listen {args.listen}")
     if args.multicast_scouting:
         conf.insert_json5("scouting/multicast/enabled", "true")
     elif args.no_multicast_scouting:
@@ -109,7 +144,7 @@ def config_from_args(args: argparse.Namespace, *, default_mode: str = "peer"):
         key, sep, value = item.partition(":")
         if not sep or not key:
             raise ValueError(f"--cfg expects KEY:VALUE, got {item!r}")
-        conf.insert_json5(key, value)
+        insert(key, value, f"--cfg {item}")
     # the mode as the session will see it, whichever of flag, --cfg or file set it
     if json.loads(conf.get_json("mode")) != "router":
         one_thread_runtime()

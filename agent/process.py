@@ -378,7 +378,7 @@ async def _first(*events: asyncio.Event) -> None:
 
 # ---------------------------------------------------------------------------- CLI
 def add_agent_args(p: argparse.ArgumentParser) -> None:
-    from agent.net import add_zenoh_args
+    from agent.net import add_zenoh_args, positive
 
     p.add_argument("scenario", nargs="?", default=os.environ.get("ZFLEET_SCENARIO"),
                    help="scenario file or bundled name (default: $ZFLEET_SCENARIO, "
@@ -387,7 +387,7 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
                    help="this agent's id in the scenario (default: $AGENT_ID)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario override, as for zfleet sim; repeatable")
-    p.add_argument("--world-timeout", type=float, default=30.0,
+    p.add_argument("--world-timeout", type=positive, default=30.0,
                    help="seconds to wait for the world process before giving up")
     p.add_argument("--speed", type=float, default=1.0,
                    help="the world's time factor (to judge lateness in simulated time)")
@@ -397,7 +397,7 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
 
 
 def run_agent(args: argparse.Namespace) -> int:
-    from agent.net import config_from_args
+    from agent.net import config_from_args, zenoh_reason
 
     if not args.id:
         print("error: --id: required (or set AGENT_ID)", file=sys.stderr)
@@ -421,7 +421,8 @@ def run_agent(args: argparse.Namespace) -> int:
     try:
         return asyncio.run(agent.run(conf))
     except zenoh.ZError as e:  # e.g. a client that cannot reach its router
-        print(f"error: zenoh: {e} (connect: {', '.join(args.connect) or 'from the config'})",
+        print(f"error: zenoh: {zenoh_reason(e)} "
+              f"(connect: {', '.join(args.connect) or 'from the config'})",
               file=sys.stderr)
         return 1
     except BaseExceptionGroup as eg:  # from the TaskGroup

@@ -505,7 +505,7 @@ def cmd_health(args: argparse.Namespace) -> int:
     """Exit 0 if the process's liveliness token is visible, 1 if not, 2 on bad input."""
     import zenoh
 
-    from agent.net import config_from_args
+    from agent.net import config_from_args, zenoh_reason
     from protocol import wire
 
     if not args.world and not args.id:
@@ -528,7 +528,7 @@ def cmd_health(args: argparse.Namespace) -> int:
             found = any(r.ok is not None
                         for r in session.liveliness().get(key, timeout=args.timeout))
     except zenoh.ZError as e:
-        print(f"unhealthy: {e}", file=sys.stderr)
+        print(f"unhealthy: {zenoh_reason(e)}", file=sys.stderr)
         return 1
     if not found:
         print(f"unhealthy: no liveliness token {key}", file=sys.stderr)
@@ -540,7 +540,7 @@ def cmd_health(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------- CLI
 def add_command(sub: Any) -> None:
     """Register ``compose`` and ``health`` on the zfleet command line."""
-    from agent.net import add_zenoh_args
+    from agent.net import add_zenoh_args, positive
 
     p = sub.add_parser("compose", help="write a docker compose project for a scenario")
     p.add_argument("scenario", nargs="?", default=None,
@@ -564,7 +564,7 @@ def add_command(sub: Any) -> None:
     p.add_argument("--world", action="store_true", help="look for the world process instead")
     p.add_argument("--fleet", default=os.environ.get("ZFLEET_FLEET", "zfleet"),
                    help="the scenario's net.fleet (default: $ZFLEET_FLEET, else zfleet)")
-    p.add_argument("--timeout", type=float, default=5.0,
+    p.add_argument("--timeout", type=positive, default=5.0,
                    help="seconds to wait for the router and for the answer (default 5)")
     add_zenoh_args(p)
     p.set_defaults(func=cmd_health)

@@ -517,7 +517,7 @@ class WorldProcess:
 
 # ---------------------------------------------------------------------------- CLI
 def add_world_args(p: argparse.ArgumentParser) -> None:
-    from agent.net import add_zenoh_args
+    from agent.net import add_zenoh_args, positive
 
     p.add_argument("scenario", nargs="?", default=os.environ.get("ZFLEET_SCENARIO"),
                    help="scenario file or bundled name (default: $ZFLEET_SCENARIO, else "
@@ -529,9 +529,9 @@ def add_world_args(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds per wall-clock second (default 1)")
     p.add_argument("--lockstep", action="store_true",
                    help="advance only when every live agent has answered (reproducible)")
-    p.add_argument("--start-timeout", type=float, default=30.0,
+    p.add_argument("--start-timeout", type=positive, default=30.0,
                    help="seconds to wait for every class-A agent to appear")
-    p.add_argument("--step-timeout", type=float, default=2.0,
+    p.add_argument("--step-timeout", type=positive, default=2.0,
                    help="lock-step: wall seconds to wait for a period's controls")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--signalled", action="store_true",
@@ -543,7 +543,7 @@ def add_world_args(p: argparse.ArgumentParser) -> None:
 
 
 def run_world(args: argparse.Namespace) -> int:
-    from agent.net import config_from_args
+    from agent.net import config_from_args, zenoh_reason
     from world.cli import ProgressLine, _print_outcome, default_out, prepare_out
 
     try:
@@ -575,7 +575,8 @@ def run_world(args: argparse.Namespace) -> int:
         summary = asyncio.run(w.run(conf, out=out, plots=not args.no_plots))
     except zenoh.ZError as e:
         progress.close()
-        print(f"error: zenoh: {e} (endpoints: {w.endpoints or 'from the config file'})",
+        print(f"error: zenoh: {zenoh_reason(e)} "
+              f"(endpoints: {w.endpoints or 'from the config file'})",
               file=sys.stderr)
         return 1
     except BaseExceptionGroup as eg:  # from the TaskGroup

@@ -1,0 +1,67 @@
+"""The zenoh flags of zfleet world / agent / health: bad values are named (exit 2 in
+the CLIs, which turn ValueError into it), not tracebacks from inside Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from agent.net import add_zenoh_args, config_from_args, positive
+from world.cli import main
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_zenoh_args(p)
+    return p.parse_args(list(argv))
+
+
+@pytest.mark.parametrize("argv,named,reason", [
+    (["-l", "nonsense"], "--listen ['nonsense']", "Endpoints must be of the form"),
+    (["-e", "tcp-127.0.0.1"], "--connect ['tcp-127.0.0.1']", "Endpoints must be"),
+    (["--cfg", "mode:nope"], "--cfg mode:nope", "expected"),
+    (["--cfg", "transport/link/tx/lease:\"x\""], "--cfg transport/link/tx/lease", "number"),
+    (["-c", "/nonexistent/zenoh.json5"], "--config /nonexistent/zenoh.json5",
+     "No such file"),
+])
+def test_a_bad_zenoh_flag_is_named_with_zenohs_reason_and_no_rust_location(argv, named,
+                                                                            reason):
+    with pytest.raises(ValueError) as e:
+        config_from_args(_args(*argv))
+    text = str(e.value)
+    assert text.startswith(named) and reason in text
+    assert ".rs:" not in text and "Json5Err" not in text and "\n" not in text
+
+
+def test_a_bad_zenoh_config_in_the_environment_is_named(monkeypatch, tmp_path):
+    bad = tmp_path / "z.json5"
+    bad.write_text("{ mode: ")
+    monkeypatch.setenv("ZENOH_CONFIG", str(bad))
+    with pytest.raises(ValueError, match=r"^\$ZENOH_CONFIG=.*cannot use this zenoh config"):
+        config_from_args(_args())
+
+
+@pytest.mark.parametrize("text", ["nan", "inf", "-5", "0", "soon"])
+def test_timeouts_must_be_finite_and_positive(text):
+    with pytest.raises(argparse.ArgumentTypeError):
+        positive(text)
+    assert positive("0.5") == 0.5
+
+
+@pytest.mark.parametrize("argv", [
+    ["world", "circle", "--start-timeout", "nan"],
+    ["world", "circle", "--step-timeout", "0"],
+    ["agent", "circle", "--id", "a01", "--world-timeout", "-1"],
+    ["health", "--id", "a01", "--timeout", "nan"],
+])
+def test_the_clis_refuse_a_nan_or_negative_timeout(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert "must be a finite number > 0" in capsys.readouterr().err
+
+
+def test_the_world_refuses_a_bad_endpoint_before_it_starts(capsys):
+    assert main(["world", "circle", "-l", "nonsense", "--start-timeout", "1"]) == 2
+    assert "error: --listen ['nonsense']: Endpoints must be" in capsys.readouterr().err
