@@ -898,7 +898,8 @@ def bundled_scenarios() -> list[str]:
 
 def _decode(blob: bytes, label: str) -> dict[str, Any]:
     try:
-        return tomllib.loads(blob.decode("utf-8"))
+        # "utf-8-sig": a byte-order mark (Windows editors write one) is not an error
+        return tomllib.loads(blob.decode("utf-8-sig"))
     except UnicodeDecodeError as exc:
         raise ScenarioError([(label, f"not UTF-8 text: {exc}")], label) from None
     except ValueError as exc:  # TOMLDecodeError, or an integer too long to convert

@@ -608,6 +608,18 @@ def test_non_utf8_file(tmp_path):
     assert info.value.problems[0][0] == str(path)
 
 
+def test_a_byte_order_mark_and_crlf_lines_are_read(tmp_path):
+    """What Windows editors write: a UTF-8 BOM and CRLF line ends."""
+    text = load_scenario("circle").to_dict()
+    path = tmp_path / "windows.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + b'name = "win"\r\n[sim]\r\nduration = 3.0\r\n'
+                     + "".join(f'[[agents]]\r\nid = "{a["id"]}"\r\nclass = "A"\r\n'
+                               f'start = {a["start"]}\r\ngoal = {a["goal"]}\r\n'
+                               for a in text["agents"]).encode())
+    sc = load_scenario(path)
+    assert sc.name == "win" and len(sc.class_a) == 8 and sc.sim.duration == 3.0
+
+
 def test_unknown_bundled_name_lists_the_bundled_ones():
     with pytest.raises(ScenarioError) as info:
         load_scenario("paper-21")
