@@ -10,6 +10,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import sys
 import time
 from datetime import datetime
@@ -21,8 +22,12 @@ EXIT_BAD_INPUT = 2
 
 
 def default_out(name: str, mode: str) -> Path:
+    """A fresh folder under runs/ named after the time, the mode and the scenario. The
+    scenario's name is free text: only letters, digits, '.', '_' and '-' of it are kept,
+    so that a name such as "../../x" cannot put the outputs outside runs/."""
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    base = Path("runs") / f"{stamp}-{mode}-{name}"
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip(".-")[:64] or "scenario"
+    base = Path("runs") / f"{stamp}-{mode}-{slug}"
     out = base
     k = 1
     while out.exists():

@@ -5,6 +5,7 @@ it (exit 1). In process, through ``world.cli.main``."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -52,3 +53,16 @@ def test_a_write_that_fails_after_the_run_prints_the_summary(tmp_path, capsys, m
     summary = json.loads(cap.out)
     assert summary["scenario"] == "circle" and summary["agents"]["A"] == 8
     assert "No space left on device" in cap.err and "the summary is above" in cap.err
+
+
+@pytest.mark.parametrize("name,slug", [("../../../etc/x", "etc-x"), ("My Run! ü", "My-Run"),
+                                       ("..", "scenario"), ("circle", "circle")])
+def test_the_default_out_stays_under_runs_whatever_the_scenario_is_called(name, slug,
+                                                                          tmp_path,
+                                                                          monkeypatch):
+    from world.cli import default_out
+
+    monkeypatch.chdir(tmp_path)
+    out = default_out(name, "sim")
+    assert out.parent == Path("runs") and out.name.endswith(f"-sim-{slug}")
+    assert (tmp_path / out).resolve().parent == (tmp_path / "runs").resolve()
