@@ -253,18 +253,26 @@ def _obstacles(rng: np.random.Generator, n: int, half: float, radius: tuple[floa
     return out
 
 
+def _lone(seed: int, n: tuple[int, int], half: float, radius: tuple[float, float],
+          blend: tuple[float, float], rho: float, x: float, y: float, duration: float,
+          over: dict[str, Any]) -> Drawn:
+    """One robot from (−x, ±y) to a goal pose at (x, ±y), any headings, through
+    n[0] to n[1] − 1 obstacles over the square ±``half``."""
+    def draw(rng):
+        obstacles = _obstacles(rng, int(rng.integers(*n)), half, radius, blend, rho)
+        s = (-x, float(rng.uniform(-y, y)))
+        g = (x, float(rng.uniform(-y, y)))
+        a = _a(0, s, float(rng.uniform(-math.pi, math.pi)), g)
+        a["goal"].append(float(rng.uniform(-math.pi, math.pi)))
+        return [a], duration, [], obstacles, over
+    return _feasible(seed, draw)
+
+
 def field(seed: int) -> Drawn:
     """One robot of the default size (ϱ = 0.4 m) crossing 12 m through 4-10 obstacles
     of 0.3-0.9 m (blend 0.2-0.5 m) in the middle 8 m, from any start heading to a goal
     pose of any heading."""
-    def draw(rng):
-        obstacles = _obstacles(rng, int(rng.integers(4, 11)), 4.0, (0.3, 0.9), (0.2, 0.5), 0.4)
-        s = (-6.0, float(rng.uniform(-3, 3)))
-        g = (6.0, float(rng.uniform(-3, 3)))
-        a = _a(0, s, float(rng.uniform(-math.pi, math.pi)), g)
-        a["goal"].append(float(rng.uniform(-math.pi, math.pi)))
-        return [a], 200.0, [], obstacles, {}
-    return _feasible(7000 + seed, draw)
+    return _lone(7000 + seed, (4, 11), 4.0, (0.3, 0.9), (0.2, 0.5), 0.4, 6.0, 3.0, 200.0, {})
 
 
 def field_fig5(seed: int) -> Drawn:
@@ -273,15 +281,8 @@ def field_fig5(seed: int) -> Drawn:
     small = {"rho": 0.02, "d_m": 0.04, "d_r": 0.06, "d_c": 0.08, "R_c": 0.1,
              "epsilon": 0.005, "goal_radius": 0.002, "k_u": 0.075, "control_period": 0.01,
              "goal_tolerance": 0.01}
-
-    def draw(rng):
-        obstacles = _obstacles(rng, int(rng.integers(6, 11)), 0.3, (0.02, 0.04), (0.01, 0.03), 0.02)
-        s = (-0.45, float(rng.uniform(-0.3, 0.3)))
-        g = (0.45, float(rng.uniform(-0.3, 0.3)))
-        a = _a(0, s, float(rng.uniform(-math.pi, math.pi)), g)
-        a["goal"].append(float(rng.uniform(-math.pi, math.pi)))
-        return [a], 150.0, [], obstacles, small
-    return _feasible(7500 + seed, draw)
+    return _lone(7500 + seed, (6, 11), 0.3, (0.02, 0.04), (0.01, 0.03), 0.02, 0.45, 0.3, 150.0,
+                 small)
 
 
 def field_crowd(seed: int) -> Drawn:
