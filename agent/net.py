@@ -68,6 +68,18 @@ def positive(text: str) -> float:
     return v
 
 
+def speed_factor(text: str) -> float:
+    """argparse type: the world's time factor, finite, > 0 and within what the wire
+    carries (protocol.wire.MAX_CLOCK_SPEED): beyond it every clock message was
+    refused as absurd, and the run died with a traceback."""
+    from protocol.wire import MAX_CLOCK_SPEED
+
+    v = positive(text)
+    if v > MAX_CLOCK_SPEED:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_CLOCK_SPEED:g}, got {text!r}")
+    return v
+
+
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     """The zenoh-python examples' flags (examples/common/common.py), same meaning."""
     g = p.add_argument_group("zenoh")
@@ -93,7 +105,7 @@ def zenoh_reason(e: Exception) -> str:
     text = re.sub(r" at /\S+:\d+\.?", "", str(e))
     m = re.search(r'Json5Err\(Message \{ msg: "(.*?)", location', text, re.S)
     if m:  # the JSON5 parser's own words, without the Rust debug dress
-        text = m.group(1).replace("\\n", " ").replace("-->", "at")
+        text = m.group(1).replace("\\n", " ").replace('\\"', '"').replace("-->", "at")
     text = re.sub(r"\s+", " ", text).strip()
     return text if len(text) <= 300 else text[:297] + "..."
 

@@ -378,7 +378,7 @@ async def _first(*events: asyncio.Event) -> None:
 
 # ---------------------------------------------------------------------------- CLI
 def add_agent_args(p: argparse.ArgumentParser) -> None:
-    from agent.net import add_zenoh_args, positive
+    from agent.net import add_zenoh_args, positive, speed_factor
 
     p.add_argument("scenario", nargs="?", default=os.environ.get("ZFLEET_SCENARIO"),
                    help="scenario file or bundled name (default: $ZFLEET_SCENARIO, "
@@ -389,7 +389,7 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
                    help="scenario override, as for zfleet sim; repeatable")
     p.add_argument("--world-timeout", type=positive, default=30.0,
                    help="seconds to wait for the world process before giving up")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=speed_factor, default=1.0,
                    help="the world's time factor (to judge lateness in simulated time)")
     p.add_argument("--lockstep", action="store_true",
                    help="the world runs lock-stepped: no control deadline to miss")

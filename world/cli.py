@@ -36,18 +36,27 @@ def default_out(name: str, mode: str) -> Path:
     return out
 
 
-def prepare_out(out: Path) -> str | None:
-    """Create the output folder before a run, so that a bad ``--out`` is refused at
-    once instead of after the run (whose results it would lose). Returns what is
+def prepare_out(out: Path, create: bool = True) -> str | None:
+    """Check (and, with ``create``, make) the output folder before a run, so that a bad
+    ``--out`` is refused at once instead of after the run, whose results it would lose.
+    Without ``create`` only the nearest existing folder on the way is checked (the
+    world process: a run that never starts leaves no empty folder). Returns what is
     wrong with it, or None."""
-    if out.exists() and not out.is_dir():
-        return "exists and is not a folder"
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
+        if out.exists() and not out.is_dir():
+            return "exists and is not a folder"
+        if create:
+            out.mkdir(parents=True, exist_ok=True)
+            probe = out
+        else:
+            probe = next(p for p in (out, *out.absolute().parents) if p.exists())
+            if not probe.is_dir():
+                return f"{probe} is not a folder"
+    except OSError as e:  # a parent we may not search, a name too long, a read-only fs
         return f"cannot create the output folder: {e.strerror or e}"
-    if not os.access(out, os.W_OK | os.X_OK):
-        return "the output folder is not writable"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return ("the output folder is not writable" if probe == out
+                else f"cannot create it: {probe} is not writable")
     return None
 
 

@@ -490,9 +490,13 @@ def cmd_compose(args: argparse.Namespace) -> int:
     if bad:
         print(f"error: --out {args.out}: {bad}", file=sys.stderr)
         return 2
-    written = write_project(sc, args.out, overrides=args.overrides, image=args.image,
-                            router_image=args.router_image, speed=args.speed,
-                            lockstep=args.lockstep, command=command)
+    try:
+        written = write_project(sc, args.out, overrides=args.overrides, image=args.image,
+                                router_image=args.router_image, speed=args.speed,
+                                lockstep=args.lockstep, command=command)
+    except OSError as e:  # a file where a folder goes, or the reverse, in --out
+        print(f"error: --out {args.out}: cannot write the project: {e}", file=sys.stderr)
+        return 2
     for p in written:
         print(f"wrote {p}")
     print(f"{sc.name}: 1 router ({args.router_image}), 1 world, {len(sc.class_a)} agent "
@@ -522,7 +526,11 @@ def cmd_health(args: argparse.Namespace) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     # A probe must answer within its own budget, not the config's 30 s for the router.
-    conf.insert_json5("connect/timeout_ms", str(int(args.timeout * 1000)))
+    try:
+        conf.insert_json5("connect/timeout_ms", str(int(args.timeout * 1000)))
+    except zenoh.ZError as e:
+        print(f"error: --timeout {args.timeout:g}: {zenoh_reason(e)}", file=sys.stderr)
+        return 2
     try:
         with zenoh.open(conf) as session:
             found = any(r.ok is not None
@@ -540,7 +548,7 @@ def cmd_health(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------- CLI
 def add_command(sub: Any) -> None:
     """Register ``compose`` and ``health`` on the zfleet command line."""
-    from agent.net import add_zenoh_args, positive
+    from agent.net import add_zenoh_args, positive, speed_factor
 
     p = sub.add_parser("compose", help="write a docker compose project for a scenario")
     p.add_argument("scenario", nargs="?", default=None,
@@ -552,7 +560,7 @@ def add_command(sub: Any) -> None:
     p.add_argument("--image", default=IMAGE, help=f"zfleet image (default {IMAGE})")
     p.add_argument("--router-image", default=ROUTER_IMAGE,
                    help=f"Zenoh router image (default {ROUTER_IMAGE})")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=speed_factor, default=1.0,
                    help="simulated seconds per wall-clock second (default 1)")
     p.add_argument("--lockstep", action="store_true",
                    help="the world advances only when every agent has answered")

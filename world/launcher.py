@@ -70,12 +70,16 @@ class Fleet:
         self.logs = out / "logs"
 
     def _common(self) -> list[str]:
-        # Always named: a child given none would read $ZFLEET_SCENARIO (the compose
-        # images' default) and could run another scenario than the one we loaded.
-        args = [self.spec or DEFAULT_SCENARIO]
+        args = []
         for o in self.overrides:
             args += ["--set", o]
         return args + ["-v"] * self.verbose
+
+    def _scenario(self) -> list[str]:
+        # Always named: a child given none would read $ZFLEET_SCENARIO (the compose
+        # images' default) and could run another scenario than the one we loaded. Last,
+        # after "--": a file called "-x.toml" is not a flag.
+        return ["--", self.spec or DEFAULT_SCENARIO]
 
     def _spawn(self, argv: list[str], log_name: str | None) -> subprocess.Popen:
         stdout = stderr = None
@@ -88,7 +92,7 @@ class Fleet:
                                 start_new_session=True, preexec_fn=_die_with_parent, env=env)
 
     def start_world(self) -> None:
-        argv = [sys.executable, "-m", "world", *self._common(), "--out", str(self.out),
+        argv = [sys.executable, "-m", "world", *self._common(), f"--out={self.out}",
                 "--listen", self.endpoint, "--speed", repr(self.speed),
                 "--start-timeout", "60"]
         if self.lockstep:
@@ -97,7 +101,8 @@ class Fleet:
             argv.append("--no-plots")
         if any(f.kind in PROCESS_FAULTS for f in self.sc.faults):
             argv.append("--signalled")  # we apply them (Fleet.apply)
-        self.world = self._spawn(argv, None)  # its progress and errors go to our terminal
+        # its progress and errors go to our terminal
+        self.world = self._spawn(argv + self._scenario(), None)
 
     def start_agent(self, agent_id: str) -> None:
         prof = os.environ.get("ZFLEET_PROFILE_DIR")
@@ -107,7 +112,7 @@ class Fleet:
         argv = [*py, "-m", "agent", *self._common(), "--id", agent_id,
                 "--connect", self.endpoint, "--speed", repr(self.speed),
                 "--world-timeout", "60"] + (["--lockstep"] if self.lockstep else [])
-        p = self._spawn(argv, f"{agent_id}.log")
+        p = self._spawn(argv + self._scenario(), f"{agent_id}.log")
         self.agents[agent_id] = p
         self.history.setdefault(agent_id, []).append(p.pid)
 
@@ -202,10 +207,12 @@ def run_fleet(args: argparse.Namespace) -> int:
         print("error: --speed: must be > 0", file=sys.stderr)
         return 2
     out = args.out or default_out(sc.name, "run")
-    bad = prepare_out(out)
-    if bad:
-        print(f"error: --out {out}: {bad}", file=sys.stderr)
-        return 2
+    for folder in (out, out / "logs"):
+        bad = prepare_out(folder)
+        if bad:
+            where = "" if folder == out else f"{folder}: "
+            print(f"error: --out {out}: {where}{bad}", file=sys.stderr)
+            return 2
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     fleet = Fleet(sc, args.scenario, args.overrides, out, speed=args.speed,
                   lockstep=args.lockstep, endpoint=endpoint, plots=not args.no_plots,
@@ -251,13 +258,23 @@ def run_fleet(args: argparse.Namespace) -> int:
                                key=lambda f: (f["at"], f["kind"]))
     summary["processes"] = {"agents": {a: pids for a, pids in fleet.history.items()},
                             "world": fleet.world.pid}
-    summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+    try:
+        # whole or not at all: the world's summary.json stays if this cannot be written
+        tmp = summary_path.with_name("summary.json.tmp")
+        tmp.write_text(json.dumps(summary, indent=2) + "\n")
+        os.replace(tmp, summary_path)
+    except OSError as e:
+        print(json.dumps(summary, indent=2))
+        print(f"error: --out {out}: cannot write the merged summary: {e} (it is above)",
+              file=sys.stderr)
+        return 1
     # The world process, whose output is ours, has already printed the outcome.
     return 0
 
 
 def add_commands(sub: Any) -> None:
     """Register run, agent and world on the zfleet command line."""
+    from agent.net import speed_factor
     from agent.process import add_agent_args, run_agent
     from world.process import add_world_args, run_world
 
@@ -267,7 +284,7 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field; repeatable")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=speed_factor, default=1.0,
                    help="simulated seconds per wall-clock second (default 1)")
     p.add_argument("--lockstep", action="store_true",
                    help="advance only when every agent has answered: reproducible runs")

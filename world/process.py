@@ -517,7 +517,7 @@ class WorldProcess:
 
 # ---------------------------------------------------------------------------- CLI
 def add_world_args(p: argparse.ArgumentParser) -> None:
-    from agent.net import add_zenoh_args, positive
+    from agent.net import add_zenoh_args, positive, speed_factor
 
     p.add_argument("scenario", nargs="?", default=os.environ.get("ZFLEET_SCENARIO"),
                    help="scenario file or bundled name (default: $ZFLEET_SCENARIO, else "
@@ -525,7 +525,7 @@ def add_world_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario override; repeatable")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=speed_factor, default=1.0,
                    help="simulated seconds per wall-clock second (default 1)")
     p.add_argument("--lockstep", action="store_true",
                    help="advance only when every live agent has answered (reproducible)")
@@ -565,7 +565,7 @@ def run_world(args: argparse.Namespace) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = args.out or default_out(sc.name, "run")
-    bad = prepare_out(out)
+    bad = prepare_out(out, create=False)
     if bad:
         print(f"error: --out {out}: {bad}", file=sys.stderr)
         return 2

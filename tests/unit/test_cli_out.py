@@ -66,3 +66,36 @@ def test_the_default_out_stays_under_runs_whatever_the_scenario_is_called(name, 
     out = default_out(name, "sim")
     assert out.parent == Path("runs") and out.name.endswith(f"-sim-{slug}")
     assert (tmp_path / out).resolve().parent == (tmp_path / "runs").resolve()
+
+
+def test_an_out_whose_name_the_system_refuses_is_named_not_a_traceback(tmp_path, capsys):
+    """(Path.exists() itself raises for some: a name too long here, a parent we may not
+    search for an unprivileged user.)"""
+    out = tmp_path / ("x" * 300) / "run"
+    assert main(["sim", "circle", "--out", str(out), *SHORT]) == 2
+    assert "cannot create the output folder: File name too long" in capsys.readouterr().err
+
+
+def test_the_world_checks_its_out_without_making_it(tmp_path):
+    """zfleet world creates its folder only when it writes: a run that never starts
+    (no agents, a Zenoh error) leaves no empty folder behind."""
+    out = tmp_path / "a" / "b"
+    assert prepare_out(out, create=False) is None and not (tmp_path / "a").exists()
+    (tmp_path / "f").write_text("")
+    assert "is not a folder" in prepare_out(tmp_path / "f" / "b", create=False)
+
+
+def test_compose_refuses_an_out_with_a_file_where_a_folder_goes(tmp_path, capsys):
+    (tmp_path / "zenoh").write_text("")
+    assert main(["compose", "circle", "--out", str(tmp_path)]) == 2
+    assert "cannot write the project" in capsys.readouterr().err
+
+
+def test_run_refuses_an_out_whose_logs_is_a_file_before_starting_anything(tmp_path, capsys,
+                                                                          monkeypatch):
+    import world.launcher
+
+    monkeypatch.setattr(world.launcher.Fleet, "start_all", lambda self: pytest.fail("started"))
+    (tmp_path / "logs").write_text("")
+    assert main(["run", "circle", "--out", str(tmp_path)]) == 2
+    assert f"{tmp_path / 'logs'}: exists and is not a folder" in capsys.readouterr().err

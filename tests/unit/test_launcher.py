@@ -74,6 +74,26 @@ def test_every_child_loads_the_launchers_scenario_even_with_zfleet_scenario_set(
         assert load_scenario(args.scenario, args.overrides) == f.sc
 
 
+def test_paths_that_start_with_a_dash_are_not_read_as_flags(tmp_path, monkeypatch):
+    """A scenario file "-x.toml" and an --out "-run": the scenario goes last, after
+    "--", and the world's folder as --out=PATH."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "-x.toml").write_text(_bundled("circle"))
+    sc = load_scenario("-x.toml")
+    f = _Recorder(sc, "-x.toml", [], Path("-run"), speed=1.0, lockstep=False,
+                  endpoint="tcp/127.0.0.1:7447")
+    f.start_all()
+    w = _parse(f.argvs[0])
+    assert w.scenario == "-x.toml" and w.out == Path("-run")
+    assert all(_parse(a).scenario == "-x.toml" for a in f.argvs[1:])
+
+
+def _bundled(name: str) -> str:
+    from importlib import resources
+
+    return resources.files("protocol").joinpath("scenarios", f"{name}.toml").read_text()
+
+
 def test_the_world_gets_out_endpoint_pacing_and_plots(tmp_path):
     f = _fleet(tmp_path, "crossing", [], lockstep=True, plots=False)
     w = _parse(f.argvs[0])

@@ -65,3 +65,21 @@ def test_the_clis_refuse_a_nan_or_negative_timeout(argv, capsys):
 def test_the_world_refuses_a_bad_endpoint_before_it_starts(capsys):
     assert main(["world", "circle", "-l", "nonsense", "--start-timeout", "1"]) == 2
     assert "error: --listen ['nonsense']: Endpoints must be" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "circle", "--speed", "1e7"], ["run", "circle", "--speed", "inf"],
+    ["world", "circle", "--speed", "nan"], ["agent", "circle", "--id", "a01", "--speed", "0"],
+    ["compose", "circle", "--out", "x", "--speed", "-1"],
+])
+def test_the_time_factor_is_finite_positive_and_within_what_the_wire_carries(argv, capsys):
+    """Beyond protocol.wire.MAX_CLOCK_SPEED every clock message was refused as absurd and
+    zfleet run died with a traceback after starting its agents."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and "--speed" in capsys.readouterr().err
+
+
+def test_health_refuses_a_timeout_zenoh_cannot_take(capsys):
+    assert main(["health", "--world", "--timeout", "1e300"]) == 2
+    assert "error: --timeout 1e+300:" in capsys.readouterr().err

@@ -1,5 +1,8 @@
 """The scenario validator against junk in every field: each value is refused with a
-ScenarioError naming where it is, or accepted and then runs. Never another exception.
+ScenarioError whose problems lead to the field (at it, in its entry, or quoting it), or
+accepted, and then the scenario is runnable: whole, bounded step counts and poses the
+wire carries (and, slow, the extreme ones run without numpy overflows). Never another
+exception.
 
 Found this way (2026-12-23): `sim.control_period`, `sim.duration` or
 `sim.record_every` of 1e308 overflowed a step count (OverflowError instead of exit 2),
@@ -10,12 +13,14 @@ starts or obstacles at 1e308 m made the safety record's squared distances overfl
 from __future__ import annotations
 
 import copy
+import re
 import warnings
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 
+from protocol import wire
 from protocol.scenario import ScenarioError, load_scenario, parse_scenario
 
 JUNK: list[Any] = [
@@ -82,19 +87,38 @@ def _names(path: tuple, problems: list[tuple[str, str]]) -> bool:
             return True
         if "[" in entry and (p.startswith(entry) or entry.split(".")[0] in m):
             return True
-        if key in m or (key == "id" and "unknown agent" in m):
+        # (the field as the message quotes it: "d_r=1e+30", "u_max = 1e-300")
+        if re.search(rf"\b{re.escape(key)}\s*[=<>]", m) or (key == "id" and "unknown agent" in m):
             return True
     return len(path) == 1  # a whole table replaced: its defaults may break others
 
 
+def _runnable(sc) -> None:
+    """What an accepted scenario promises the runtimes: whole, bounded step counts
+    (simulate and the world round these), and starts and goals the wire carries
+    (zfleet run sends every pose in states and observations)."""
+    sim = sc.sim
+    assert sim.control_period <= sim.duration
+    for span, step in ((sim.duration, sim.control_period), (sim.control_period, sim.dt),
+                       (sim.record_every, sim.dt), (sim.duration, sim.dt)):
+        assert 1 <= max(1, round(span / step)) <= 1e10
+    for a in sc.agents:
+        for pose in (a.start, a.goal) if a.goal else (a.start,):
+            wire.encode(wire.State(a.id, 0, 0, 0.0, pose[0], pose[1], pose[2], 0.0, 0.0,
+                                   False, False))
+
+
 def _check(data: dict[str, Any], path: tuple):
-    """Parse: the scenario, or None after a refusal that names the changed field."""
+    """Parse: the scenario, checked runnable, or None after a refusal that names the
+    changed field."""
     try:
-        return parse_scenario(data, "fuzz")
+        sc = parse_scenario(data, "fuzz")
     except ScenarioError as e:
         assert e.problems and all(p and m for p, m in e.problems), e.problems
         assert _names(path, e.problems), (_dotted(path), e.problems)
         return None
+    _runnable(sc)
+    return sc
 
 
 @pytest.mark.parametrize("value", JUNK, ids=repr)
