@@ -653,6 +653,8 @@ def _machine() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from agent.net import positive
+
     ap = argparse.ArgumentParser(
         prog="python -m bench.faults",
         description="Fault-injection sweep of zfleet sim; rewrites its section of "
@@ -664,7 +666,7 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"comma-separated bundled names (default {','.join(BUNDLED)})")
     ap.add_argument("--random", action=argparse.BooleanOptionalAction, default=None,
                     help=f"add the random crowd {RANDOM} (default: on, off with --quick)")
-    ap.add_argument("--duration", type=float, default=None, help="override sim.duration (s)")
+    ap.add_argument("--duration", type=positive, default=None, help="override sim.duration (s)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-write", action="store_true", help="print the section instead")
     ap.add_argument("--output", type=Path, default=DOC)
