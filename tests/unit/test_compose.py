@@ -386,7 +386,9 @@ def test_broken_scenario_exits_2_and_writes_nothing(tmp_path, capsys):
     assert main(["compose", "no-such-scenario", "--out", str(out)]) == 2
     assert main(["compose", str(bad).replace("bad", "missing"), "--out", str(out)]) == 2
     assert main(["compose", "circle", "--out", str(out), "--set", "sim.dt=-1"]) == 2
-    assert main(["compose", "circle", "--out", str(out), "--speed", "0"]) == 2
+    with pytest.raises(SystemExit) as e:  # refused by the flag's own type, as argparse does
+        main(["compose", "circle", "--out", str(out), "--speed", "0"])
+    assert e.value.code == 2
     assert not out.exists()
 
 
