@@ -101,7 +101,8 @@ def _runnable(sc) -> None:
     assert sim.control_period <= sim.duration
     for span, step in ((sim.duration, sim.control_period), (sim.control_period, sim.dt),
                        (sim.record_every, sim.dt), (sim.duration, sim.dt)):
-        assert 1 <= max(1, round(span / step)) <= 1e10
+        n = round(span / step)  # (an OverflowError here was the 1e308 bug)
+        assert 1 <= n <= 1e10, (span, step)  # every span holds a whole step at least
     for a in sc.agents:
         for pose in (a.start, a.goal) if a.goal else (a.start,):
             wire.encode(wire.State(a.id, 0, 0, 0.0, pose[0], pose[1], pose[2], 0.0, 0.0,
