@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import math
 import os
 import sys
 import time
@@ -404,8 +403,6 @@ def run_agent(args: argparse.Namespace) -> int:
         return 2
     try:
         sc = load_scenario(args.scenario, args.overrides)
-        if not math.isfinite(args.speed) or args.speed <= 0:
-            raise ValueError("--speed: must be > 0")
         agent = Agent(sc, args.id, world_timeout=args.world_timeout, speed=args.speed,
                       lockstep=args.lockstep)
         conf = config_from_args(args)

@@ -467,9 +467,6 @@ def write_project(sc: Scenario, out: Path, *, overrides: Sequence[str] = (),
 
 
 def cmd_compose(args: argparse.Namespace) -> int:
-    if not (math.isfinite(args.speed) and args.speed > 0):
-        print("error: --speed: must be > 0", file=sys.stderr)
-        return 2
     sc = load_scenario(args.scenario, args.overrides)  # ScenarioError → exit 2 in main()
     argv = ["zfleet", "compose", *([args.scenario] if args.scenario else []), "--out",
             str(args.out)]

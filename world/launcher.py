@@ -203,9 +203,6 @@ def run_fleet(args: argparse.Namespace) -> int:
     from world.faults import expand
 
     sc = load_scenario(args.scenario, args.overrides)  # ScenarioError → exit 2 in main()
-    if not (args.speed > 0):
-        print("error: --speed: must be > 0", file=sys.stderr)
-        return 2
     out = args.out or default_out(sc.name, "run")
     for folder in (out, out / "logs"):
         bad = prepare_out(folder)
