@@ -47,7 +47,10 @@ Targets:
 
 - `protocol.decision.decide()`: ≤ 20 µs per call with 8 neighbours, so that a
   class-A agent's whole decision is a small part of a 10 ms control period even
-  in a crowd.
+  in a crowd. Measured two ways: on a synthetic stress mix that puts every
+  neighbour inside its safe-speed band at once, and on calls replayed from
+  simulations of the bundled fleets (with a longer R_c for 8 and 16 neighbours,
+  which the bundled 1.25 m never gives).
 - `world.sim.simulate()`: ≤ 3 s for the 30-agent reference scenario (150 s
   simulated, controls every 10 ms), and at least twice as fast as a plain numpy
   implementation of the same simulator on the same scenario

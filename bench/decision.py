@@ -185,9 +185,15 @@ def section(rows: list[dict], quick: bool) -> str:
             f"{r['decide_us'] + r['build_us']:.2f} |")
     at = next(r for r in rows if r["n"] == TARGET_N)
     ok = at["decide_us"] <= TARGET_US
+    least = min(r["bounded"] for r in rows if r["n"])
+    bounded = ("every call of the random mixes with neighbours ends in a bounded case "
+               "(23a)–(23d)" if least >= 1.0 else
+               f"in each random mix with neighbours, at least {least * 100:.0f} % of the calls "
+               "end in a bounded case (23a)–(23d)")
     verdict = "**met**" if ok else "**not met**"
     out = [
-        f"Target: `decide()` ≤ {TARGET_US:g} µs at {TARGET_N} neighbours — {verdict} "
+        f"Target: `decide()` ≤ {TARGET_US:g} µs at {TARGET_N} neighbours, on the stress mix "
+        f"below — {verdict} "
         f"({at['decide_us']:.2f} µs on the random mix; {_us(at['met_us'])} µs where the bounds "
         f"can all be met, {_us(at['squeezed_us'])} µs where they are squeezed; "
         f"{at['unguarded_us']:.2f} µs with `robust.guard_horizon = 0`).",
@@ -203,9 +209,7 @@ def section(rows: list[dict], quick: bool) -> str:
         "does. A quarter of the neighbours (rounded down) are class-B; class-A information is "
         "50 ms old, class-A neighbours have `b` set with probability 0.2 and `nc` 0.1. Every "
         "neighbour is inside its band, so every one of them contributes a bound to the speed "
-        "law and a term to the field (of the random mixes with neighbours, "
-        f"{min(r['bounded'] for r in rows if r['n']) * 100:.0f} % or more end in a bounded "
-        "case (23a)–(23d)). "
+        f"law and a term to the field ({bounded}). "
         "\"Squeezed\": the bounds could not all be met and `_max_min` ran (quadratic in the "
         "number of bounds); with neighbours on random bearings all around the agent this is "
         "most situations from 4 neighbours on. `build_neighbours()` is timed in world mode (a "
@@ -283,8 +287,128 @@ def profile_section(prof: dict) -> str:
     ])
 
 
+# The replayed benchmark: decide() on calls the simulator really made. The bundled
+# scenarios never give an agent more than six neighbours at R_c = 1.25 m (d_m = 0.8 m
+# leaves no room for more), so the same fleets are also run with a longer sensing and
+# radio range: more neighbours heard, most of them outside d_c, as a robot with a
+# longer-range sensor would see them.
+REPLAY_SCENARIOS = ("paper-20", "paper-20-classB")
+REPLAY_RANGES = (1.25, 4.5)  # m, R_c
+REPLAY_KEEP = 128  # calls kept per neighbour count and run (a seeded reservoir)
+
+
+def record_calls(spec: str, r_c: float, keep: int = REPLAY_KEEP, seed: int = 0,
+                 duration: float | None = None) -> dict[int, list[tuple]]:
+    """Run bundled scenario ``spec`` with R_c = ``r_c`` and keep, per neighbour count,
+    up to ``keep`` of its decide() calls as (arguments, the Decision the run got), the
+    arguments with a copy of the agent's Memory as it was when the call was made (a
+    reservoir sample, seeded)."""
+    import copy
+    import random
+
+    import world.sim as ws
+    from protocol.scenario import load_scenario
+
+    sets = [f"params.R_c={r_c!r}"]
+    if duration is not None:
+        sets.append(f"sim.duration={duration!r}")
+    sc = load_scenario(spec, sets)
+    rng = random.Random(seed)
+    seen: dict[int, int] = {}
+    kept: dict[int, list[tuple]] = {}
+    orig = ws.decide
+
+    def recording(*args):
+        n = len(args[4])
+        c = seen.get(n, 0) + 1
+        seen[n] = c
+        pool = kept.setdefault(n, [])
+        j = c - 1 if c <= keep else rng.randrange(c)
+        if j >= keep:
+            return orig(*args)
+        snap = copy.deepcopy(args)  # before the call: decide() updates the Memory
+        dec = orig(*args)
+        if j == len(pool):
+            pool.append((snap, dec))
+        else:
+            pool[j] = (snap, dec)
+        return dec
+
+    ws.decide = recording
+    try:
+        ws.simulate(sc)
+    finally:
+        ws.decide = orig
+    return kept
+
+
+def replayed(quick: bool = False) -> list[dict]:
+    """µs per decide() call on calls recorded from runs, per scenario, R_c and
+    neighbour count (COUNTS)."""
+    repeat = 3 if quick else 5
+    min_time = 0.05 if quick else 0.1
+    rows = []
+    for spec in REPLAY_SCENARIOS:
+        for r_c in REPLAY_RANGES:
+            kept = record_calls(spec, r_c, keep=32 if quick else REPLAY_KEEP,
+                                duration=40.0 if quick else None)
+            cells = {}
+            for n in COUNTS:
+                calls = [a for a, _dec in kept.get(n, ())]
+                if not calls:
+                    cells[n] = None
+                    continue
+
+                def loop(calls=calls):
+                    for a in calls:
+                        decide(*a)
+                t = time_calls(loop, inner=len(calls), repeat=repeat, min_time=min_time)
+                n_b = sum(any(nb.is_b for nb in a[4]) for a in calls)
+                cells[n] = (t.median * 1e6, len(calls), n_b)
+            rows.append({"scenario": spec, "R_c": r_c, "cells": cells,
+                         "most": max(kept)})
+            print(f"  replayed {spec} R_c={r_c:g}: " + "  ".join(
+                f"{n}:{c[0]:.1f}" for n, c in cells.items() if c), file=sys.stderr)
+    return rows
+
+
+def replay_section(rows: list[dict], quick: bool) -> str:
+    head = "| scenario | R_c (m) | most neighbours | " + " | ".join(
+        f"{n} neighbours" for n in COUNTS) + " |"
+    lines = [head, "|---|---:|---:|" + "---:|" * len(COUNTS)]
+    for r in rows:
+        cells = []
+        for n in COUNTS:
+            c = r["cells"][n]
+            cells.append("—" if c is None else f"{c[0]:.2f} ({c[1]}, {c[2]} with class-B)")
+        lines.append(f"| `{r['scenario']}` | {r['R_c']:g} | {r['most']} | " + " | ".join(cells)
+                     + " |")
+    at = [r["cells"][TARGET_N][0] for r in rows if r["cells"][TARGET_N] is not None]
+    worst = max(at) if at else None
+    verdict = ("no run gave that many neighbours" if worst is None else
+               f"{worst:.2f} µs at worst, {'within' if worst <= TARGET_US else 'over'} "
+               f"the {TARGET_US:g} µs target")
+    keep = 32 if quick else REPLAY_KEEP
+    return "\n".join([
+        f"The same function on calls the simulator really made ({TARGET_N} neighbours: "
+        f"{verdict}). Each bundled fleet is run whole with the R_c shown and, per neighbour "
+        f"count, up to {keep} of its `decide()` calls are kept (a seeded reservoir sample), "
+        "each with a copy of the agent's `Memory` as it was, then timed like the table above "
+        f"(median of {3 if quick else 5} repeats). Cells: µs per call (calls kept, how many "
+        "of them with a class-B among the neighbours). At the bundled R_c = 1.25 m no agent "
+        "ever has eight neighbours; at 4.5 m most of them are outside d_c, which is what a "
+        "longer-range sensor sees: the stress case above puts every one of them inside its "
+        "band at once." + (" Quick mode: runs cut to 40 s." if quick else ""),
+        "",
+        *lines,
+    ])
+
+
 def run(quick: bool = False) -> str:
     rows = measure(quick)
     print("  neighbour profile of the reference scenario ...", file=sys.stderr)
     prof = in_sim_profile(quick)
-    return section(rows, quick) + "\n\n" + profile_section(prof)
+    print("  decide() on calls recorded from runs ...", file=sys.stderr)
+    rep = replayed(quick)
+    return (section(rows, quick) + "\n\n" + replay_section(rep, quick) + "\n\n"
+            + profile_section(prof))
