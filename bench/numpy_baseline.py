@@ -243,6 +243,42 @@ def escape_np(nbrs, geo, p):
     return wrap(best_a)
 
 
+def escape_plan_np(nbrs, geo, theta, p, horizon, margin=0.0):
+    """The pincer escape's plan (as decide's _escape_plan): of 36 directions × {1, ½}
+    u_max, each a turn in place at ω_max (the nearer way round, forwards or backwards)
+    and then straight on, the one with the largest nearest approach minus d_m to every
+    neighbour at its velocity (class-B over ``horizon``, class-A over 1 s; capped at
+    0.3 m), then the faster, the less turning, the first: (direction, speed)."""
+    R = np.array([r for r, _d, _de in geo])  # (N, 2): r_i − r_k
+    V = np.array([nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)]) for nb in nbrs])
+    T_end = np.array([horizon if nb.is_b else 1.0 for nb in nbrs])
+    ww = np.sum(V * V, axis=1)
+    best_key, best = (-np.inf, 0.0, 0.0), (theta, 0.0)
+    for k in range(36):
+        a = 2.0 * np.pi * k / 36
+        e = abs(wrap(a - theta))
+        turn = min(e, np.pi - e) / p.omega_max
+        for sp in (p.u_max, 0.5 * p.u_max):
+            t1 = np.minimum(turn, T_end)
+            # standing while it turns: r moves at −v_k
+            t = np.where(ww > 1e-12, np.sum(R * V, axis=1) / np.where(ww > 1e-12, ww, 1.0),
+                         0.0)
+            t = np.clip(t, 0.0, t1)
+            m = np.sum((R - V * t[:, None]) ** 2, axis=1)
+            B = R - V * t1[:, None]
+            W = sp * np.array([np.cos(a), np.sin(a)]) - V
+            w2 = np.sum(W * W, axis=1)
+            t = np.where(w2 > 1e-12, -np.sum(B * W, axis=1) / np.where(w2 > 1e-12, w2, 1.0),
+                         0.0)
+            t = np.clip(t, 0.0, T_end - t1)
+            m2 = np.sum((B + W * t[:, None]) ** 2, axis=1)
+            m = np.where(T_end > t1, np.minimum(m, m2), m)
+            key = (min(float(np.sqrt(m.min())) - (p.d_m + margin), 0.3), sp, -turn)
+            if key > best_key:
+                best_key, best = key, (a, sp)
+    return best
+
+
 def nearest_np(vd, planes, u_max):
     """The point of the disc |v| ≤ u_max nearest ``vd`` with n·v ≥ b for every (n, b)
     of ``planes``; None if there is none (incremental, as RVO2's linearProgram2)."""
@@ -524,7 +560,13 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     u = np.clip(u, -u_max, u_max)
 
     swirl = p.swirl if mem.jam >= p.jam_time and not (true_b or mu) else 0.0
-    esc = escape_np(nbrs, geo, p) if mem.escape and n_closing_b >= 2 else None
+    plan = None
+    if not (mem.escape and n_closing_b >= 2):
+        esc = None
+    elif rb.escape_horizon > 0.0:
+        esc, plan = escape_plan_np(nbrs, geo, theta, p, rb.escape_horizon, rb.margin)
+    else:
+        esc = escape_np(nbrs, geo, p)
     back = False
     if esc is None:
         mem.escape = False
@@ -570,7 +612,12 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         back = np.cos(theta - esc) < 0.0
         if back:
             esc = wrap(esc + np.pi)
-        if low < high:
+        if plan is not None:
+            # the plan's speed once the heading is within 0.35 rad of it (as decide)
+            sp = plan if abs(wrap(esc - theta)) < 0.35 else 0.0
+            u = np.clip(-sp if back else sp, low, high) if low < high else (
+                -sp if back else sp)
+        elif low < high:
             u = np.clip(-nominal if back else nominal, low, high)  # the speed follows it
         phi, phi_dot = esc, 0.0
         F = np.array([np.cos(esc), np.sin(esc)])

@@ -87,7 +87,7 @@ def agreement(n_sets: int = 200) -> dict:
     dcoef = np.polyder(coef)
     rng = np.random.default_rng(7)
     worst = {"du": 0.0, "domega": 0.0, "calls": 0}
-    plane = guard = reversals = step_aside = turn_first = blocked = home_dead = 0
+    plane = guard = escape = reversals = step_aside = turn_first = blocked = home_dead = 0
     slow = Params(omega_max=2.0)
 
     def both(theta, goal, g, nbrs, nps, params, m1, m2):
@@ -114,6 +114,7 @@ def agreement(n_sets: int = 200) -> dict:
             both(theta, goal, g, nbrs, nps, p, m1, m2)
         plane += m1.n_plane
         guard += m1.n_guard
+        escape += m1.n_escape
         if k % 4 == 0:
             # the same situation with the agent parked on its goal: its stepping aside
             # for a busy (b) or jammed neighbour closing in, or its standing still
@@ -203,7 +204,7 @@ def agreement(n_sets: int = 200) -> dict:
             reversals += (d3.u, d3.omega) != (d.u, d.omega)
         plane += m1.n_plane
         guard += m1.n_guard
-    return {**worst, "plane": plane, "guard": guard, "reversals": reversals,
+    return {**worst, "plane": plane, "guard": guard, "escape": escape, "reversals": reversals,
             "step_aside": step_aside, "turn_first": turn_first, "blocked": blocked,
             "home_dead": home_dead}
 

@@ -126,7 +126,7 @@ class Memory:
                  "home_dead", "in_conflict", "jam", "jammed", "n_blocked", "n_detour",
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
                  "n_sat_u", "n_yield", "orbit",
-                 "orbit_best", "owner", "period", "seen", "stale", "stall", "stall_best",
+                 "orbit_best", "owner", "period", "plan", "seen", "stale", "stall", "stall_best",
                  "stall_out", "stuck", "stuck_best", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
@@ -147,6 +147,8 @@ class Memory:
         self.n_dropped = 0  # control periods squeezed: the bounds could not all be met
         self.seen: dict[str, float] = {}  # class-A bodies sensed but not heard: since when
         self.escape = False  # squeezed by two or more closing class-B: steering out (decide)
+        # the escape's last plan (direction, rad; speed, m/s): _escape_plan's warm start
+        self.plan: tuple[float, float] | None = None
         self.n_escape = 0  # control periods spent escaping
         self.n_plane = 0  # control periods steered by the plane choice (Robust.plane_gamma)
         self.n_guard = 0  # control periods whose command the guard replaced (Robust.guard_horizon)
@@ -845,9 +847,18 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # distance to every threat fastest, forwards or backwards, whichever
         # needs less turning; the speed law keeps setting u. (Escaping, the
         # field is not needed: it is only computed when not escaping.)
-        esc = _escape_heading(geo, d_c, d_eps, u_max) if n_closing_b >= 2 else None
+        plan = None
+        if n_closing_b < 2:
+            esc = None
+        elif robust.escape_horizon > 0.0 and not obstacles:
+            esc, plan = _escape_plan(geo, theta, u_max, params.omega_max, d_m + margin,
+                                     robust.escape_horizon, memory.plan)
+            memory.plan = (esc, plan)
+        else:
+            esc = _escape_heading(geo, d_c, d_eps, u_max)
         if esc is None:
             memory.escape = False
+            memory.plan = None
     if esc is None:
         # Homing (ours): the blend (19) switches the goal term off within d_r of any
         # neighbour, so a goal nearer than d_r to a parked neighbour's could never be
@@ -918,7 +929,16 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         back = math.cos(theta - esc) < 0.0
         if back:
             esc = wrap(esc + math.pi)
-        if low < high and not obstacles:
+        if plan is not None:
+            # The planned way out, as planned: turn first (u = 0 until the heading is
+            # within _PLAN_ALIGN of it), then the plan's speed, within the law's bounds
+            # when they fit; squeezed, the plan's speed instead of the law's compromise
+            # (that compromise crawled at 0.17 m/s ahead of two class-B into the point
+            # where their paths met: bench.scan crowd-many-b 16).
+            sp = plan if abs(wrap(esc - theta)) < _PLAN_ALIGN else 0.0
+            un = -sp if back else sp
+            u = (low if un < low else (high if un > high else un)) if low < high else un
+        elif low < high and not obstacles:
             # The speed follows the escape: backwards when the escape is behind us. The
             # nominal speed is forwards, and with the bounds met it drove an agent
             # towards one of the class-B while its heading turned to back away from
@@ -1239,6 +1259,121 @@ _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pince
 _TWO_PI = 2.0 * math.pi
 _GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI * k / 16))
                 for k in range(16))
+
+
+# the pincer escape's plan (_escape_plan): class-A are predicted over this long (s): they
+# react; the clearance that counts as enough (m); the heading error (rad) from which it
+# drives
+_PLAN_A_HORIZON = 1.0
+_PLAN_ENOUGH = 0.3
+_PLAN_ALIGN = 0.35
+_GRID36 = tuple((_TWO_PI * k / 36, math.cos(_TWO_PI * k / 36), math.sin(_TWO_PI * k / 36))
+                for k in range(36))
+
+
+def _escape_plan(geo: Sequence[tuple], theta: float, u_max: float, omega_max: float,
+                 d_m: float, horizon: float,
+                 seed: tuple[float, float] | None = None) -> tuple[float, float]:
+    """The pincer escape's way out (Robust.escape_horizon): (direction of travel, rad;
+    speed, m/s). Each of 36 directions × {½, 1} u_max is predicted as a turn in place at
+    ω_max (forwards or backwards, whichever turns less) and then straight on, every
+    neighbour at its known velocity: class-B over ``horizon``, class-A over
+    _PLAN_A_HORIZON. The largest nearest approach minus d_m wins (capped at
+    _PLAN_ENOUGH), then the faster, then the less turning, then the first.
+
+    Why: the opening-rate heading (_escape_heading) looks at the rates now, and class-B
+    whose paths converge keep closing on an agent that backs away ahead of them; each
+    of the 5 pile-ups of 778 crowd runs traced (docs/reliability.md §2) had straight
+    ways out at u_max that kept d_m from every class-B for 5 s until 1-1.8 s before the
+    hit, while the agent backed off at the law's 0.17-0.5 m/s. ``d_m`` here includes
+    Robust.margin."""
+    sqrt = math.sqrt
+    # Who can limit a candidate: a neighbour that no candidate can bring within d_m +
+    # _PLAN_ENOUGH over its horizon (1 µm to spare for rounding) only ever gives the cap,
+    # so it is left out; the rest nearest first, so that a candidate that cannot win is
+    # dropped after fewer of them. Neither changes the choice.
+    lim = d_m + _PLAN_ENOUGH + 1e-6
+    threats = []
+    for rx, ry, d, _de, kvx, kvy, _heavy, is_b, _s in geo:
+        t_end = horizon if is_b else _PLAN_A_HORIZON
+        ww = kvx * kvx + kvy * kvy
+        if d - (u_max + sqrt(ww)) * t_end >= lim:
+            continue
+        threats.append((d, rx, ry, kvx, kvy, ww, t_end))
+    threats.sort()
+    best_key = (-math.inf, 0.0, 0.0)
+    best = (theta, 0.0)
+    # A warm start: the last period's plan, when it is a candidate still, is scored
+    # first. No candidate with less clearance than it can be the answer, so each is
+    # dropped as soon as a neighbour holds it below that (exact: the same choice).
+    bound = -math.inf
+    seed_key = None
+    if seed is not None:
+        sa_, ssp = seed
+        k = round(sa_ / _TWO_PI * 36) % 36
+        if _GRID36[k][0] == sa_ and ssp in (u_max, 0.5 * u_max):
+            e = abs(wrap(sa_ - theta))
+            turn = (e if e < math.pi - e else math.pi - e) / omega_max
+            bound = _plan_clear(threats, turn, ssp * _GRID36[k][1], ssp * _GRID36[k][2],
+                                d_m, -math.inf)
+            seed_key = (bound, ssp, -turn)
+    for a, ca, sa in _GRID36:
+        e = abs(wrap(a - theta))
+        turn = (e if e < math.pi - e else math.pi - e) / omega_max
+        for sp in (u_max, 0.5 * u_max):
+            if best_key[0] >= _PLAN_ENOUGH and (sp < best_key[1] or (
+                    sp == best_key[1] and -turn <= best_key[2])):
+                continue  # cannot beat an enough clearance on speed or turning
+            if seed_key is not None and bound >= _PLAN_ENOUGH and (
+                    sp < seed_key[1] or (sp == seed_key[1] and -turn < seed_key[2])):
+                continue  # below the warm start's key: cannot be the answer
+            stop = best_key[0] if best_key[0] > bound else bound
+            least = _plan_clear(threats, turn, sp * ca, sp * sa, d_m, stop)
+            key = (least, sp, -turn)
+            if key > best_key:
+                best_key = key
+                best = (a, sp)
+    return best
+
+
+def _plan_clear(threats: Sequence[tuple], turn: float, vx: float, vy: float, d_m: float,
+                stop: float) -> float:
+    """_escape_plan's clearance of one candidate: the least nearest approach minus d_m
+    over ``threats`` (capped at _PLAN_ENOUGH) of a turn in place for ``turn`` s and then
+    straight on at (vx, vy); returns as soon as it is below ``stop``."""
+    least = _PLAN_ENOUGH
+    for _d, rx, ry, kvx, kvy, ww, t_end in threats:
+        # r = r_i − r_k: over the turn i stands (r moves at −v_k), then r moves at v − v_k
+        t1 = turn if turn < t_end else t_end
+        t = 0.0
+        if ww > 1e-12:
+            t = (rx * kvx + ry * kvy) / ww
+            t = 0.0 if t < 0.0 else (t1 if t > t1 else t)
+        ax = rx - kvx * t
+        ay = ry - kvy * t
+        m = ax * ax + ay * ay
+        if t_end > t1:
+            bx = rx - kvx * t1
+            by = ry - kvy * t1
+            wx = vx - kvx
+            wy = vy - kvy
+            w2 = wx * wx + wy * wy
+            t = 0.0
+            if w2 > 1e-12:
+                t = -(bx * wx + by * wy) / w2
+                rest = t_end - t1
+                t = 0.0 if t < 0.0 else (rest if t > rest else t)
+            ax = bx + wx * t
+            ay = by + wy * t
+            m2 = ax * ax + ay * ay
+            if m2 < m:
+                m = m2
+        c = math.sqrt(m) - d_m
+        if c < least:
+            least = c
+            if least < stop:
+                break  # cannot win any more
+    return least
 
 
 def _escape_heading(geo: Sequence[tuple], d_c: float, d_eps: float,

@@ -149,11 +149,18 @@ class Robust:
     # other otherwise reverse and advance in antiphase, each safe against the other's
     # last move (docs/reliability.md §2, the guard)
     guard_reversals: bool = True
+    # s, > 0: the pincer escape plans its way out. Of 36 directions × {½, 1} u_max, each
+    # reached by turning in place and then driving straight, it takes the one whose
+    # nearest approach to every class-B over this horizon (at their sensed velocities;
+    # class-A over 1 s) is the largest, the fastest and least turning among equals;
+    # 0 = the heading that opens the distances fastest, at the speed law's speed
+    # (docs/reliability.md §2, the pincer escape)
+    escape_horizon: float = 5.0
 
     def problems(self) -> list[tuple[str, str]]:
         out: list[tuple[str, str]] = []
         for name in ("stale_timeout", "margin", "comm_inflation", "trust_age", "silent_margin",
-                     "plane_gamma", "plane_age", "guard_horizon"):
+                     "plane_gamma", "plane_age", "guard_horizon", "escape_horizon"):
             v = getattr(self, name)
             if (not isinstance(v, (int, float)) or isinstance(v, bool)
                     or not math.isfinite(v) or v < 0):

@@ -29,6 +29,7 @@ def test_the_baseline_and_decide_give_the_same_controls():
     assert ag["calls"] == 700 + 47 * 5 + 35 * 5 + 28 * 5 + 24 * (5 + 5 + 3 + 3 + 3)
     assert ag["blocked"] >= 30 and ag["home_dead"] >= 15
     assert ag["plane"] > 50 and ag["guard"] > 100
+    assert ag["escape"] > 15  # the escape's plan (Robust.escape_horizon) included
     assert ag["reversals"] > 10
     assert ag["step_aside"] >= 5
     assert ag["turn_first"] >= 20

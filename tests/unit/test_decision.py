@@ -627,7 +627,10 @@ def test_a_blocked_goal_gives_way_to_a_class_b_and_to_a_jammed_neighbour():
     m = Memory()
     for _ in range(3):
         d = run([dead, b1, b2], x=1.2, theta=0.3, goal=goal, memory=m)
-    assert m.n_blocked == 0 and m.escape and d.u != 0.0 and d.phi != 0.3
+    # the planned escape turns first (u = 0, ω towards its way out), then drives
+    assert m.n_blocked == 0 and m.escape and d.phi != 0.3 and d.omega != 0.0
+    d = run([dead, b1, b2], x=1.2, theta=d.phi, goal=goal, memory=m)
+    assert m.n_blocked == 0 and m.escape and d.u != 0.0
     jammed = Neighbour("j", 0.2, 0.1, 0.0, 0.0, 0.0, False, False, False, P.u_max, jam=True)
     m = Memory()
     d = run([dead, jammed], x=1.2, theta=0.3, goal=goal, memory=m)

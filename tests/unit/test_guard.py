@@ -197,10 +197,14 @@ def test_the_guard_clears_crowd_variants_that_collided_without_it(seed):
     its own class-B (measured on 288 variants: 11 violating without the guard, none
     with it; docs/reliability.md §2, the guard). The variants were chosen on runs
     that are the same on every CPU (world/kinematics.py): variant 2, chosen before,
-    violated on one machine only."""
-    without = _crowd(seed, "robust.guard_horizon=0")
+    violated on one machine only. Measured with the opening-rate escape of then
+    (escape_horizon = 0): the planned escape alone clears variant 106 too."""
+    without = _crowd(seed, "robust.guard_horizon=0", "robust.escape_horizon=0")
     assert without["violations"] > 0 and without["rules"]["guard"] == 0
-    s = _crowd(seed)
+    s = _crowd(seed, "robust.escape_horizon=0")
+    assert s["violations"] == 0 and s["collisions"] == 0 and s["converged"] == 16
+    assert s["rules"]["guard"] > 0
+    s = _crowd(seed)  # and with both (the defaults)
     assert s["violations"] == 0 and s["collisions"] == 0 and s["converged"] == 16
     assert s["rules"]["guard"] > 0
 

@@ -14,9 +14,12 @@ from __future__ import annotations
 import math
 import tomllib
 
+import numpy as np
 import pytest
 
+import protocol.decision as dec
 from protocol.decision import Goal, Memory, Neighbour, decide
+from protocol.fields import wrap
 from protocol.params import Params, Robust
 from protocol.scenario import parse_scenario
 from world.sim import simulate
@@ -73,9 +76,10 @@ def test_squeeze_by_closing_class_b_turns_the_agent_out_of_it():
 
 def test_escaping_backwards_the_speed_is_backwards_too():
     """Escaping two class-B that close in from ahead-left and ahead-right, the way out
-    is behind: the agent keeps facing them and backs off. Its bounds allow up to
-    0.25 m/s forwards, and the nominal speed is forwards, which drove an agent into
-    one of them while it turned (perturbed paper-20-classB variant 24)."""
+    is behind: the agent keeps facing them and backs off, at the plan's u_max. Its
+    bounds allow up to 0.25 m/s forwards, and the nominal speed is forwards, which
+    drove an agent into one of them while it turned (perturbed paper-20-classB
+    variant 24)."""
     p, rb, mem = Params(), Robust(), Memory()
     mem.escape = True  # squeezed by them the period before
     goal = Goal.make(10.0, 0.0, 0.0)
@@ -86,6 +90,12 @@ def test_escaping_backwards_the_speed_is_backwards_too():
     d = decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)
     assert mem.escape and mem.n_escape == 1 and mem.n_dropped == 0  # bounds met
     assert math.cos(d.phi) > 0.99  # still facing them: the escape is straight behind
+    assert d.u == -p.u_max
+    # the opening-rate escape (escape_horizon = 0) backs off at the nominal speed
+    mem = Memory()
+    mem.escape = True
+    d = decide(0.0, 0.0, 0.0, goal, nbrs, p, Robust(escape_horizon=0.0), mem)
+    assert math.cos(d.phi) > 0.99
     assert d.u == pytest.approx(-0.5 * math.tanh(10.0))
 
 
@@ -137,3 +147,102 @@ def test_an_agent_that_goes_past_its_re_approach_re_aims_and_arrives():
     # and it has just gone by, heading on east
     x, y, far = _drive_alone(0.12, 0.01, 0.0, Goal.make(0.0, 0.0, math.pi / 2), mem)
     assert mem.arrived and far < 0.5, (x, y, far)
+
+
+def _plan_brute(geo, theta, p, horizon, n=2000):
+    """_escape_plan's docstring by stepping each candidate finely in time."""
+    out = []
+    for k in range(36):
+        a = 2 * math.pi * k / 36
+        e = abs(wrap(a - theta))
+        turn = min(e, math.pi - e) / p.omega_max
+        for sp in (p.u_max, 0.5 * p.u_max):
+            least = dec._PLAN_ENOUGH
+            for rx, ry, _d, _de, kvx, kvy, _h, is_b, _s in geo:
+                t_end = horizon if is_b else dec._PLAN_A_HORIZON
+                t = np.linspace(0.0, t_end, n)
+                go = np.clip(t - turn, 0.0, None) * sp
+                dx = rx + go * math.cos(a) - kvx * t
+                dy = ry + go * math.sin(a) - kvy * t
+                least = min(least, float(np.hypot(dx, dy).min()) - p.d_m)
+            out.append(((least, sp, -turn), (a, sp)))
+    return out
+
+
+def test_the_escape_plan_is_the_best_of_its_grid():
+    """Each candidate's clearance is the exact nearest approach of a turn in place then
+    a straight run (checked against fine time steps), and the plan is the best key."""
+    rng = np.random.default_rng(3)
+    p = Params()
+    enough = 0
+    for j in range(40):
+        geo = []
+        loose = j % 2  # every other one with room to spare: the tie-breaks then count
+        for k in range(2 if loose else int(rng.integers(2, 4)) + int(rng.integers(0, 3))):
+            is_b = k < 2 or rng.random() < 0.3
+            a = rng.uniform(-math.pi, math.pi)
+            d = rng.uniform(1.1, 1.25) if loose else rng.uniform(0.85, 1.25)
+            rx, ry = -d * math.cos(a), -d * math.sin(a)  # r_i − r_k
+            th = rng.uniform(-math.pi, math.pi)
+            sp = (rng.uniform(0.05, 0.15) if loose else rng.uniform(0.05, 0.4)) if is_b \
+                else rng.uniform(-1.0, 1.0)
+            geo.append((rx, ry, d, d, sp * math.cos(th), sp * math.sin(th), is_b, is_b, 0.3))
+        theta = rng.uniform(-math.pi, math.pi)
+        got = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0)
+        brute = _plan_brute(geo, theta, p, 5.0)
+        top = max(key[0] for key, _c in brute)
+        mine = next(key for key, c in brute if c == got)
+        # fine steps can only miss a nearest approach, by far less than this
+        assert mine[0] >= top - 1e-4
+        if top >= dec._PLAN_ENOUGH:  # enough clearance: then the fastest
+            assert mine[1] == max(key[1] for key, _c in brute if key[0] >= dec._PLAN_ENOUGH)
+            enough += 1
+    assert enough >= 10, enough
+
+
+def _scan(family, seed, *overrides):
+    from bench import scan
+
+    text = scan.to_toml(f"{family}-{seed}", seed, scan.FAMILIES[family](seed), {})
+    data = tomllib.loads(text)
+    for o in overrides:
+        key, value = o.split("=")
+        data.setdefault("robust", {})[key.split(".")[1]] = float(value)
+    return simulate(parse_scenario(data, f"{family}:{seed}")).summary
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("family", "seed"), [("crowd-many-b", 16), ("crowd-fast-b", 39)])
+def test_the_planned_escape_clears_class_b_pile_ups(family, seed):
+    """Fresh seeds of the independent scan (bench.scan, ideal channel) in which an agent
+    caught by three or four converging class-B backed away ahead of them at the law's
+    speed and was hit; the plan finds the way out sideways at u_max. On 778 crowd runs
+    the violating ones went 5 -> 1 (docs/reliability.md §2, the pincer escape)."""
+    before = _scan(family, seed, "robust.escape_horizon=0")
+    assert before["violations"] > 0
+    s = _scan(family, seed)
+    assert s["violations"] == 0 and s["collisions"] == 0
+    assert s["converged"] == s["agents"]["A"]
+
+
+def test_the_escape_plans_warm_start_and_pruning_change_no_plan():
+    """_escape_plan scores the last period's plan first and drops candidates that
+    cannot beat it, and leaves out neighbours too far to matter: the same answer with
+    any seed, a fitting one, a stale one or none."""
+    rng = np.random.default_rng(8)
+    p = Params()
+    for _ in range(400):
+        geo = []
+        for _k in range(int(rng.integers(1, 10))):
+            is_b = rng.random() < 0.5
+            a, d = rng.uniform(-math.pi, math.pi), rng.uniform(0.8, 4.5)
+            th = rng.uniform(-math.pi, math.pi)
+            sp = 0.0 if rng.random() < 0.1 else rng.uniform(-1, 1) * (0.4 if is_b else 1.0)
+            geo.append((d * math.cos(a), d * math.sin(a), d, d, sp * math.cos(th),
+                        sp * math.sin(th), is_b, is_b, 0.3))
+        theta = rng.uniform(-math.pi, math.pi)
+        plain = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0)
+        stale = (2 * math.pi * int(rng.integers(0, 36)) / 36, float(rng.choice([1.0, 0.5])))
+        for seed in (plain, stale, (0.123, 1.0)):
+            assert dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0,
+                                    seed) == plain

@@ -212,6 +212,8 @@ RULES = [
     ("robust-plane-gamma", {"robust.plane_gamma": -0.5}, ["robust.plane_gamma"], ">= 0"),
     ("robust-plane-age", {"robust.plane_age": -0.1}, ["robust.plane_age"], ">= 0"),
     ("robust-guard-horizon", {"robust.guard_horizon": -0.1}, ["robust.guard_horizon"], ">= 0"),
+    ("robust-escape-horizon", {"robust.escape_horizon": float("nan")},
+     ["robust.escape_horizon"], ">= 0"),
     ("robust-bool", {"robust.inflate": 1}, ["robust.inflate"], "true or false"),
     ("robust-guard-reversals", {"robust.guard_reversals": "yes"}, ["robust.guard_reversals"],
      "true or false"),
