@@ -1343,7 +1343,10 @@ def _plan_clear(threats: Sequence[tuple], turn: float, vx: float, vy: float, d_m
     straight on at (vx, vy); returns as soon as it is below ``stop``."""
     least = _PLAN_ENOUGH
     for _d, rx, ry, kvx, kvy, ww, t_end in threats:
-        # r = r_i − r_k: over the turn i stands (r moves at −v_k), then r moves at v − v_k
+        # r = r_i − r_k: over the turn i stands (r moves at −v_k), then r moves at v − v_k.
+        # The nearest approach on each leg is written out as in _clearance (a helper per
+        # leg cost the guard 9 %); _clearance itself does not fit: one horizon for all,
+        # its own cap, and a first leg that moves.
         t1 = turn if turn < t_end else t_end
         t = 0.0
         if ww > 1e-12:
