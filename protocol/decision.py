@@ -843,10 +843,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if memory.escape:
         # Squeezed by two or more class-B closing in (a pincer: every heading the field
         # offers closes on one of them, the bounds cancel and the agent stalls
-        # where their paths cross). Steer along the heading that opens the
-        # distance to every threat fastest, forwards or backwards, whichever
-        # needs less turning; the speed law keeps setting u. (Escaping, the
-        # field is not needed: it is only computed when not escaping.)
+        # where their paths cross). Steer out, forwards or backwards, whichever needs
+        # less turning: by default along the way out planned over escape_horizon
+        # (_escape_plan: its direction and its speed); with escape_horizon = 0 or among
+        # obstacles, along the heading that opens the distance to every threat fastest
+        # (_escape_heading), at the speed law's speed. (Escaping, the field is not
+        # needed: it is only computed when not escaping.)
         plan = None
         if n_closing_b < 2:
             esc = None
