@@ -21,7 +21,9 @@ def test_recorded_calls_replay_to_the_decisions_the_run_made():
 
 
 def test_reservoir_is_seeded():
-    a = decision.record_calls("circle", 1.25, keep=2, duration=3.0, seed=5)
-    b = decision.record_calls("circle", 1.25, keep=2, duration=3.0, seed=5)
-    assert {n: [d for _a, d in p] for n, p in a.items()} == \
-        {n: [d for _a, d in p] for n, p in b.items()}
+    def kept(seed):
+        got = decision.record_calls("circle", 1.25, keep=2, duration=3.0, seed=seed)
+        return {n: [d for _a, d in p] for n, p in got.items()}
+    # the same seed, the same sample; another seed, another sample (so the seed is used)
+    assert kept(5) == kept(5)
+    assert kept(5) != kept(6)
