@@ -86,9 +86,12 @@ class MemNp:
     home_dead: bool = False  # homing past a dead robot beside the goal (as decide)
     yield_t: float = 0.0  # s, left of stepping aside
     escape: bool = False  # escaping a pincer of class-B
+    plan: tuple | None = None  # ... the last period's plan (direction, speed), if it planned
     stale: bool = False  # stale information seen while class-B are near (plane choice)
     owner: str = ""  # own agent id
     vel: dict = field(default_factory=dict)  # class-A neighbour -> velocity, last period
+    # class-B sensed in the last escape_horizon s -> (position, velocity, s since) (as decide)
+    tracks: dict = field(default_factory=dict)
 
 
 def make_goal(x: float, y: float, theta: float) -> GoalNp:
@@ -243,40 +246,84 @@ def escape_np(nbrs, geo, p):
     return wrap(best_a)
 
 
+def track_np(mem, nbrs, keep):
+    """decide's Memory.tracks: each class-B in view as it is now, the others one period
+    older, forgotten after ``keep`` s."""
+    here = set()
+    for nb in nbrs:
+        if nb.is_b:
+            mem.tracks[nb.id] = (nb.r.copy(), nb.u * np.array([np.cos(nb.theta),
+                                                               np.sin(nb.theta)]), nb.age)
+            here.add(nb.id)
+    for k in [k for k in mem.tracks if k not in here]:
+        pos, vel, age = mem.tracks[k]
+        if age + mem.period > keep:
+            del mem.tracks[k]
+        else:
+            mem.tracks[k] = (pos, vel, age + mem.period)
+
+
+def with_tracks_np(mem, nbrs, geo, r, sense):
+    """``nbrs`` and ``geo`` with each tracked class-B out of view where it is now at its
+    velocity then; a track that puts it within ``sense`` of us is dropped (as decide)."""
+    here = {nb.id for nb in nbrs}
+    nbrs, geo = list(nbrs), list(geo)
+    for k, (pos, vel, age) in list(mem.tracks.items()):
+        if k in here:
+            continue
+        at = pos + vel * age
+        d = np.linalg.norm(r - at)
+        if d < sense:
+            del mem.tracks[k]
+            continue
+        nbrs.append(NbInfo(k, at, float(np.arctan2(vel[1], vel[0])), float(np.linalg.norm(vel)),
+                           0.0, True, False, False, 0.0))
+        geo.append((r - at, d, d))
+    return nbrs, geo
+
+
 def escape_plan_np(nbrs, geo, theta, p, horizon, margin=0.0):
     """The pincer escape's plan (as decide's _escape_plan): of 36 directions × {1, ½}
     u_max, each a turn in place at ω_max (the nearer way round, forwards or backwards)
     and then straight on, the one with the largest nearest approach minus d_m to every
     neighbour at its velocity (class-B over ``horizon``, class-A over 1 s; capped at
     0.3 m), then the faster, the less turning, the first: (direction, speed)."""
+    best_key, best = (-np.inf, 0.0, 0.0), (theta, 0.0)
+    for k in range(36):
+        a = 2.0 * np.pi * k / 36
+        for sp in (p.u_max, 0.5 * p.u_max):
+            clear, turn = plan_clear_np(nbrs, geo, theta, a, sp, p, horizon, margin)
+            key = (clear, sp, -turn)
+            if key > best_key:
+                best_key, best = key, (a, sp)
+    return best
+
+
+def plan_clear_np(nbrs, geo, theta, a, sp, p, horizon, margin=0.0):
+    """One move of the plan: turn in place to direction ``a`` (the nearer way round)
+    and drive straight at ``sp``; (its nearest approach minus d_m, capped at 0.3 m;
+    the turn's time, s)."""
+    e = abs(wrap(a - theta))
+    turn = min(e, np.pi - e) / p.omega_max
+    if not nbrs:
+        return 0.3, turn
     R = np.array([r for r, _d, _de in geo])  # (N, 2): r_i − r_k
     V = np.array([nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)]) for nb in nbrs])
     T_end = np.array([horizon if nb.is_b else 1.0 for nb in nbrs])
     ww = np.sum(V * V, axis=1)
-    best_key, best = (-np.inf, 0.0, 0.0), (theta, 0.0)
-    for k in range(36):
-        a = 2.0 * np.pi * k / 36
-        e = abs(wrap(a - theta))
-        turn = min(e, np.pi - e) / p.omega_max
-        for sp in (p.u_max, 0.5 * p.u_max):
-            t1 = np.minimum(turn, T_end)
-            # standing while it turns: r moves at −v_k
-            t = np.where(ww > 1e-12, np.sum(R * V, axis=1) / np.where(ww > 1e-12, ww, 1.0),
-                         0.0)
-            t = np.clip(t, 0.0, t1)
-            m = np.sum((R - V * t[:, None]) ** 2, axis=1)
-            B = R - V * t1[:, None]
-            W = sp * np.array([np.cos(a), np.sin(a)]) - V
-            w2 = np.sum(W * W, axis=1)
-            t = np.where(w2 > 1e-12, -np.sum(B * W, axis=1) / np.where(w2 > 1e-12, w2, 1.0),
-                         0.0)
-            t = np.clip(t, 0.0, T_end - t1)
-            m2 = np.sum((B + W * t[:, None]) ** 2, axis=1)
-            m = np.where(T_end > t1, np.minimum(m, m2), m)
-            key = (min(float(np.sqrt(m.min())) - (p.d_m + margin), 0.3), sp, -turn)
-            if key > best_key:
-                best_key, best = key, (a, sp)
-    return best
+    t1 = np.minimum(turn, T_end)
+    # standing while it turns: r moves at −v_k
+    t = np.where(ww > 1e-12, np.sum(R * V, axis=1) / np.where(ww > 1e-12, ww, 1.0), 0.0)
+    t = np.clip(t, 0.0, t1)
+    m = np.sum((R - V * t[:, None]) ** 2, axis=1)
+    B = R - V * t1[:, None]
+    W = sp * np.array([np.cos(a), np.sin(a)]) - V
+    w2 = np.sum(W * W, axis=1)
+    t = np.where(w2 > 1e-12, -np.sum(B * W, axis=1) / np.where(w2 > 1e-12, w2, 1.0), 0.0)
+    t = np.clip(t, 0.0, T_end - t1)
+    m2 = np.sum((B + W * t[:, None]) ** 2, axis=1)
+    m = np.where(T_end > t1, np.minimum(m, m2), m)
+    return min(float(np.sqrt(m.min())) - (p.d_m + margin), 0.3), turn
 
 
 def nearest_np(vd, planes, u_max):
@@ -379,6 +426,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.jammed = False
         mem.stall = 0.0
         mem.yield_t = 0.0
+        if mem.tracks:
+            track_np(mem, nbrs, rb.escape_horizon)  # out of view: older
         if u_c == 0.0:
             return 0.0, 0.0, False, False, False
         F, phi, phi_dot = field_np(r, u_c * eta, goal, [], [], p, coef, dcoef)
@@ -560,13 +609,24 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     u = np.clip(u, -u_max, u_max)
 
     swirl = p.swirl if mem.jam >= p.jam_time and not (true_b or mu) else 0.0
+    if rb.escape_horizon > 0.0 and (n_b or mem.tracks):
+        track_np(mem, nbrs, rb.escape_horizon)
     plan = None
-    if not (mem.escape and n_closing_b >= 2):
+    going = n_closing_b >= 2
+    if mem.escape and rb.escape_horizon > 0.0 and (going or (n_closing_b == 1
+                                                             and mem.plan is not None)):
+        tn, tg = with_tracks_np(mem, nbrs, geo, r, p.R_c)
+        if not going:  # one class-B closing: go on while the way to the goal closes
+            a = np.arctan2(goal.r[1] - r[1], goal.r[0] - r[0])
+            going = plan_clear_np(tn, tg, theta, a, u_max, p, rb.escape_horizon,
+                                  rb.margin)[0] < 0.0
+    if not (mem.escape and going):
         esc = None
     elif rb.escape_horizon > 0.0:
-        esc, plan = escape_plan_np(nbrs, geo, theta, p, rb.escape_horizon, rb.margin)
+        esc, plan = escape_plan_np(tn, tg, theta, p, rb.escape_horizon, rb.margin)
     else:
         esc = escape_np(nbrs, geo, p)
+    mem.plan = None if plan is None else (esc, plan)
     back = False
     if esc is None:
         mem.escape = False
@@ -613,10 +673,10 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if back:
             esc = wrap(esc + np.pi)
         if plan is not None:
-            # the plan's speed once the heading is within 0.35 rad of it (as decide)
+            # the plan's speed once the heading is within 0.35 rad of it, bounds or not;
+            # 0 within the bounds while it turns (as decide)
             sp = plan if abs(wrap(esc - theta)) < 0.35 else 0.0
-            u = np.clip(-sp if back else sp, low, high) if low < high else (
-                -sp if back else sp)
+            u = np.clip(0.0, low, high) if sp == 0.0 and low < high else (-sp if back else sp)
         elif low < high:
             u = np.clip(-nominal if back else nominal, low, high)  # the speed follows it
         phi, phi_dot = esc, 0.0
@@ -627,7 +687,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.stale = False
     elif rb.plane_gamma > 0.0 and b_bound and not mem.stale:
         mem.stale = any(nb.age >= rb.plane_age for nb in nbrs)
-    if rb.plane_gamma > 0.0 and b_bound and mem.stale and np.dot(F, F) > TINY:
+    # (not while the escape plans: the plan chose the velocity)
+    if rb.plane_gamma > 0.0 and b_bound and mem.stale and plan is None and np.dot(F, F) > TINY:
         v = plane_np((-nominal if back else nominal) * F / np.linalg.norm(F), nbrs, geo, p,
                      rb.plane_gamma)
         sp = np.linalg.norm(v) if v is not None else 0.0

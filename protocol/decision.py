@@ -127,7 +127,7 @@ class Memory:
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
                  "n_sat_u", "n_yield", "orbit",
                  "orbit_best", "owner", "period", "plan", "seen", "stale", "stall", "stall_best",
-                 "stall_out", "stuck", "stuck_best", "u_eps", "vel", "yield_t")
+                 "stall_out", "stuck", "stuck_best", "tracks", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
@@ -190,6 +190,10 @@ class Memory:
         # m/s, each class-A neighbour's velocity in the last period, if the guard looked
         # (Robust.guard_reversals)
         self.vel: dict[str, tuple[float, float]] = {}
+        # every class-B sensed in the last Robust.escape_horizon s (the pincer escape's plan
+        # scores its ways out against those out of view too): where it was (m), its
+        # velocity then (m/s), and how long ago that was (s)
+        self.tracks: dict[str, tuple[float, float, float, float, float]] = {}
 
 
 class Decision(NamedTuple):
@@ -409,6 +413,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                                                memory.arrived or dist_g < _YIELD_NEAR)
         if memory.band:
             memory.band = set()
+        if memory.tracks:
+            _age_tracks(memory, neighbours, robust.escape_horizon)  # all out of view
         if u_c == 0.0:
             return _tuple_new(Decision, (0.0, 0.0, False, False, False, theta, _FREE, 0, 0,
                                          math.inf, False))
@@ -542,6 +548,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     geo_add = geo.append
     ups_add = ups.append
     los_add = los.append
+    # every class-B in view, as it is now (Memory.tracks: the pincer escape's plan)
+    tracks = memory.tracks if robust.escape_horizon > 0.0 and not obstacles else None
     # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
     for nid, nbx, nby, th, nu, age, is_b, nbb, nnc, ubound, infl, busy, silent, njam in neighbours:
         if age > age_max:
@@ -561,6 +569,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                  ubound if is_b else (1.0 if nnc else eps_i)))
         if is_b:
             n_b += 1
+            if tracks is not None:
+                tracks[nid] = (nbx, nby, kvx, kvy, age)
             if not silent:
                 true_b = True
             elif -_STANDING < nu < _STANDING:
@@ -819,7 +829,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             if low > a_high + 1e-9 or low < a_low - 1e-9:
                 nc = True
             if n_closing_b >= 2 and b_bound:
-                memory.escape = True  # kept while two or more class-B close in
+                memory.escape = True  # kept while two or more class-B close in (below)
         u = nominal
         if u < low:
             u = low
@@ -837,9 +847,12 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     if obstacles:
         u = _obstacle_cap(x, y, ct, st, u, obstacles, memory.period)
 
+    if tracks and len(tracks) > n_b:
+        _age_tracks(memory, neighbours, robust.escape_horizon)  # some are out of view
     # --- field (19) with the obstacles' plan (17) as attractive term; φ̇ ------
     esc = None
     back = False  # escaping backwards
+    plan = None  # the planned escape's speed (m/s), when it plans
     if memory.escape:
         # Squeezed by two or more class-B closing in (a pincer: every heading the field
         # offers closes on one of them, the bounds cancel and the agent stalls
@@ -849,11 +862,23 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # obstacles, along the heading that opens the distance to every threat fastest
         # (_escape_heading), at the speed law's speed. (Escaping, the field is not
         # needed: it is only computed when not escaping.)
-        plan = None
-        if n_closing_b < 2:
+        planning = robust.escape_horizon > 0.0 and not obstacles
+        going = n_closing_b >= 2
+        seen_b = geo
+        if planning and (going or (n_closing_b == 1 and memory.plan is not None)):
+            seen_b = _with_tracks(geo, neighbours, memory, x, y, params.R_c)
+            if not going:
+                # Planning, and one class-B still closes: go on while the way straight
+                # to the goal is predicted to close on someone. Ending when the second
+                # stopped closing turned agents back into the pincer (bench.scan
+                # crowd-many-b 15, bad channel: three class-B within 1 m, two of them
+                # crossing; the guard then held a09 all but still until they hit).
+                going = _way_closes(seen_b, x, y, theta, goal, u_max, params.omega_max,
+                                    d_m + margin, robust.escape_horizon)
+        if not going:
             esc = None
-        elif robust.escape_horizon > 0.0 and not obstacles:
-            esc, plan = _escape_plan(geo, theta, u_max, params.omega_max, d_m + margin,
+        elif planning:
+            esc, plan = _escape_plan(seen_b, theta, u_max, params.omega_max, d_m + margin,
                                      robust.escape_horizon, memory.plan)
             memory.plan = (esc, plan)
         else:
@@ -933,13 +958,20 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             esc = wrap(esc + math.pi)
         if plan is not None:
             # The planned way out, as planned: turn first (u = 0 until the heading is
-            # within _PLAN_ALIGN of it), then the plan's speed, within the law's bounds
-            # when they fit; squeezed, the plan's speed instead of the law's compromise
-            # (that compromise crawled at 0.17 m/s ahead of two class-B into the point
-            # where their paths met: bench.scan crowd-many-b 16).
+            # within _PLAN_ALIGN of it, within the law's bounds when they fit), then
+            # the plan's speed, bounds or not. Squeezed, the law's compromise crawled
+            # at 0.17 m/s ahead of two class-B into the point where their paths met
+            # (bench.scan crowd-many-b 16). With the bounds met, they still drove an
+            # agent along the way the plan had found closed: random 24 A + 6 B crowd
+            # 242, a08 at 39.5 s, bounds of 0.68 m/s and up forward against a plan of
+            # 1 m/s backwards; three class-B hit it 1 s later. (The plan scores every
+            # class-B in view, and the tracked ones out of it, over 5 s; the guard
+            # still has the last word.)
             sp = plan if abs(wrap(esc - theta)) < _PLAN_ALIGN else 0.0
             un = -sp if back else sp
-            u = (low if un < low else (high if un > high else un)) if low < high else un
+            if sp == 0.0 and low < high:
+                un = low if un < low else (high if un > high else un)
+            u = un
         elif low < high and not obstacles:
             # The speed follows the escape: backwards when the escape is behind us. The
             # nominal speed is forwards, and with the bounds met it drove an agent
@@ -958,7 +990,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.stale = False
     elif gamma > 0.0 and b_bound and not memory.stale:
         memory.stale = age_max >= robust.plane_age
-    if gamma > 0.0 and b_bound and memory.stale and not obstacles and fx * fx + fy * fy > TINY:
+    if (gamma > 0.0 and b_bound and memory.stale and not obstacles and plan is None
+            and fx * fx + fy * fy > TINY):
         # The plane choice (Robust.plane_gamma): a heading and a speed chosen together.
         # The speed law (23) sets u along a heading the field chose without it;
         # squeezed between a class-B and a class-A, the two fight, and an agent
@@ -973,7 +1006,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # quarter of decide's time; on 0.2 s delay / 30 % loss, latched, it cut the
         # violating runs from 39 to 9 of 288 (5 with the reversing rules here).
         # The nominal velocity is along φ = atan2(F_y, F_x), or against it when
-        # escaping backwards (9 -> 5 of 288 impaired variants).
+        # escaping backwards (9 -> 5 of 288 impaired variants). Not while the escape
+        # plans: the plan already chose the velocity, over 5 s, and on the bad channel
+        # this choice turned a planned way out into a wobble between the plan's heading
+        # and its own, at 0.2-0.5 m/s, until three class-B hit (bench.scan
+        # crowd-many-b 16, 0.3 s / 50 % with bursts, a09 at 56-60 s).
         k = (-nominal if back else nominal) / math.sqrt(fx * fx + fy * fy)
         v = _plane_velocity(k * fx, k * fy, geo, params, gamma)
         if v is not None:
@@ -1289,20 +1326,7 @@ def _escape_plan(geo: Sequence[tuple], theta: float, u_max: float, omega_max: fl
     ways out at u_max that kept d_m from every class-B for 5 s until 1-1.8 s before the
     hit, while the agent backed off at the law's 0.17-0.5 m/s. ``d_m`` here includes
     Robust.margin."""
-    sqrt = math.sqrt
-    # Who can limit a candidate: a neighbour that no candidate can bring within d_m +
-    # _PLAN_ENOUGH over its horizon (1 µm to spare for rounding) only ever gives the cap,
-    # so it is left out; the rest nearest first, so that a candidate that cannot win is
-    # dropped after fewer of them. Neither changes the choice.
-    lim = d_m + _PLAN_ENOUGH + 1e-6
-    threats = []
-    for rx, ry, d, _de, kvx, kvy, _heavy, is_b, _s in geo:
-        t_end = horizon if is_b else _PLAN_A_HORIZON
-        ww = kvx * kvx + kvy * kvy
-        if d - (u_max + sqrt(ww)) * t_end >= lim:
-            continue
-        threats.append((d, rx, ry, kvx, kvy, ww, t_end))
-    threats.sort()
+    threats = _plan_threats(geo, u_max, d_m, horizon)
     best_key = (-math.inf, 0.0, 0.0)
     best = (theta, 0.0)
     # A warm start: the last period's plan, when it is a candidate still, is scored
@@ -1336,6 +1360,81 @@ def _escape_plan(geo: Sequence[tuple], theta: float, u_max: float, omega_max: fl
                 best_key = key
                 best = (a, sp)
     return best
+
+
+def _age_tracks(memory: Memory, neighbours: Sequence[Neighbour], keep: float) -> None:
+    """Memory.tracks of class-B out of view (not among ``neighbours``): one control
+    period older, forgotten after ``keep`` s. (decide writes those in view.)"""
+    tracks = memory.tracks
+    here = {nb[0] for nb in neighbours if nb[6]}
+    period = memory.period
+    for nid in [nid for nid in tracks if nid not in here]:
+        bx, by, vx, vy, age = tracks[nid]
+        age += period
+        if age > keep:
+            del tracks[nid]
+        else:
+            tracks[nid] = (bx, by, vx, vy, age)
+
+
+def _with_tracks(geo: list[tuple], neighbours: Sequence[Neighbour], memory: Memory,
+                 x: float, y: float, sense: float) -> list[tuple]:
+    """``geo`` and, for each class-B of Memory.tracks out of view, where it is now if it
+    kept its velocity (as geo items: class-B, nothing inflated); a track that puts it
+    within ``sense`` (m, the sensing range R_c), where it would be in view, is dropped.
+
+    Why: the plan looks 5 s (5 m at u_max) ahead, sensing only R_c (1.25 m in the
+    paper's runs). A class-B just beyond it is where the plan would drive: random
+    24 A + 6 B crowd 242, a08, 39.0-39.6 s, b04 went in and out of view at 1.25 m, and
+    the plan flipped between 100° and 280° (towards b04) every period while b00 and b03
+    closed; a08 stood still until they hit it."""
+    here = {nb[0] for nb in neighbours}
+    out = list(geo)
+    sqrt = math.sqrt
+    tracks = memory.tracks
+    for nid, (bx, by, vx, vy, age) in list(tracks.items()):
+        if nid in here:
+            continue
+        rx = x - (bx + vx * age)
+        ry = y - (by + vy * age)
+        d = sqrt(rx * rx + ry * ry)
+        if d < sense:
+            del tracks[nid]  # it would be in view there: it turned or stopped elsewhere
+            continue
+        out.append((rx, ry, d, d, vx, vy, True, True, 0.0))
+    return out
+
+
+def _plan_threats(geo: Sequence[tuple], u_max: float, d_m: float,
+                  horizon: float) -> list[tuple]:
+    """The neighbours of ``geo`` that can limit a move of _escape_plan's, nearest first,
+    as _plan_clear takes them."""
+    # A neighbour that no move at up to u_max can bring within d_m + _PLAN_ENOUGH over
+    # its horizon (1 µm to spare for rounding) only ever gives the cap, so it is left
+    # out; the rest nearest first, so that a candidate that cannot win is dropped after
+    # fewer of them. Neither changes a clearance below the cap.
+    sqrt = math.sqrt
+    lim = d_m + _PLAN_ENOUGH + 1e-6
+    threats = []
+    for rx, ry, d, _de, kvx, kvy, _heavy, is_b, _s in geo:
+        t_end = horizon if is_b else _PLAN_A_HORIZON
+        ww = kvx * kvx + kvy * kvy
+        if d - (u_max + sqrt(ww)) * t_end >= lim:
+            continue
+        threats.append((d, rx, ry, kvx, kvy, ww, t_end))
+    threats.sort()
+    return threats
+
+
+def _way_closes(geo: Sequence[tuple], x: float, y: float, theta: float, goal: Goal,
+                u_max: float, omega_max: float, d_m: float, horizon: float) -> bool:
+    """Whether turning to the goal and driving straight at it at u_max comes within
+    ``d_m`` of a neighbour of ``geo``, scored as _escape_plan scores its moves."""
+    a = math.atan2(goal.y - y, goal.x - x)
+    e = abs(wrap(a - theta))
+    turn = (e if e < math.pi - e else math.pi - e) / omega_max
+    return _plan_clear(_plan_threats(geo, u_max, d_m, horizon), turn, u_max * math.cos(a),
+                       u_max * math.sin(a), d_m, 0.0) < 0.0
 
 
 def _plan_clear(threats: Sequence[tuple], turn: float, vx: float, vy: float, d_m: float,

@@ -5,8 +5,8 @@ sides, every heading the field (19) offers closes on one of them, the speed
 bounds (25) contradict each other and the paper's law stalls the agent where
 their paths meet. decide() then steers along the heading that opens the
 distance to every closing threat fastest (_escape_heading). A moving agent gets
-through; an agent parked where three paths meet does not always (strict xfails:
-the known limitation of docs/reliability.md §3).
+through; an agent parked where three paths meet at 0.3 m/s does not (a strict
+xfail: the known limitation of docs/reliability.md §3).
 """
 
 from __future__ import annotations
@@ -47,8 +47,7 @@ PARKED = pytest.mark.xfail(strict=True, reason="a parked agent caught where 2-3 
 
 @pytest.mark.parametrize(("n_b", "speed", "parked"), [
     (2, 0.2, False), (2, 0.3, False), (3, 0.2, False), (3, 0.3, False), (2, 0.2, True),
-    (2, 0.3, True), pytest.param(3, 0.2, True, marks=PARKED),
-    pytest.param(3, 0.3, True, marks=PARKED)])
+    (2, 0.3, True), (3, 0.2, True), pytest.param(3, 0.3, True, marks=PARKED)])
 def test_a_pincer_of_class_b(n_b, speed, parked):
     sc = parse_scenario(tomllib.loads(_pincer_toml(n_b, speed, parked)), "pincer")
     s = simulate(sc).summary
@@ -200,10 +199,11 @@ def test_the_escape_plan_is_the_best_of_its_grid():
     assert enough >= 10, enough
 
 
-def _scan(family, seed, *overrides):
+def _scan(family, seed, *overrides, channel="ideal"):
     from bench import scan
 
-    text = scan.to_toml(f"{family}-{seed}", seed, scan.FAMILIES[family](seed), {})
+    text = scan.to_toml(f"{family}-{seed}", seed, scan.FAMILIES[family](seed),
+                        scan.CHANNELS[channel])
     data = tomllib.loads(text)
     for o in overrides:
         key, value = o.split("=")
@@ -246,3 +246,182 @@ def test_the_escape_plans_warm_start_and_pruning_change_no_plan():
         for seed in (plain, stale, (0.123, 1.0)):
             assert dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0,
                                     seed) == plain
+
+
+def _b(nid, x, y, th, sp):
+    return Neighbour(nid, x, y, th, sp, 0.0, True, False, False, sp)
+
+
+def test_a_class_b_out_of_view_is_tracked_for_the_escape_horizon():
+    """Memory.tracks keeps each class-B sensed, where it was and its velocity, ages the
+    ones out of view by the control period and forgets them after escape_horizon."""
+    p, rb = Params(), Robust(escape_horizon=1.0)
+    mem = Memory(period=0.1)
+    goal = Goal.make(5.0, 0.0, 0.0)
+    decide(0.0, 0.0, 0.0, goal, [_b("b07", 1.0, 0.5, math.pi / 2, 0.2)], p, rb, mem)
+    bx, by, vx, vy, age = mem.tracks["b07"]
+    assert (bx, by, age) == (1.0, 0.5, 0.0)
+    assert vx == pytest.approx(0.0, abs=1e-12) and vy == pytest.approx(0.2)
+    for k in range(1, 11):
+        decide(0.0, 0.0, 0.0, goal, [], p, rb, mem)
+        assert mem.tracks["b07"][4] == pytest.approx(0.1 * k)
+        assert mem.tracks["b07"][:4] == (bx, by, vx, vy)
+    decide(0.0, 0.0, 0.0, goal, [], p, rb, mem)
+    assert mem.tracks == {}
+    # back in view: tracked afresh; with escape_horizon = 0 nothing is tracked
+    decide(0.0, 0.0, 0.0, goal, [_b("b07", 1.0, 0.5, 0.0, 0.2)], p, rb, mem)
+    assert mem.tracks["b07"][4] == 0.0
+    mem0 = Memory(period=0.1)
+    decide(0.0, 0.0, 0.0, goal, [_b("b07", 1.0, 0.5, 0.0, 0.2)], p,
+           Robust(escape_horizon=0.0), mem0)
+    assert mem0.tracks == {}
+
+
+def test_the_plan_sees_tracked_class_b_where_they_are_now():
+    """_with_tracks adds each class-B out of view at its extrapolated position, as a
+    class-B geo item; one whose track puts it within the sensing range, where it would
+    be in view, is dropped; those in view are not added twice."""
+    mem = Memory(period=0.05)
+    mem.tracks = {"b01": (3.0, 0.0, -0.2, 0.0, 2.0),   # now at (2.6, 0): out of view
+                  "b02": (1.5, 0.0, -0.2, 0.0, 2.0),   # now at (1.1, 0): it would be seen
+                  "b03": (0.0, 1.0, 0.0, 0.1, 0.0)}    # in view
+    seen = [_b("b03", 0.0, 1.0, math.pi / 2, 0.1)]
+    geo = [(0.0, -1.0, 1.0, 1.0, 0.0, 0.1, True, True, 0.1)]
+    out = dec._with_tracks(geo, seen, mem, 0.0, 0.0, 1.25)
+    assert out[0] == geo[0] and len(out) == 2
+    rx, ry, d, de, kvx, kvy, heavy, is_b, _s = out[1]
+    assert (rx, ry) == pytest.approx((-2.6, 0.0)) and d == de == pytest.approx(2.6)
+    assert (kvx, kvy) == (-0.2, 0.0) and heavy and is_b
+    assert set(mem.tracks) == {"b01", "b03"}
+
+
+@pytest.mark.slow
+def test_the_planned_escape_sees_class_b_out_of_view():
+    """Random 24 A + 6 B crowd 242 (tests.support.gen, ideal channel): a08, parked,
+    escaped b03 and b04 and had b00 coming; b04 went in and out of view at R_c = 1.25 m
+    and, without the tracks, the plan turned a08 towards it every other period, so it
+    stood until all three hit it. With them, no violation."""
+    from tests.support.gen import random_crossing
+
+    sc = random_crossing(242, n=24, n_b=6, duration=120.0)
+    s = simulate(sc).summary
+    assert s["violations"] == 0 and s["collisions"] == 0
+    real = dec._with_tracks
+    try:
+        dec._with_tracks = lambda geo, *_a: geo
+        before = simulate(sc).summary
+    finally:
+        dec._with_tracks = real
+    assert before["violations"] > 0
+
+
+def _behind_pair():
+    """Two class-B closing from behind-left and behind-right, in their bands (the law's
+    bounds (25) then say forwards)."""
+    out = []
+    for k, a in enumerate((2.6, -2.6)):
+        bx, by = 1.05 * math.cos(a), 1.05 * math.sin(a)
+        out.append(Neighbour(f"b{k}", bx, by, math.atan2(-by, -bx), 0.2, 0.0, True, False,
+                             False, 0.2))
+    return out
+
+
+def test_a_planned_escape_drives_at_the_plans_speed_bounds_or_not(monkeypatch):
+    """Aligned with its plan, the agent drives at the plan's speed even where the
+    law's bounds (met, here: both class-B behind say forwards) would clip it: they
+    drove random crowd 242's a08 forwards along the way its plan had found closed.
+    (The guard is off here: it is a separate layer, and has the last word.)"""
+    p, rb = Params(), Robust(guard_horizon=0.0)
+    goal = Goal.make(10.0, 0.0, 0.0)
+    monkeypatch.setattr(dec, "_escape_plan", lambda geo, theta, *a: (wrap(theta + math.pi),
+                                                                      p.u_max))
+    mem = Memory()
+    mem.escape = True
+    d = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, mem)
+    assert mem.n_escape == 1 and mem.n_dropped == 0  # escaping, the bounds met
+    assert d.u == -p.u_max and math.cos(d.phi) > 0.99  # backwards, as planned
+    # the bounds themselves: the same neighbours, no escape, the law's speed is forwards
+    d0 = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, Memory())
+    assert d0.u > 0.0
+    # not yet aligned: u = 0 clipped into the bounds, so forwards here
+    monkeypatch.setattr(dec, "_escape_plan", lambda geo, theta, *a: (wrap(theta + 2.0),
+                                                                      p.u_max))
+    mem = Memory()
+    mem.escape = True
+    d = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, mem)
+    assert d.u > 0.0
+
+
+def test_the_plane_choice_leaves_a_planned_escape_alone(monkeypatch):
+    """With old information (Memory.stale) the plane choice re-picks heading and speed
+    along the field or the escape; not while the escape plans: on the bad channel it
+    turned crowd-many-b 16's planned way out into a wobble until three class-B hit."""
+    p, rb = Params(), Robust(guard_horizon=0.0)
+    goal = Goal.make(10.0, 0.0, 0.0)
+    plan_dir = wrap(math.pi + 0.1)
+    monkeypatch.setattr(dec, "_escape_plan", lambda geo, theta, *a: (plan_dir, p.u_max))
+    mem = Memory()
+    mem.escape = True
+    mem.stale = True
+    d = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, mem)
+    assert mem.n_escape == 1 and mem.n_plane == 0
+    assert d.phi == pytest.approx(wrap(plan_dir + math.pi))  # backwards along the plan
+    # with the opening-rate escape (no plan) the plane choice still applies
+    mem = Memory()
+    mem.escape = True
+    mem.stale = True
+    decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, Robust(guard_horizon=0.0,
+                                                          escape_horizon=0.0), mem)
+    assert mem.n_plane == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [16, 15])
+def test_a_planned_escape_on_the_bad_channel(seed):
+    """bench.scan crowd-many-b on the bad channel (0.3 s / 0.1 s / 50 % with bursts).
+    16: a09 escaped three slow class-B with a plan, and the plane choice, on its old
+    information, re-picked heading and speed every period; it wobbled at 0.2-0.5 m/s
+    until they hit it. 15: with the plan left alone, a09's escape ended when the second
+    class-B stopped closing, with three within 1 m; the guard then held it all but
+    still until they hit. The escape now goes on while one closes and the way to the
+    goal closes too. No violation in either."""
+    s = _scan("crowd-many-b", seed, channel="bad")
+    assert s["violations"] == 0 and s["collisions"] == 0
+    assert s["converged"] == s["agents"]["A"]
+
+
+def test_the_way_to_the_goal_closes_on_a_class_b_crossing_it():
+    """_way_closes scores the straight run to the goal at u_max as the plan scores its
+    moves: a class-B about to cross it closes it, one driving away does not."""
+    p = Params()
+    goal = Goal.make(6.0, 0.0, 0.0)
+    # at (2, -1) driving north at 0.3 m/s: 0.4 m off the line when the agent gets there
+    d = math.hypot(2.0, 1.0)
+    crossing = [(-2.0, 1.0, d, d, 0.0, 0.3, True, True, 0.3)]
+    away = [(-2.0, 1.0, d, d, 0.0, -0.3, True, True, 0.3)]
+    assert dec._way_closes(crossing, 0.0, 0.0, 0.0, goal, p.u_max, p.omega_max, p.d_m, 5.0)
+    assert not dec._way_closes(away, 0.0, 0.0, 0.0, goal, p.u_max, p.omega_max, p.d_m,
+                               5.0)
+    assert not dec._way_closes([], 0.0, 0.0, 0.0, goal, p.u_max, p.omega_max, p.d_m, 5.0)
+
+
+def test_a_planned_escape_goes_on_while_the_way_to_the_goal_closes(monkeypatch):
+    """Escaping with a plan and one class-B still closing: the escape goes on while
+    the way to the goal closes, and ends once it is clear."""
+    p, rb = Params(), Robust(guard_horizon=0.0)
+    goal = Goal.make(-6.0, 0.0, 0.0)  # straight behind the pair's closing one
+    one = [_behind_pair()[0]]
+    for closes, escaping in ((True, True), (False, False)):
+        monkeypatch.setattr(dec, "_way_closes", lambda *a, c=closes: c)
+        mem = Memory()
+        mem.escape = True
+        mem.plan = (0.0, p.u_max)  # planned the period before
+        decide(0.0, 0.0, 0.0, goal, one, p, rb, mem)
+        assert mem.escape is escaping and mem.n_escape == int(escaping)
+        assert (mem.plan is not None) is escaping
+    # not planned the period before (the opening-rate escape): the second class-B rule
+    monkeypatch.setattr(dec, "_way_closes", lambda *a: True)
+    mem = Memory()
+    mem.escape = True
+    decide(0.0, 0.0, 0.0, goal, one, p, rb, mem)
+    assert not mem.escape
