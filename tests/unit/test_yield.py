@@ -110,6 +110,26 @@ def test_a_parked_agent_steps_aside_for_a_jammed_neighbour():
     assert toward.u <= P.yield_speed
 
 
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="a pocket of parked agents: the one stepping aside "
+                   "turns on the spot and the jammed one never arrives (docs/reliability.md "
+                   "§4, fresh seeds 48-79)")
+def test_a_pocket_of_parked_agents_unties():
+    """bench.scan swap 53 on the 0.2 s / 30 % channel (class-A only): 15 of 18 arrive, in
+    200 s and in 400 s. a14, stepping aside for the jammed a13 between two parked
+    agents, turns on the spot from 50 s on: the field of its neighbours without the goal
+    term points nowhere in particular there, and a13's goal is 0.63 m from it."""
+    import tomllib
+
+    from bench import scan
+
+    seed = 53
+    text = scan.to_toml(f"swap-{seed}", seed, scan.FAMILIES["swap"](seed), scan.CHANNELS["mid"])
+    s = simulate(parse_scenario(tomllib.loads(text), "swap-53")).summary
+    assert s["violations"] == 0 and s["collisions"] == 0
+    assert s["converged"] == s["agents"]["A"] == 18
+
+
 def test_stepping_aside_holds_a_moment_then_the_agent_drives_home():
     m = parked()
     step([nb(1.0, 0.0, jam=True)], m, theta=math.pi)
