@@ -4,6 +4,7 @@ agents that a field alone cannot get through."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import pytest
@@ -110,23 +111,34 @@ def test_a_parked_agent_steps_aside_for_a_jammed_neighbour():
     assert toward.u <= P.yield_speed
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="a pocket of parked agents: the one stepping aside "
-                   "turns on the spot and the jammed one never arrives (docs/reliability.md "
-                   "§4, fresh seeds 48-79)")
-def test_a_pocket_of_parked_agents_unties():
-    """bench.scan swap 53 on the 0.2 s / 30 % channel (class-A only): 15 of 18 arrive, in
-    200 s and in 400 s. a14, stepping aside for the jammed a13 between two parked
-    agents, turns on the spot from 50 s on: the field of its neighbours without the goal
-    term points nowhere in particular there, and a13's goal is 0.63 m from it."""
+@functools.cache
+def _pocket_run() -> dict:
+    """bench.scan swap 53 on the 0.2 s / 30 % channel (class-A only), its summary."""
     import tomllib
 
     from bench import scan
 
     seed = 53
     text = scan.to_toml(f"swap-{seed}", seed, scan.FAMILIES["swap"](seed), scan.CHANNELS["mid"])
-    s = simulate(parse_scenario(tomllib.loads(text), "swap-53")).summary
+    return simulate(parse_scenario(tomllib.loads(text), "swap-53")).summary
+
+
+@pytest.mark.slow
+def test_the_pocket_run_keeps_every_distance():
+    s = _pocket_run()
     assert s["violations"] == 0 and s["collisions"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="a pocket of parked agents: the one stepping aside "
+                   "turns on the spot and the jammed one never arrives (docs/reliability.md "
+                   "§4, fresh seeds 48-79)")
+def test_a_pocket_of_parked_agents_unties():
+    """swap 53 at 0.2 s / 30 %: 15 of 18 arrive, in 200 s and in 400 s. a14, stepping
+    aside for the jammed a13 between two parked agents, turns on the spot from 50 s on:
+    the field of its neighbours without the goal term points nowhere in particular
+    there, and a13's goal is 0.63 m from it."""
+    s = _pocket_run()
     assert s["converged"] == s["agents"]["A"] == 18
 
 
