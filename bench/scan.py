@@ -113,6 +113,17 @@ def circle_b(seed: int, turning: bool = False) -> Drawn:
     return agents, max(150.0, 2 * radius / 0.25 + 40), []
 
 
+def ring(seed: int) -> Drawn:
+    """8-30 class-A agents swapping across a circle on which they stand 1-2 m apart (at
+    least 3 m in radius): the perturbed circle swap with nothing else in it, from sparse
+    to as tight as the validator allows. The perturbation of the angles (0.02 rad) puts
+    a few neighbouring goals only 0.8-0.9 m apart on the tightest circles."""
+    rng = np.random.default_rng(90000 + seed)
+    n = int(rng.integers(8, 31))
+    radius = max(3.0, float(rng.uniform(1.0, 2.0)) * n / (2 * math.pi))
+    return _ring(rng, n, radius), max(150.0, 2 * radius / 0.25 + 60), []
+
+
 def crowd(seed: int, turning: bool = False, speeds=(0.1, 0.3), n_range=(14, 25),
           b_range=(2, 7), base: int = 1000) -> Drawn:
     """Random crossings (starts 1.3 m, goals 2.6 m apart in a square that grows with n)
@@ -307,6 +318,7 @@ FAMILIES: dict[str, Callable[[int], Drawn]] = {
     "field": field,
     "field-fig5": field_fig5,
     "field-crowd": field_crowd,
+    "ring": ring,
     "circle-b": circle_b,
     "circle-b-turning": lambda s: circle_b(s, turning=True),
     "crowd": crowd,

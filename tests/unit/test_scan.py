@@ -9,7 +9,7 @@ import tomllib
 import pytest
 
 from bench import scan
-from protocol.scenario import parse_scenario
+from protocol.scenario import ScenarioError, parse_scenario
 
 
 @pytest.mark.parametrize("family", ["field", "field-fig5", "field-crowd"])
@@ -34,3 +34,27 @@ def test_a_field_run_reaches_every_goal_without_touching_an_obstacle():
     res = scan.run_one(("field", 1, "mid"))
     assert res["collisions"] == 0 and res["violations"] == 0
     assert res["converged"] == res["A"] == 1 and res["min_distance"]["obstacle"] > 0.0
+
+
+def test_ring_draws_class_a_circle_swaps_from_sparse_to_tight():
+    import math
+
+    sizes = set()
+    for seed in range(12):
+        agents, duration, faults = scan.FAMILIES["ring"](seed)[:3]
+        assert faults == [] and all(a["class"] == "A" for a in agents)
+        assert 8 <= len(agents) <= 30
+        radius = [math.hypot(*a["start"][:2]) for a in agents]
+        assert min(radius) > 2.8  # at least 3 m, less the 4 cm jitter
+        for a in agents:  # each goal opposite its start, 4 cm and 0.02 rad or so off
+            assert math.hypot(a["start"][0] + a["goal"][0], a["start"][1] + a["goal"][1]) < 1.0
+        assert duration >= 150.0
+        sizes.add(len(agents))
+        text = scan.to_toml(f"ring-{seed}", seed, (agents, duration, faults),
+                            scan.CHANNELS["ideal"])
+        try:
+            sc = parse_scenario(tomllib.loads(text), "ring")
+        except ScenarioError:  # two starts nearer than d_m: the scan does not run it
+            continue
+        assert len(sc.class_a) == len(agents)
+    assert len(sizes) >= 6  # the fleet size varies
