@@ -639,7 +639,10 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
               and not yielding and not true_b):
             mem.home_dead = True
         home = ((home or (mem.home_dead and not yielding and not true_b))
-                and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05 for nb in nbrs
+                and all(np.linalg.norm(nb.r - goal.r) >= p.d_m + 0.05
+                        or (np.linalg.norm(nb.r - goal.r) >= p.d_m and not nb.jam
+                            and not nb.silent and abs(nb.u) < 0.01)
+                        for nb in nbrs
                         if not (mem.home_dead and nb.silent and abs(nb.u) < 0.01)))
         gb = np.linalg.norm(goal.r - dead_r) if dead_r is not None else np.inf
         if home and mem.home_dead and (gb < p.d_m + 0.05

@@ -908,12 +908,23 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.home_dead = True
         home = home or (memory.home_dead and not yielding and not true_b)
         if home:
+            # Clear: no neighbour within d_m + _HOME_CLEAR of the goal, but for a class-A
+            # beyond d_m that stands there, heard and not jammed (parked at its own goal,
+            # say); a silent body is still gone round (below). (With every neighbour
+            # counted, two goals 0.80-0.85 m apart, which the validator accepts, were
+            # never both reached: whichever agent was at its goal blocked the other's
+            # homing, stepped aside for it once it jammed, and was then blocked in turn;
+            # a 28-agent perturbed circle swap went on so for 400 s. Counting none
+            # beyond d_m cost dense crossings time: 30 agents in 10 m, one of 24 runs
+            # 135 -> 209 s. The speed law keeps d_m either way.)
             gx0, gy0 = goal.x, goal.y
             lim2 = (d_m + _HOME_CLEAR) ** 2
+            dm2 = d_m * d_m
             dead_ok = memory.home_dead  # homing past it: the dead robot does not count
             for nb in neighbours:
-                if ((nb[1] - gx0) ** 2 + (nb[2] - gy0) ** 2 < lim2
-                        and not (dead_ok and nb[12] and -_STANDING < nb[4] < _STANDING)):
+                g2 = (nb[1] - gx0) ** 2 + (nb[2] - gy0) ** 2
+                if (g2 < lim2 and not (dead_ok and nb[12] and -_STANDING < nb[4] < _STANDING)
+                        and (g2 < dm2 or nb[13] or nb[12] or not -_STANDING < nb[4] < _STANDING)):
                     home = False
                     break
         way = None
@@ -1274,7 +1285,8 @@ _CAP_PERIOD = 0.5
 _PUSH_MIN = 0.02  # inside that margin the slid field points out by at least this (≈ 1°)
 _JAM_GRACE = 2.0  # s out of every neighbour's d_c before a stall is forgotten
 # m, within this of its goal, with the goal itself clear (no neighbour nearer to it than
-# d_m + _HOME_CLEAR) and no class-B within R_c, an agent steers by its goal term alone
+# d_m + _HOME_CLEAR, but for a parked class-A beyond d_m) and no class-B within R_c, an
+# agent steers by its goal term alone
 _HOME = 0.3
 _HOME_CLEAR = 0.05  # m
 # A lone agent among obstacles this many radii ϱ from its goal that has not come

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import math
+import tomllib
 
 import pytest
 
@@ -303,15 +304,81 @@ def test_homing_not_onto_an_occupied_goal_nor_far_from_it_nor_near_a_class_b():
     from protocol.decision import field_and_rate
 
     goal = Goal.make(0.0, 0.0, 0.0)
-    sit = nb(P.d_m + 0.04, 0.0, nid="k")  # nearer the goal than d_m + 5 cm: occupied
+    sit = nb(P.d_m - 0.01, 0.0, nid="k")  # nearer the goal than d_m: occupied
     d = step([sit], Memory(0.05, "i"), x=-0.2, goal=goal)
     assert d.phi == pytest.approx(field_and_rate(-0.2, 0.0, d.u, 0.0, goal, [sit], P)[2])
+    # within d_m + 5 cm, one that moves or is jammed holds the goal too: it is not
+    # parked there, and it may need the room; so does a silent body (a dead robot's
+    # d_m ring is gone round, not pressed against)
+    dead = Neighbour("k", P.d_m + 0.04, 0.0, math.pi, 0.0, 0.0, True, False, False, 0.0,
+                     0.0, False, True)
+    for k in (nb(P.d_m + 0.04, 0.0, nid="k", u=0.3), nb(P.d_m + 0.04, 0.0, jam=True, nid="k"),
+              dead):
+        d = step([k], Memory(0.05, "i"), x=-0.2, goal=goal)
+        assert d.phi == pytest.approx(field_and_rate(-0.2, 0.0, d.u, 0.0, goal, [k], P)[2])
     k = nb(0.9, 0.0, nid="k")
     far = step([k], Memory(0.05, "i"), x=-0.35, goal=goal)  # beyond 0.3 m: the blend
     assert far.phi == pytest.approx(field_and_rate(-0.35, 0.0, far.u, 0.0, goal, [k], P)[2])
     b = Neighbour("o", -0.2, 1.1, 0.0, 0.3, 0.0, True, False, False, 0.3)
     with_b = step([k, b], Memory(0.05, "i"), x=-0.2, goal=goal)
     assert math.cos(with_b.phi) < 0.99  # the class-B's node still bends the field
+
+
+def test_a_goal_just_beyond_d_m_of_a_parked_neighbour_is_homed_to():
+    from protocol.decision import field_and_rate
+
+    goal = Goal.make(0.0, 0.0, 0.0)
+    # a neighbour standing 0.82 m from the goal (parked at its own, which the validator
+    # allows), not jammed: the goal is free
+    k = nb(P.d_m + 0.02, 0.0, nid="k")
+    d = step([k], Memory(0.05, "i"), x=-0.2, goal=goal)
+    assert d.phi == pytest.approx(field_and_rate(-0.2, 0.0, d.u, 0.0, goal, (), P)[2])
+    assert math.cos(d.phi) > 0.99 and d.u > 0.0
+
+
+def _pair(gap: float, later: float) -> dict:
+    """Two class-A whose goals are ``gap`` m apart, the second ``later`` m farther out."""
+    text = f"""
+name = "pair"
+[params]
+rho = 0.4
+[sim]
+duration = 80.0
+[[agents]]
+id = "a00"
+class = "A"
+start = [-3.0, 1.0, 0.0]
+goal = [0.0, 0.0]
+[[agents]]
+id = "a01"
+class = "A"
+start = [{gap + 3.0 + later}, -1.0, 3.14]
+goal = [{gap}, 0.0]
+"""
+    return simulate(parse_scenario(tomllib.loads(text), "pair")).summary
+
+
+@pytest.mark.parametrize("gap", [0.81, 0.82])
+@pytest.mark.parametrize("later", [0.0, 5.0])
+def test_two_goals_just_beyond_d_m_apart_are_both_reached(gap, later):
+    # With homing blocked by any neighbour within d_m + 5 cm of the goal, parked ones
+    # too, the first one home was pushed off by the second and never came back
+    # (later = 5: 1 of 2 home), or neither got there (gap 0.81, arriving together).
+    s = _pair(gap, later)
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 2
+
+
+@pytest.mark.slow
+def test_a_tight_circle_swap_with_goals_0_82_m_apart_all_arrive():
+    from bench import scan
+
+    # 28 agents 1.2 m apart on the circle; the goals of a00 and a27 are 0.82 m apart.
+    # They took turns at their goals for good (each pushed off by the other's arrival,
+    # then stepping aside for it once jammed): 27 of 28 in 400 s.
+    res = scan.run_one(("ring", 3, "ideal"))
+    assert res["A"] == 28 and res["collisions"] == 0 and res["violations"] == 0
+    assert res["converged"] == 28
 
 
 @pytest.mark.slow
