@@ -206,6 +206,18 @@ def dense(seed: int) -> Drawn:
              for k, (s, g) in enumerate(zip(starts, goals, strict=True))], 250.0, [])
 
 
+def tight(seed: int) -> Drawn:
+    """12-24 agents in an 8-11 m square, starts 1 m and goals 0.81-0.9 m apart (the
+    validator allows d_m = 0.8 m), any heading: goals beside parked neighbours."""
+    rng = np.random.default_rng(95000 + seed)
+    n = int(rng.integers(12, 25))
+    half = float(rng.uniform(8, 11)) / 2
+    starts = _spread(rng, n, half, 1.0)
+    goals = _spread(rng, n, half, float(rng.uniform(0.81, 0.9)))
+    return ([_a(k, s, float(rng.uniform(-math.pi, math.pi)), g)
+             for k, (s, g) in enumerate(zip(starts, goals, strict=True))], 250.0, [])
+
+
 def loiter(seed: int) -> Drawn:
     """A circle swap of 8-16 agents (7-9 m) with 1-3 class-B circling for good
     (0.1-0.3 m/s on circles of 1-3 m within 3 m of the middle)."""
@@ -328,6 +340,7 @@ FAMILIES: dict[str, Callable[[int], Drawn]] = {
     "four-way": four_way,
     "swap": swap,
     "dense": dense,
+    "tight": tight,
     "loiter": loiter,
     "four-way-kill": lambda s: four_way(s, kill=True),
     "crowd-kill": crowd_kill,

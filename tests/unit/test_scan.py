@@ -58,3 +58,21 @@ def test_ring_draws_class_a_circle_swaps_from_sparse_to_tight():
             continue
         assert len(sc.class_a) == len(agents)
     assert len(sizes) >= 6  # the fleet size varies
+
+
+def test_tight_draws_goals_just_beyond_d_m_apart_that_the_validator_accepts():
+    import math
+
+    nearest = []
+    for seed in range(6):
+        drawn = scan.FAMILIES["tight"](seed)
+        agents = drawn[0]
+        assert 12 <= len(agents) <= 24 and all(a["class"] == "A" for a in agents)
+        goals = [a["goal"] for a in agents]
+        gaps = [math.dist(p, q) for i, p in enumerate(goals) for q in goals[i + 1:]]
+        assert min(gaps) >= 0.81
+        nearest.append(min(gaps))
+        sc = parse_scenario(tomllib.loads(scan.to_toml(f"tight-{seed}", seed, drawn,
+                                                       scan.CHANNELS["mid"])), "tight")
+        assert len(sc.class_a) == len(agents) and sc.sim.duration == 250.0
+    assert min(nearest) < 0.85  # some goals really are that near each other
