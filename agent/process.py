@@ -107,7 +107,7 @@ class Agent:
             self.gate.rejects.count(wire.STALE)  # too old to use: it would count as silence
             return
         self.heard[msg.sender] = Heard(msg.t, msg.x, msg.y, msg.theta, msg.u, msg.b, msg.nc,
-                                       msg.jam)
+                                       msg.jam, msg.b_silent)
 
     def on_obs(self, key: str, payload: bytes) -> None:
         self._obs = (payload, time.monotonic())
@@ -129,17 +129,19 @@ class Agent:
             # on a stale picture.
             self.misses += 1
             u = omega = 0.0
-            phi, b, mu, nc = obs.theta, bool(nbrs) and any(n.is_b for n in nbrs), False, True
+            phi, b, mu, nc = obs.theta, any(n.is_b for n in nbrs), False, True
             jam = False
+            b_silent = b and all(n.silent for n in nbrs if n.is_b)
         else:
             d = decide(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params, self.robust,
                        self.memory, self.obstacles, self.bump)
             u, omega, phi, b, mu, nc, jam = d.u, d.omega, d.phi, d.b, d.mu, d.nc, d.jam
+            b_silent = d.b_silent
         self.steps += 1
         self.seq += 1
         ages = tuple(round(n.age, 6) for n in nbrs if not n.is_b)[: wire.MAX_AGES]
         state = wire.State(self.id, self.incarnation, self.seq, obs.t, obs.x, obs.y, obs.theta,
-                           u, phi, b, mu, nc, jam)
+                           u, phi, b, mu, nc, jam, b_silent)
         ctrl = wire.Control(self.id, self.incarnation, self.seq, obs.t, u, omega, obs.step,
                             self.gate.rejects.total + self.obs_rejected, self.misses, ages)
         return state, ctrl
@@ -191,7 +193,7 @@ class Agent:
                                                             False),), 0)
         wire.decode(wire.encode(obs), wire.Observation)
         wire.encode(wire.State(self.id, self.incarnation, 0, 0.0, x, y, th, d.u, d.phi,
-                               d.b, d.mu, d.nc, d.jam))
+                               d.b, d.mu, d.nc, d.jam, d.b_silent))
 
     async def run(self, conf: Any, stop: asyncio.Event | None = None) -> int:
         """Run until the world goes away, ``stop`` is set, or SIGTERM/SIGINT."""

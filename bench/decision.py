@@ -72,7 +72,7 @@ def _situation(rng: np.random.Generator, n: int, params: Params):
 def _sensing(nbrs: list[Neighbour], now: float):
     """What the simulator hands ``build_neighbours`` for the same situation."""
     sensed = [Sensed(nb.id, nb.x, nb.y, nb.theta, nb.u, nb.is_b, now) for nb in nbrs]
-    heard = {nb.id: Heard(now - AGE, nb.x, nb.y, nb.theta, nb.u, nb.b, nb.nc)
+    heard = {nb.id: Heard(now - AGE, nb.x, nb.y, nb.theta, nb.u, nb.b, nb.nc, nb.jam, nb.b_silent)
              for nb in nbrs if not nb.is_b}
     b_speed = {nb.id: nb.ubound for nb in nbrs if nb.is_b}
     return sensed, heard, b_speed

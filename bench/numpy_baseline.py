@@ -59,6 +59,7 @@ class NbInfo:
     jam: bool = False  # its own message said it is jammed
     name: str = ""  # its agent id (who steps aside for whom)
     silent: bool = False  # a class-A treated as class-B because it fell silent
+    b_silent: bool = False  # its message said its b comes from silent class-A alone
 
 
 @dataclass
@@ -74,7 +75,7 @@ class MemNp:
     arrived: bool = False
     aim: GoalNp | None = None
     band: set = field(default_factory=set)
-    heard: dict = field(default_factory=dict)  # sender -> (t, u, b, nc, jam)
+    heard: dict = field(default_factory=dict)  # sender -> (t, u, b, nc, jam, b_silent)
     seen: dict = field(default_factory=dict)  # sensed but not heard: since when
     period: float = 0.05  # s, control period
     best: float = np.inf  # m, nearest to the goal in this conflict
@@ -388,7 +389,7 @@ def in_the_way_np(r, g, b, clear):
 
 
 def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
-    """One control step: returns (u, ω, b, nc, jam)."""
+    """One control step: returns (u, ω, b, nc, jam, b_silent)."""
     u_max = p.u_max
     d_m, d_c = p.d_m, p.d_c
     d_eps = p.d_r - p.epsilon
@@ -429,7 +430,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if mem.tracks:
             track_np(mem, nbrs, rb.escape_horizon)  # out of view: older
         if u_c == 0.0:
-            return 0.0, 0.0, False, False, False
+            return 0.0, 0.0, False, False, False, False
         F, phi, phi_dot = field_np(r, u_c * eta, goal, [], [], p, coef, dcoef)
         if np.dot(F, F) > TINY:
             omega = -p.k_omega * wrap(theta - phi) + phi_dot
@@ -439,7 +440,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             omega = np.clip(omega, -p.omega_max, p.omega_max)
         else:
             omega = 0.0
-        return u_c, omega, False, False, False
+        return u_c, omega, False, False, False, False
 
     geo = []
     d_min = np.inf
@@ -450,6 +451,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     dead_seen = False  # ... one in view, within d_c of the goal
     dead_de, dead_r = np.inf, None  # the nearest of them
     mu = False
+    mu_b = False  # µ from a true class-B somewhere, not only silent class-A (the swirl's gate)
     for nb in nbrs:
         r_ki = r - nb.r
         d = np.linalg.norm(r_ki)
@@ -468,6 +470,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
                                   < (d_m + rb.margin - p.goal_radius) ** 2)
         elif nb.b:
             mu = True
+            mu_b = mu_b or not nb.b_silent
         geo.append((r_ki, d, de))
     b_flag = n_b > 0
 
@@ -608,7 +611,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         u = nominal
     u = np.clip(u, -u_max, u_max)
 
-    swirl = p.swirl if mem.jam >= p.jam_time and not (true_b or mu) else 0.0
+    swirl = p.swirl if mem.jam >= p.jam_time and not (true_b or mu_b) else 0.0
     if rb.escape_horizon > 0.0 and (n_b or mem.tracks):
         track_np(mem, nbrs, rb.escape_horizon)
     plan = None
@@ -733,7 +736,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             u, omega = g
     else:
         mem.vel = {}
-    return u, omega, b_flag, nc, mem.jammed
+    return u, omega, b_flag, nc, mem.jammed, b_flag and not true_b
 
 
 def guard_np(theta, u, omega, V, geo, p, rb, period):
@@ -849,7 +852,7 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                     # trust_age its cooperation is not counted on
                     nbrs.append(NbInfo(j, pos[j].copy(), th[j], ctrl[j, 0], max(age_h, 0.0),
                                        False, h[2], h[3] or age_h > rb.trust_age, p.u_max,
-                                       h[3], h[4], agents[j].id))
+                                       h[3], h[4], agents[j].id, b_silent=h[5]))
                     continue
                 since = mem.seen.get(j, now)
                 seen_now[j] = since
@@ -870,16 +873,16 @@ def simulate_numpy(sc: Scenario, trace: list | None = None) -> dict:
                     if not nb.is_b and not nb.nc and any(
                             np.linalg.norm(nb.r - rb_) <= p.R_c for rb_ in bs):
                         nb.nc = True
-            u, omega, b, nc, jam = decide_np(pos[i], th[i], goals[i], nbrs, p, rb, mem, coef,
-                                             dcoef)
-            decided.append((i, u, omega, b, nc, jam, near))
+            u, omega, b, nc, jam, bs = decide_np(pos[i], th[i], goals[i], nbrs, p, rb, mem,
+                                                 coef, dcoef)
+            decided.append((i, u, omega, b, nc, jam, bs, near))
         steps += len(decided)
-        for i, u, omega, b, nc, jam, near in decided:
+        for i, u, omega, b, nc, jam, bs, near in decided:
             ctrl[i, 0] = np.clip(u, -p.u_max, p.u_max)
             ctrl[i, 1] = np.clip(omega, -p.omega_max, p.omega_max)
             for j in near:
                 if is_a[j]:
-                    inbox.append((j, i, (now, u, b, nc, jam)))
+                    inbox.append((j, i, (now, u, b, nc, jam, bs)))
         for _ in range(n_sub):
             u = ctrl[:, 0]
             dth = ctrl[:, 1] * dt

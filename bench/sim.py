@@ -93,8 +93,8 @@ def agreement(n_sets: int = 200) -> dict:
     def both(theta, goal, g, nbrs, nps, params, m1, m2):
         """One call of decide and of the baseline on the same input: decide's Decision."""
         d = decide(0.0, 0.0, theta, goal, nbrs, params, rb, m1, (), bump)
-        u, w, _b, _nc, _jam = decide_np(np.zeros(2), theta, g, nps, params, rb, m2, coef,
-                                        dcoef)
+        u, w, _b, _nc, _jam, _bs = decide_np(np.zeros(2), theta, g, nps, params, rb, m2, coef,
+                                             dcoef)
         worst["du"] = max(worst["du"], abs(d.u - u))
         worst["domega"] = max(worst["domega"], abs(d.omega - w))
         worst["calls"] += 1

@@ -92,6 +92,9 @@ class Neighbour(NamedTuple):
     # Its last message said it is jammed (Params.jam_time): a parked agent steps
     # aside for it (Params.yield_speed).
     jam: bool = False
+    # Its b comes from silent class-A bodies alone (no true class-B in its view): it
+    # still sets µ (the speed law), but does not hold off the swirl (decide).
+    b_silent: bool = False
 
 
 class Sensed(NamedTuple):
@@ -117,6 +120,7 @@ class Heard(NamedTuple):
     b: bool
     nc: bool = False  # not cooperating with class-A neighbours
     jam: bool = False  # jammed: asks parked neighbours to step aside
+    b_silent: bool = False  # its b comes from silent class-A bodies alone
 
 
 class Memory:
@@ -210,6 +214,8 @@ class Decision(NamedTuple):
     n_b: int  # class-B neighbours used (including silent class-A)
     d_min: float  # m, smallest effective (inflated) distance to a neighbour, inf if none
     jam: bool = False  # broadcast: jammed in this conflict (parked neighbours step aside)
+    # broadcast: b is set by silent class-A bodies alone (none of them a true class-B)
+    b_silent: bool = False
 
 
 # Decision(...) without the Python-level NamedTuple.__new__ (decide's hot paths).
@@ -258,7 +264,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
             if sis_b:
                 ub = u_max if b_speed is None else b_speed.get(sid, u_max)
                 out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, age_s, True, False,
-                                           False, ub, ub * age_s, False, False, False)))
+                                           False, ub, ub * age_s, False, False, False, False)))
                 continue
             # Silence is counted from the later of its last message and the
             # moment it came into view (continuously sensed since).
@@ -279,7 +285,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # (docs/reliability.md).
                 ub = min(u_max, abs(sspeed) + robust.silent_margin)
                 out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, age_s, True, False,
-                                           False, ub, ub * age_s, False, True, False)))
+                                           False, ub, ub * age_s, False, True, False, False)))
             elif h is not None and now - h.t <= timeout:
                 # The pose and speed are sensed now; what is old is its flags and
                 # what it meant to do next. Hedge by inflating distances by a share
@@ -293,7 +299,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, max(age_h, age_s),
                                            False, h.b, h.nc or age_h > trust_age, u_max,
                                            u_max * max(age_s, comm_share * age_h), h.nc, False,
-                                           h.jam)))
+                                           h.jam, h.b_silent)))
             else:
                 # Just came into view and not heard yet: its sensed speed stands in, and
                 # we do not count on its cooperation (nc: we take the whole pair) until
@@ -302,7 +308,7 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # fleeing two class-B back into it (docs/reliability.md §2).
                 age = max(silent, age_s)
                 out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, age, False, False,
-                                           True, u_max, u_max * age, False, False, False)))
+                                           True, u_max, u_max * age, False, False, False, False)))
         if seen is not None:
             memory.seen = seen_now
         if robust.infer_nc:
@@ -335,13 +341,13 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
         if dx * dx + dy * dy > rc2:
             continue
         out.append(new(Neighbour, (nid, hx, hy, h.theta, h.u, age, False, h.b, h.nc, u_max,
-                                   u_max * age, h.nc, False, h.jam)))
+                                   u_max * age, h.nc, False, h.jam, h.b_silent)))
     return out
 
 
 def brake(theta: float) -> Decision:
     """The fallback when an agent misses its own deadline: stop, keep heading."""
-    return Decision(0.0, 0.0, False, False, True, theta, _FREE, 0, 0, math.inf, False)
+    return Decision(0.0, 0.0, False, False, True, theta, _FREE, 0, 0, math.inf, False, False)
 
 
 def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Neighbour],
@@ -417,7 +423,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             _age_tracks(memory, neighbours, robust.escape_horizon)  # all out of view
         if u_c == 0.0:
             return _tuple_new(Decision, (0.0, 0.0, False, False, False, theta, _FREE, 0, 0,
-                                         math.inf, False))
+                                         math.inf, False, False))
         ct = math.cos(theta)
         st = math.sin(theta)
         u_free = u_c
@@ -470,7 +476,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if memory.vel:
             memory.vel = {}
         return _tuple_new(Decision, (u_c, omega, False, False, False, phi, _FREE, 0, 0, math.inf,
-                                     False))
+                                     False, False))
 
     # --- one pass over the neighbours: distances, sets N_iA / N_iB, flags b_i
     # and µ_i, and the safe speeds (24) and (25) as bounds on u ---------------
@@ -510,6 +516,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         u_eps = _held_u_eps(x, y, neighbours, margin, inflate, memory, d_c, hyst, u_c)
     n_b = 0
     mu = False
+    mu_b = False  # µ from a neighbour's true class-B, not only a silent class-A (the swirl)
     d_min = math.inf
     # per neighbour (r_x, r_y, d, d_e, v_x, v_y, weighs k_b, is class-B, its speed bound
     # if class-B else the share of (24) i takes): the field, the escape and the plane
@@ -551,7 +558,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # every class-B in view, as it is now (Memory.tracks: the pincer escape's plan)
     tracks = memory.tracks if robust.escape_horizon > 0.0 and not obstacles else None
     # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
-    for nid, nbx, nby, th, nu, age, is_b, nbb, nnc, ubound, infl, busy, silent, njam in neighbours:
+    for (nid, nbx, nby, th, nu, age, is_b, nbb, nnc, ubound, infl, busy, silent, njam,
+         nbs) in neighbours:
         if age > age_max:
             age_max = age
         rx = x - nbx
@@ -612,6 +620,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             if nbb:
                 mu = True
+                if not nbs:
+                    mu_b = True
                 if de <= d_c and rx * kvx + ry * kvy > closing * d:
                     busy_near = True
                     if rx * ct + ry * st <= 0.0:
@@ -958,10 +968,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             # neighbour: µ), the nodes swirl (Params.swirl). Measured on perturbed circle
             # swaps of 16-30 agents (36 runs, ideal and impaired channels): 90 % arrived
             # without, 100 % with, mean time to converge 108 s -> 73 s. Without the µ
-            # gate it cost on paper-20-classB (docs/protocol.md §8).
+            # gate it cost on paper-20-classB (docs/protocol.md §8). A neighbour whose b
+            # comes from silent class-A alone (b_silent: a lossy channel, a dead robot)
+            # does not hold it off: on dense circle swaps at 0.3 s / 50 % µ was on for
+            # nearly everyone, and the swirl never ran.
             fx, fy, phi, phi_dot = field_and_rate(
                 x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
-                0.0 if true_b or mu or memory.jam < params.jam_time else params.swirl,
+                0.0 if true_b or mu_b or memory.jam < params.jam_time else params.swirl,
                 not yielding)
     else:
         back = math.cos(theta - esc) < 0.0
@@ -1104,7 +1117,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         memory.vel = {}
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
                                  n_b, d_min,
-                                 memory.jammed))
+                                 memory.jammed, b_flag and not true_b))
 
 
 # in agent radii ϱ: a turn at ω_max sweeping a circle this wide (5 cm for 0.4 m

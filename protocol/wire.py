@@ -140,6 +140,8 @@ class State:
     mu: bool  # µ: some class-A neighbour reported b
     nc: bool = False  # not cooperating with class-A neighbours this period (docs/protocol.md)
     jam: bool = False  # jammed: parked neighbours step aside for it (docs/protocol.md §8)
+    # b is set by silent class-A bodies alone, no true class-B (docs/protocol.md §8)
+    b_silent: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,7 +230,8 @@ _BOUND = {_TIME: MAX_TIME, _POS: MAX_POS, _ANGLE: MAX_ANGLE, _RATE: MAX_RATE}
 _SCHEMAS: dict[type, tuple[int, tuple[tuple[str, int], ...]]] = {
     State: (1, (("sender", _ID), ("incarnation", _UINT), ("seq", _UINT), ("t", _TIME),
                 ("x", _POS), ("y", _POS), ("theta", _ANGLE), ("u", _RATE),
-                ("phi", _ANGLE), ("b", _BOOL), ("mu", _BOOL), ("nc", _BOOL), ("jam", _BOOL))),
+                ("phi", _ANGLE), ("b", _BOOL), ("mu", _BOOL), ("nc", _BOOL), ("jam", _BOOL),
+                ("b_silent", _BOOL))),
     Control: (2, (("sender", _ID), ("incarnation", _UINT), ("seq", _UINT), ("t", _TIME),
                   ("u", _RATE), ("omega", _RATE), ("step", _UINT), ("rejected", _UINT),
                   ("misses", _UINT), ("ages", _AGES))),

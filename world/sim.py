@@ -147,7 +147,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
         world.set_controls(c_idx, c_u, c_w)
         sent += n_dec
         for ag, dec, x, y, th, js in talk:
-            h = Heard(t, x, y, th, dec.u, dec.b, dec.nc, dec.jam)
+            h = Heard(t, x, y, th, dec.u, dec.b, dec.nc, dec.jam, dec.b_silent)
             k = ag.idx
             for j in js:
                 if not is_a[j]:

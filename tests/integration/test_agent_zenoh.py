@@ -94,18 +94,19 @@ async def test_every_rejection_rule_is_counted_at_the_subscriber(pair):
     await asyncio.sleep(0.3)
     key = wire.rx_key(FLEET, "a01", 0, 0, "s1")
     good = wire.encode(_state("s1", seq=5))
+    # (raw States: version, tag and the 14 fields of wire.State, only one thing wrong)
     bad = {
         "undecodable": [b"\xc1\xc1\xc1", good[:-3], msgpack.packb([[[[[[1]]]]]])],
         "too_large": [b"\x00" * 5000],
         "version": [msgpack.packb([99, 1, "s1", 7, 1, 0.0, 0, 0, 0, 0, 0, False, False, False,
-                                   False])],
+                                   False, False])],
         "schema": [msgpack.packb([1, 1, "s1", 7, True, 0.0, 0, 0, 0, 0, 0, False, False, False,
-                                  False]),
+                                  False, False]),
                    msgpack.packb([1, 42])],
         "non_finite": [msgpack.packb([1, 1, "s1", 7, 2, 0.0, math.nan, 0, 0, 0, 0, False,
-                                      False, False, False])],
+                                      False, False, False, False])],
         "range": [msgpack.packb([1, 1, "s1", 7, 3, 0.0, 1e9, 0, 0, 0, 0, False, False, False,
-                                 False])],
+                                 False, False])],
         "id_mismatch": [wire.encode(_state("s2", seq=9))],
     }
     for payloads in bad.values():

@@ -21,6 +21,7 @@ from protocol.decision import (
     Sensed,
     _round_dead,
     _turn_first,
+    brake,
     build_neighbours,
     decide,
     field_and_rate,
@@ -389,9 +390,31 @@ def test_decide_swirls_only_once_jammed_and_never_near_a_class_b():
     d, m = _jam(told, p, 40)
     assert m.jam >= 1.0
     assert d.phi == _jam(told, Params(swirl=0.0), 40)[0].phi
+    # ... unless it says its b comes from silent class-A alone (b_silent): on a lossy
+    # channel nearly every agent in a crowd says b for such bodies, and nothing swirled
+    hush = [nb_a(0.95, 0.05, math.pi, 0.0, b=True, nid="j")._replace(b_silent=True)]
+    d, m = _jam(hush, p, 40)
+    assert m.jam >= 1.0
+    assert d.phi == _jam(ahead, p, 40)[0].phi != _jam(hush, Params(swirl=0.0), 40)[0].phi
+    # (it still sets µ, for the speed law: case (23c) rather than (23a))
+    assert d.mu and d.case == _jam(told, p, 40)[0].case
     # jam_time is in seconds: a 0.1 s period gets there in half the calls
     _, m = _jam(ahead, p, 10, memory=Memory(0.1))
     assert m.jam == pytest.approx(1.0)
+
+
+def test_b_silent_says_whether_b_comes_from_silent_class_a_alone():
+    mute = nb_b(-0.3, 1.2, 0.0, u=0.0, nid="m")._replace(silent=True)
+    real = nb_b(1.0, -1.0, 0.0, nid="o")
+    a = nb_a(0.0, -1.1, 0.0, 0.2, nid="k")
+    for nbrs, b, b_silent in (([], False, False), ([a], False, False),
+                              ([a, mute], True, True), ([mute, real], True, False),
+                              ([real], True, False),
+                              # a neighbour's b_silent is its own, not ours
+                              ([a._replace(b=True, b_silent=True)], False, False)):
+        d = run(nbrs)
+        assert (d.b, d.b_silent) == (b, b_silent), nbrs
+    assert brake(0.0).b_silent is False
 
 
 def test_memory_period_must_be_positive():
@@ -510,7 +533,7 @@ def test_every_kind_of_neighbour_has_every_field():
     hot path), so no default fills a field it forgot: every branch gives all of them."""
     now = 10.0
     rb = Robust(stale_timeout=0.5)
-    heard = {"a": Heard(9.95, 1.0, 0.0, 0.0, 0.3, True, True, True),  # fresh, jammed
+    heard = {"a": Heard(9.95, 1.0, 0.0, 0.0, 0.3, True, True, True, True),  # fresh, jammed
              "s": Heard(8.0, 0.0, 1.0, 0.0, 0.3, False, False)}  # silent
     m = Memory()
     m.seen = {"s": 5.0}
@@ -519,15 +542,17 @@ def test_every_kind_of_neighbour_has_every_field():
                             sensed("o", 0.0, -1.0, is_b=True)], memory=m)
     by = {n.id: n for n in out}
     assert all(len(n) == len(Neighbour._fields) for n in out) and len(by) == 4
-    assert (by["a"].is_b, by["a"].b, by["a"].busy, by["a"].silent, by["a"].jam) == (
-        False, True, True, False, True)
-    assert (by["s"].is_b, by["s"].silent, by["s"].busy, by["s"].jam) == (True, True, False, False)
+    assert (by["a"].is_b, by["a"].b, by["a"].busy, by["a"].silent, by["a"].jam,
+            by["a"].b_silent) == (False, True, True, False, True, True)
+    assert (by["s"].is_b, by["s"].silent, by["s"].busy, by["s"].jam, by["s"].b_silent) == (
+        True, True, False, False, False)
     assert (by["new"].is_b, by["new"].nc, by["new"].busy, by["new"].silent,
-            by["new"].jam) == (False, True, False, False, False)
-    assert (by["o"].is_b, by["o"].silent, by["o"].busy, by["o"].jam) == (
-        True, False, False, False)
+            by["new"].jam, by["new"].b_silent) == (False, True, False, False, False, False)
+    assert (by["o"].is_b, by["o"].silent, by["o"].busy, by["o"].jam, by["o"].b_silent) == (
+        True, False, False, False, False)
     (f,) = build_neighbours(now, 0.0, 0.0, P, rb, {"a": heard["a"]}, None)
-    assert len(f) == len(Neighbour._fields) and (f.busy, f.silent, f.jam) == (True, False, True)
+    assert len(f) == len(Neighbour._fields) and (f.busy, f.silent, f.jam, f.b_silent) == (
+        True, False, True, True)
 
 
 def test_field_mode_predicts_forward():

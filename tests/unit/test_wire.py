@@ -50,9 +50,9 @@ MESSAGES = [
 
 # The State fields in wire order, as a raw msgpack array, to forge payloads.
 RAW_STATE = [WIRE_VERSION, 1, "a01", 5, 1, 0.5, 1.0, 2.0, 0.3, 0.2, 0.1, True, False, False,
-             False]
+             False, False]
 STATE_FIELDS = ["sender", "incarnation", "seq", "t", "x", "y", "theta", "u", "phi", "b", "mu",
-                "nc", "jam"]
+                "nc", "jam", "b_silent"]
 # The same for Control (tag 2) and Observation (tag 6).
 RAW_CONTROL = [WIRE_VERSION, 2, "a01", 5, 1, 0.5, 0.25, -0.5, 3, 0, 0, [0.1, 0.2]]
 CONTROL_FIELDS = ["sender", "incarnation", "seq", "t", "u", "omega", "step", "rejected", "misses",
@@ -89,7 +89,10 @@ def reason(payload, expected=None) -> str:
 @pytest.mark.parametrize("msg", MESSAGES, ids=lambda m: type(m).__name__)
 def test_round_trip(msg):
     payload = encode(msg)
-    assert payload[0] == 0x90 + 2 + len(wire._SCHEMAS[type(msg)][1])  # a fixarray
+    n = 2 + len(wire._SCHEMAS[type(msg)][1])
+    # one flat array: a fixarray up to 15 items, then array 16 (State has 16)
+    assert payload[:1 if n < 16 else 3] == (bytes([0x90 + n]) if n < 16
+                                           else b"\xdc" + n.to_bytes(2, "big"))
     assert decode(payload) == msg
     assert decode(payload, type(msg)) == msg
 
@@ -133,7 +136,7 @@ def test_state_nc_round_trip():
         m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, True, False, nc)
         payload = encode(m)
         raw = msgpack.unpackb(payload)
-        assert len(raw) == 2 + 13 and raw[-2] is nc
+        assert len(raw) == 2 + 14 and raw[-3] is nc
         out = decode(payload, State)
         assert out == m and out.nc is nc and type(out.nc) is bool
     assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).nc is False
@@ -149,7 +152,7 @@ def test_state_jam_round_trip():
     for jam in (False, True):
         m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, False, False, True, jam)
         raw = msgpack.unpackb(encode(m))
-        assert raw[-1] is jam
+        assert raw[-2] is jam
         out = decode(encode(m), State)
         assert out == m and out.jam is jam and type(out.jam) is bool
     assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).jam is False
@@ -161,8 +164,24 @@ def test_state_jam_must_be_bool(bad):
     assert reason(forge(jam=bad)) == "schema"
 
 
+def test_state_b_silent_round_trip():
+    for bs in (False, True):
+        m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, True, False, True, False, bs)
+        raw = msgpack.unpackb(encode(m))
+        assert raw[-1] is bs
+        out = decode(encode(m), State)
+        assert out == m and out.b_silent is bs and type(out.b_silent) is bool
+    assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).b_silent is False
+    assert decode(forge(b_silent=True)).b_silent is True
+
+
+@pytest.mark.parametrize("bad", [0, 1, None, "no", 0.0, []])
+def test_state_b_silent_must_be_bool(bad):
+    assert reason(forge(b_silent=bad)) == "schema"
+
+
 def test_pre_change_arities_rejected():
-    # A State without jam (or without nc and jam), or a Control without
+    # A State without b_silent (or without jam too), or a Control without
     # step/rejected/misses/ages, is a schema error.
     assert reason(msgpack.packb(RAW_STATE[:-1])) == "schema"
     assert reason(msgpack.packb(RAW_STATE[:-2])) == "schema"

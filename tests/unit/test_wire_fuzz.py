@@ -104,6 +104,7 @@ states = st.builds(
     mu=st.booleans(),
     nc=st.booleans(),
     jam=st.booleans(),
+    b_silent=st.booleans(),
 )
 bodies = st.builds(Body, ids, st.floats(-1e6, 1e6), st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
                    st.floats(-1e3, 1e3), st.booleans())

@@ -258,6 +258,31 @@ def test_the_agent_process_reads_and_sends_the_jam_flag():
     assert wire.decode(wire.encode(state), wire.State).jam is True
 
 
+def test_the_agent_process_reads_and_sends_b_silent():
+    from agent.process import Agent
+    from protocol import wire
+    from protocol.scenario import load_scenario
+
+    agent = Agent(load_scenario("circle"), "a01")
+    for seq, bs in ((1, True), (2, False)):
+        st = wire.State("a02", 7, seq, agent.now, 1.0, 0.0, math.pi, 0.0, 0.0, True, False,
+                        False, False, bs)
+        agent.on_rx(wire.rx_key(agent.fleet, "a01", 0, 0, "a02"), wire.encode(st))
+        assert agent.heard["a02"].b_silent is bs
+    # a03 is sensed but never heard: past stale_timeout it is a silent class-A, so our
+    # b comes from it alone; a true class-B in view as well, and it does not
+    x, y = agent.goal.x + 3.0, agent.goal.y
+    mute = wire.Body("a03", x, y + 1.0, 0.0, 0.0, False)
+    real = wire.Body("b01", x - 1.0, y, 0.0, 0.2, True)
+    agent.memory.seen = {"a03": -10.0}
+    for late in (False, True):  # (braking on a missed deadline says the same)
+        for bodies, b_silent in (((mute,), True), ((mute, real), False)):
+            agent.memory.seen = {"a03": -10.0}
+            state, _ = agent.step(wire.Observation(0.0, 0, x, y, 0.0, bodies), late=late)
+            assert (state.b, state.b_silent) == (True, b_silent), (late, bodies)
+            assert wire.decode(wire.encode(state), wire.State).b_silent is b_silent
+
+
 MID = {"delay": 0.2, "jitter": 0.05, "loss": 0.3}
 
 
@@ -379,6 +404,19 @@ def test_a_tight_circle_swap_with_goals_0_82_m_apart_all_arrive():
     res = scan.run_one(("ring", 3, "ideal"))
     assert res["A"] == 28 and res["collisions"] == 0 and res["violations"] == 0
     assert res["converged"] == 28
+
+
+@pytest.mark.slow
+def test_a_dense_circle_swap_on_a_bursty_channel_swirls():
+    from bench import scan
+
+    # 22 agents 1.2 m apart on a 4.8 m circle, 0.3 s / 50 % loss with bursts. Messages
+    # lost in bursts make live neighbours silent, every neighbour of theirs said b, and
+    # µ held the swirl off for nearly everyone: none home until 150 s (2 of 22 at the
+    # end of this run). b_silent tells a silent class-A from a class-B: home at 100 s.
+    res = scan.run_one(("ring", 27, "bad"))
+    assert res["A"] == 22 and res["collisions"] == 0 and res["violations"] == 0
+    assert res["converged"] == 22
 
 
 @pytest.mark.slow
