@@ -131,53 +131,30 @@ def test_state_is_compact():
 # ------------------------------------------------------------------ State.nc, Control, Observation
 
 
-def test_state_nc_round_trip():
-    for nc in (False, True):
-        m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, True, False, nc)
+_STATE_FLAGS = ("nc", "jam", "b_silent")  # our additions to the paper's State
+
+
+@pytest.mark.parametrize("flag", _STATE_FLAGS)
+def test_state_flag_round_trip(flag):
+    at = 2 + STATE_FIELDS.index(flag)
+    for v in (False, True):
+        # the other flags the opposite way: a field read from the wrong slot shows
+        others = {f: not v for f in _STATE_FLAGS if f != flag}
+        m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, True, False, **others,
+                  **{flag: v})
         payload = encode(m)
         raw = msgpack.unpackb(payload)
-        assert len(raw) == 2 + 14 and raw[-3] is nc
+        assert len(raw) == 2 + len(STATE_FIELDS) and raw[at] is v
         out = decode(payload, State)
-        assert out == m and out.nc is nc and type(out.nc) is bool
-    assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).nc is False
-    assert decode(forge(nc=True)).nc is True
+        assert out == m and getattr(out, flag) is v and type(getattr(out, flag)) is bool
+    assert getattr(State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False), flag) is False
+    assert getattr(decode(forge(**{flag: True})), flag) is True
 
 
-@pytest.mark.parametrize("bad", [0, 1, None, "true", 0.0, []])
-def test_state_nc_must_be_bool(bad):
-    assert reason(forge(nc=bad)) == "schema"
-
-
-def test_state_jam_round_trip():
-    for jam in (False, True):
-        m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, False, False, True, jam)
-        raw = msgpack.unpackb(encode(m))
-        assert raw[-2] is jam
-        out = decode(encode(m), State)
-        assert out == m and out.jam is jam and type(out.jam) is bool
-    assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).jam is False
-    assert decode(forge(jam=True)).jam is True
-
-
-@pytest.mark.parametrize("bad", [0, 1, None, "yes", 1.0, {}])
-def test_state_jam_must_be_bool(bad):
-    assert reason(forge(jam=bad)) == "schema"
-
-
-def test_state_b_silent_round_trip():
-    for bs in (False, True):
-        m = State("a01", 3, 9, 1.0, 2.0, 3.0, 0.5, 0.25, -0.5, True, False, True, False, bs)
-        raw = msgpack.unpackb(encode(m))
-        assert raw[-1] is bs
-        out = decode(encode(m), State)
-        assert out == m and out.b_silent is bs and type(out.b_silent) is bool
-    assert State("a01", 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False).b_silent is False
-    assert decode(forge(b_silent=True)).b_silent is True
-
-
-@pytest.mark.parametrize("bad", [0, 1, None, "no", 0.0, []])
-def test_state_b_silent_must_be_bool(bad):
-    assert reason(forge(b_silent=bad)) == "schema"
+@pytest.mark.parametrize("flag", _STATE_FLAGS)
+@pytest.mark.parametrize("bad", [0, 1, None, "true", 0.0, 1.0, [], {}])
+def test_state_flag_must_be_bool(flag, bad):
+    assert reason(forge(**{flag: bad})) == "schema"
 
 
 def test_pre_change_arities_rejected():
