@@ -107,7 +107,8 @@ def agreement(n_sets: int = 200) -> dict:
             nbrs = [nb if nb.is_b else nb._replace(age=0.2, infl=nb.ubound * 0.2)
                     for nb in nbrs]
         nps = [NbInfo(nb.id, np.array([nb.x, nb.y]), nb.theta, nb.u, nb.age, nb.is_b, nb.b,
-                      nb.nc, nb.ubound, busy=nb.busy, jam=nb.jam, name=nb.id) for nb in nbrs]
+                      nb.nc, nb.ubound, busy=nb.busy, jam=nb.jam, name=nb.id,
+                      b_silent=nb.b_silent) for nb in nbrs]
         g = make_goal(goal.x, goal.y, goal.theta)
         m1, m2 = Memory(), MemNp()
         for _ in range(5):

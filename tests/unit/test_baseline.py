@@ -35,3 +35,37 @@ def test_the_baseline_and_decide_give_the_same_controls():
     assert ag["turn_first"] >= 20
     assert ag["du"] < 1e-9
     assert ag["domega"] < 1e-9
+
+
+def test_the_baseline_mirrors_the_swirl_gate_on_b_silent():
+    # Jammed behind a class-A neighbour (held at the same pose past jam_time), which
+    # says b: the swirl is off if its b comes from a true class-B, on if from silent
+    # class-A alone (b_silent). The agreement's five calls per situation never jam.
+    import math
+
+    import numpy as np
+
+    from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
+    from protocol.decision import Goal, Memory, Neighbour, decide
+    from protocol.fields import AgentBump
+    from protocol.params import Params, Robust
+
+    p, rb = Params(swirl=0.5, jam_time=1.0), Robust()
+    bump = AgentBump(p.d_r, p.d_c)
+    coef = bump_coefficients(p.d_r, p.d_c)
+    dcoef = np.polyder(coef)
+    omegas = {}
+    for b_silent in (False, True):
+        nb = Neighbour("k", 0.95, 0.05, math.pi, 0.0, 0.0, False, True, False, p.u_max, 0.0,
+                       b_silent=b_silent)
+        nbi = NbInfo("k", np.array([0.95, 0.05]), math.pi, 0.0, 0.0, False, True, False,
+                     p.u_max, name="k", b_silent=b_silent)
+        m1, m2 = Memory(0.05), MemNp(period=0.05)
+        for _ in range(40):  # 2 s, twice jam_time
+            d = decide(0.0, 0.0, 0.0, Goal.make(20.0, 0.0, 0.0), [nb], p, rb, m1, (), bump)
+            u, w, *_ = decide_np(np.zeros(2), 0.0, make_goal(20.0, 0.0, 0.0), [nbi], p, rb,
+                                 m2, coef, dcoef)
+            assert abs(d.u - u) < 1e-9 and abs(d.omega - w) < 1e-9
+        assert m1.jam >= p.jam_time and m2.jam >= p.jam_time
+        omegas[b_silent] = d.omega
+    assert omegas[True] != omegas[False]  # the swirl turned one and not the other
