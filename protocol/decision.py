@@ -1468,7 +1468,7 @@ def _plan_clear(threats: Sequence[tuple], turn: float, vx: float, vy: float, d_m
     over ``threats`` (capped at _PLAN_ENOUGH) of a turn in place for ``turn`` s and then
     straight on at (vx, vy); returns as soon as it is below ``stop``."""
     least = _PLAN_ENOUGH
-    for _d, rx, ry, kvx, kvy, ww, t_end in threats:
+    for j, (_d, rx, ry, kvx, kvy, ww, t_end) in enumerate(threats):
         # r = r_i − r_k: over the turn i stands (r moves at −v_k), then r moves at v − v_k.
         # The nearest approach on each leg is written out as in _clearance (a helper per
         # leg cost the guard 9 %); _clearance itself does not fit: one horizon for all,
@@ -1501,6 +1501,8 @@ def _plan_clear(threats: Sequence[tuple], turn: float, vx: float, vy: float, d_m
         if c < least:
             least = c
             if least < stop:
+                if j:  # the next candidate is tried against this threat first
+                    threats.insert(0, threats.pop(j))
                 break  # cannot win any more
     return least
 
@@ -1676,7 +1678,8 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
     sin = math.sin
     h = theta + 0.5 * omega * step
     g = theta + omega * step
-    c0 = _clearance(u * cos(h), u * sin(h), u * cos(g), u * sin(g), geo, floor, step, rest,
+    near = sorted(geo, key=_third)
+    c0 = _clearance(u * cos(h), u * sin(h), u * cos(g), u * sin(g), near, floor, step, rest,
                     -math.inf)
     if c0 >= _GUARD_OK:
         return None
@@ -1705,7 +1708,6 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
     # breaks: an ω term below half an ulp of the u term does not count)
     cands.append(min((abs(0.0 - u) / um + abs(ws[k] - omega) / om, 12 + k) for k in ks))
     cands.sort()
-    near = sorted(geo, key=_third)
     best_c = c0
     best = None
     for _cost, idx in cands:
@@ -1764,7 +1766,7 @@ def _clearance(v1x: float, v1y: float, v2x: float, v2y: float, geo: Sequence[tup
     Returns as soon as it is known to be ``stop`` or less."""
     sqrt = math.sqrt
     least = _GUARD_ENOUGH
-    for rx, ry, _d, _de, kvx, kvy, _heavy, _is_b, _s in geo:
+    for j, (rx, ry, _d, _de, kvx, kvy, _heavy, _is_b, _s) in enumerate(geo):
         # r = r_i − r_k moves at w = v_i − v_k: nearest on each leg where r·w = 0. (The
         # two legs are written out: a helper per leg made the guard 9 % slower.)
         wx = v1x - kvx
@@ -1793,6 +1795,8 @@ def _clearance(v1x: float, v1y: float, v2x: float, v2y: float, geo: Sequence[tup
         if c < least:
             least = c
             if c <= stop:
+                if j:
+                    geo.insert(0, geo.pop(j))
                 break
     return least
 
