@@ -1466,7 +1466,8 @@ def _plan_clear(threats: Sequence[tuple], turn: float, vx: float, vy: float, d_m
                 stop: float) -> float:
     """_escape_plan's clearance of one candidate: the least nearest approach minus d_m
     over ``threats`` (capped at _PLAN_ENOUGH) of a turn in place for ``turn`` s and then
-    straight on at (vx, vy); returns as soon as it is below ``stop``."""
+    straight on at (vx, vy); returns as soon as it is below ``stop``, and then moves the
+    threat that showed it to the front of ``threats``."""
     least = _PLAN_ENOUGH
     for j, (_d, rx, ry, kvx, kvy, ww, t_end) in enumerate(threats):
         # r = r_i − r_k: over the turn i stands (r moves at −v_k), then r moves at v − v_k.
@@ -1678,8 +1679,8 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
     sin = math.sin
     h = theta + 0.5 * omega * step
     g = theta + omega * step
-    near = sorted(geo, key=_third)
-    c0 = _clearance(u * cos(h), u * sin(h), u * cos(g), u * sin(g), near, floor, step, rest,
+    # (with no stop it never breaks, so it leaves geo's order alone)
+    c0 = _clearance(u * cos(h), u * sin(h), u * cos(g), u * sin(g), geo, floor, step, rest,
                     -math.inf)
     if c0 >= _GUARD_OK:
         return None
@@ -1708,6 +1709,7 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
     # breaks: an ω term below half an ulp of the u term does not count)
     cands.append(min((abs(0.0 - u) / um + abs(ws[k] - omega) / om, 12 + k) for k in ks))
     cands.sort()
+    near = sorted(geo, key=_third)
     best_c = c0
     best = None
     for _cost, idx in cands:
@@ -1763,7 +1765,8 @@ def _clearance(v1x: float, v1y: float, v2x: float, v2y: float, geo: Sequence[tup
     """The smallest distance minus ``floor`` (m) to any neighbour of ``geo`` while we
     move at v1 for ``step`` s (the chord of the arc a held ω draws) and then at v2 for
     ``rest`` s, every neighbour at its known velocity; capped at _GUARD_ENOUGH.
-    Returns as soon as it is known to be ``stop`` or less."""
+    Returns as soon as it is known to be ``stop`` or less, and then moves the neighbour
+    that showed it to the front of ``geo`` (the next candidate's likeliest stopper)."""
     sqrt = math.sqrt
     least = _GUARD_ENOUGH
     for j, (rx, ry, _d, _de, kvx, kvy, _heavy, _is_b, _s) in enumerate(geo):
