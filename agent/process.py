@@ -106,8 +106,9 @@ class Agent:
         if msg.t < self.now - self.robust.stale_timeout:
             self.gate.rejects.count(wire.STALE)  # too old to use: it would count as silence
             return
+        # late: sent before our last observation (world clock), so it arrived after it
         self.heard[msg.sender] = Heard(msg.t, msg.x, msg.y, msg.theta, msg.u, msg.b, msg.nc,
-                                       msg.jam, msg.b_silent)
+                                       msg.jam, msg.b_silent, msg.t < self.now)
 
     def on_obs(self, key: str, payload: bytes) -> None:
         self._obs = (payload, time.monotonic())

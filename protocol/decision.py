@@ -121,6 +121,7 @@ class Heard(NamedTuple):
     nc: bool = False  # not cooperating with class-A neighbours
     jam: bool = False  # jammed: asks parked neighbours to step aside
     b_silent: bool = False  # its b comes from silent class-A bodies alone
+    late: bool = False  # it reached us after it was sent: the channel delays it
 
 
 class Memory:
@@ -229,7 +230,9 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
     """Merge sensing and communication into the neighbour list of agent ``self_id``.
 
     World mode (``sensed`` given): a body's pose and speed come from sensing.
-    A class-A body's flags (b, nc) come from its last message. A class-A body that is
+    A class-A body's flags (b, nc) come from its last message, and its distance is
+    inflated by a share of u_max × that message's age (for a body seen standing, on
+    a channel that delays, × one control period at most). A class-A body that is
     sensed but has been silent longer than ``robust.stale_timeout`` is treated
     as class-B with speed bound u_max; the silence is counted from when its
     last message was sent, or from when it came into view if that is later
@@ -296,9 +299,22 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # the newer. Measured on paper-20-classB over 80 impaired runs:
                 # 37 violating runs with the message's speed, 24 with the sensed one.
                 age_h = now - h.t
+                hedge = age_h
+                if h.late and -_STANDING < sspeed < _STANDING and age_h <= trust_age \
+                        and memory is not None and memory.period < age_h:
+                    # Seen standing, on a channel that delays: hedged for one control
+                    # period, not the whole age. A standing body closes at B = 0, so
+                    # its stale flags cannot change what (24) asks of us; only a start
+                    # within the period can. Hedged for the whole 0.2-0.25 s, two
+                    # agents whose goals were 0.82-0.86 m apart stopped short of them
+                    # for good (docs/reliability.md §4.5). Not on a channel that is on
+                    # time: there a message is this old only when the ones after it
+                    # were lost (to range, say), and capping that too broke d_m in 2 of
+                    # 721 runs that keep it otherwise.
+                    hedge = memory.period
                 out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, max(age_h, age_s),
                                            False, h.b, h.nc or age_h > trust_age, u_max,
-                                           u_max * max(age_s, comm_share * age_h), h.nc, False,
+                                           u_max * max(age_s, comm_share * hedge), h.nc, False,
                                            h.jam, h.b_silent)))
             else:
                 # Just came into view and not heard yet: its sensed speed stands in, and

@@ -148,13 +148,21 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
         sent += n_dec
         for ag, dec, x, y, th, js in talk:
             h = Heard(t, x, y, th, dec.u, dec.b, dec.nc, dec.jam, dec.b_silent)
+            h_late = None
             k = ag.idx
             for j in js:
                 if not is_a[j]:
                     continue
                 at = link.decide(ag.id, ids[j], t, dist[(k, j) if k < j else (j, k)])
                 if at is not None:
-                    line.push(at, (slot[j], ag.id, h))
+                    if at > t:
+                        # delayed: it says so (build_neighbours hedges a channel's delay
+                        # apart from silence)
+                        if h_late is None:
+                            h_late = h._replace(late=True)
+                        line.push(at, (slot[j], ag.id, h_late))
+                    else:
+                        line.push(at, (slot[j], ag.id, h))
         for ag in agents:
             if not ag.alive:
                 # A dead or frozen process sends nothing; the robot's watchdog brakes.

@@ -452,6 +452,52 @@ def test_fresh_class_a_neighbour_uses_its_message_flags_and_its_sensed_speed():
     assert n.nc  # older than trust_age: we take full responsibility
 
 
+# A standing body on a channel that delays: hedged for one control period. On a
+# channel that is on time, an old message means the ones after it were lost: in full.
+NOW = 10.0
+
+
+@pytest.mark.parametrize(("speed", "age", "late", "memory", "hedged"), [
+    (0.0, 0.25, True, True, 0.05),  # 0.2 s of delay: one period
+    (0.0099, 0.25, True, True, 0.05),  # standing: under 1 cm/s
+    (-0.0099, 0.25, True, True, 0.05),  # (reversing counts the same)
+    (0.0, 0.299, True, True, 0.05),  # just within trust_age (0.3 s)
+    (0.0, 0.03, True, True, 0.03),  # younger than a period: its age as it is
+    (0.0101, 0.25, True, True, 0.25),  # moving: what it meant to do counts in full
+    (-0.0101, 0.25, True, True, 0.25),
+    (0.0, 0.25, False, True, 0.25),  # on time, then the next ones lost (to range, say)
+    (0.0, 0.31, True, True, 0.31),  # past trust_age
+    (0.0, 0.25, True, False, 0.25),  # no memory: the control period is not known
+])
+def test_a_standing_neighbour_on_a_late_channel_is_hedged_for_one_period(
+        speed, age, late, memory, hedged):
+    rb = Robust()
+    mem = Memory(0.05, "i") if memory else None
+    h = Heard(NOW - age, 1.0, 0.0, 0.0, 0.0, False, False, late=late)
+    (n,) = build_neighbours(NOW, 0.0, 0.0, P, rb, {"k": h},
+                            [sensed("k", 1.0, 0.0, speed=speed)], memory=mem)
+    assert n.infl == pytest.approx(rb.comm_inflation * P.u_max * hedged)
+    assert n.age == pytest.approx(age)  # the age itself, and so trust_age, are untouched
+    assert n.nc is (age > rb.trust_age)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.12])
+def test_the_simulator_marks_a_delayed_message_late(monkeypatch, delay):
+    import world.sim as sim
+    from protocol.scenario import load_scenario
+
+    seen: list[Heard] = []
+
+    def spy(now, x, y, params, robust, heard, *args, **kw):
+        seen.extend(heard.values())
+        return build_neighbours(now, x, y, params, robust, heard, *args, **kw)
+
+    monkeypatch.setattr(sim, "build_neighbours", spy)
+    sim.simulate(load_scenario("paper-20", ["sim.duration=5", f"channel.delay={delay}"]))
+    assert seen
+    assert all(h.late is bool(delay) for h in seen)
+
+
 def test_class_a_near_a_class_b_is_assumed_busy_with_it():
     heard = {"k": Heard(9.95, 1.0, 0.0, 0.0, 0.33, False, False)}
     out = build_neighbours(10.0, 0.0, 0.0, P, Robust(), heard,

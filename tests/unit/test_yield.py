@@ -131,14 +131,12 @@ def test_the_pocket_run_keeps_every_distance():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="a pocket of parked agents: the one stepping aside "
-                   "turns on the spot and the jammed one never arrives (docs/reliability.md "
-                   "§4, fresh seeds 48-79)")
 def test_a_pocket_of_parked_agents_unties():
-    """swap 53 at 0.2 s / 30 %: 15 of 18 arrive, in 200 s and in 400 s. a14, stepping
-    aside for the jammed a13 between two parked agents, turns on the spot from 50 s on:
-    the field of its neighbours without the goal term points nowhere in particular
-    there, and a13's goal is 0.63 m from it."""
+    """swap 53 at 0.2 s / 30 %: 15 of 18 arrived, in 200 s and in 400 s. a14, stepping
+    aside for the jammed a13 between two parked agents, turned on the spot from 50 s on
+    (the field of its neighbours without the goal term points nowhere in particular
+    there, and a13's goal is 0.63 m from it). With the parked ones hedged for one
+    control period instead of the whole delay (build_neighbours), a13 gets in."""
     s = _pocket_run()
     assert s["converged"] == s["agents"]["A"] == 18
 
@@ -283,6 +281,19 @@ def test_the_agent_process_reads_and_sends_b_silent():
             assert wire.decode(wire.encode(state), wire.State).b_silent is b_silent
 
 
+def test_the_agent_process_marks_a_message_sent_before_its_last_observation_late():
+    from agent.process import Agent
+    from protocol import wire
+    from protocol.scenario import load_scenario
+
+    agent = Agent(load_scenario("circle"), "a01")
+    agent.now = 5.0  # the last observation's time (world clock)
+    for seq, sent, late in ((1, 4.8, True), (2, 5.0, False)):
+        st = wire.State("a02", 7, seq, sent, 1.0, 0.0, math.pi, 0.0, 0.0, False, False)
+        agent.on_rx(wire.rx_key(agent.fleet, "a01", 0, 0, "a02"), wire.encode(st))
+        assert agent.heard["a02"].t == sent and agent.heard["a02"].late is late
+
+
 MID = {"delay": 0.2, "jitter": 0.05, "loss": 0.3}
 
 
@@ -361,8 +372,9 @@ def test_a_goal_just_beyond_d_m_of_a_parked_neighbour_is_homed_to():
     assert math.cos(d.phi) > 0.99 and d.u > 0.0
 
 
-def _pair(gap: float, later: float) -> dict:
+def _pair(gap: float, later: float, channel: dict | None = None) -> dict:
     """Two class-A whose goals are ``gap`` m apart, the second ``later`` m farther out."""
+    link = "".join(f"{k} = {v}\n" for k, v in (channel or {}).items())
     text = f"""
 name = "pair"
 [params]
@@ -379,7 +391,8 @@ id = "a01"
 class = "A"
 start = [{gap + 3.0 + later}, -1.0, 3.14]
 goal = [{gap}, 0.0]
-"""
+[channel]
+{link}"""
     return simulate(parse_scenario(tomllib.loads(text), "pair")).summary
 
 
@@ -390,6 +403,17 @@ def test_two_goals_just_beyond_d_m_apart_are_both_reached(gap, later):
     # too, the first one home was pushed off by the second and never came back
     # (later = 5: 1 of 2 home), or neither got there (gap 0.81, arriving together).
     s = _pair(gap, later)
+    assert s["collisions"] == 0 and s["violations"] == 0
+    assert s["converged"] == 2
+
+
+@pytest.mark.parametrize("gap", [0.82, 0.86])
+@pytest.mark.parametrize("later", [0.0, 5.0])
+def test_two_goals_just_beyond_d_m_apart_are_both_reached_under_delay(gap, later):
+    # 0.2 s / 30 %: hedged for the whole delay, the parked one looked u_max × 0.25 s ×
+    # comm_inflation nearer than it was, and the other stopped short for good (3 of
+    # these 4 before a standing neighbour on a live stream was hedged for one period).
+    s = _pair(gap, later, MID)
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == 2
 
