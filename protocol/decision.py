@@ -231,8 +231,8 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
 
     World mode (``sensed`` given): a body's pose and speed come from sensing.
     A class-A body's flags (b, nc) come from its last message, and its distance is
-    inflated by a share of u_max × that message's age (for a body seen standing, on
-    a channel that delays, × one control period at most). A class-A body that is
+    inflated by a share of u_max × that message's age (for a body seen standing that
+    said it stood, on a channel that delays, × one control period at most). A class-A body that is
     sensed but has been silent longer than ``robust.stale_timeout`` is treated
     as class-B with speed bound u_max; the silence is counted from when its
     last message was sent, or from when it came into view if that is later
@@ -300,17 +300,20 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
                 # 37 violating runs with the message's speed, 24 with the sensed one.
                 age_h = now - h.t
                 hedge = age_h
-                if h.late and -_STANDING < sspeed < _STANDING and age_h <= trust_age \
-                        and memory is not None and memory.period < age_h:
-                    # Seen standing, on a channel that delays: hedged for one control
-                    # period, not the whole age. A standing body closes at B = 0, so
-                    # its stale flags cannot change what (24) asks of us; only a start
-                    # within the period can. Hedged for the whole 0.2-0.25 s, two
-                    # agents whose goals were 0.82-0.86 m apart stopped short of them
-                    # for good (docs/reliability.md §4.5). Not on a channel that is on
-                    # time: there a message is this old only when the ones after it
-                    # were lost (to range, say), and capping that too broke d_m in 2 of
-                    # 721 runs that keep it otherwise.
+                if h.late and -_STANDING < sspeed < _STANDING and -_STANDING < h.u < _STANDING \
+                        and age_h <= trust_age and memory is not None and memory.period < age_h:
+                    # Standing when it spoke and seen standing now, on a channel that
+                    # delays: hedged for one control period, not the whole age. A
+                    # standing body closes at B = 0, so its stale flags cannot change
+                    # what (24) asks of us; only a start within the period can. Hedged
+                    # for the whole 0.2-0.25 s, two agents whose goals were 0.82-0.86 m
+                    # apart stopped short of them for good (docs/reliability.md §4.5).
+                    # Seen standing alone is not enough: an agent escaping a pincer
+                    # passes through u = 0 between its reversals, and capped then, a
+                    # neighbour drove into it (crowd-kill 205 at 0.2 s / 30 %). Not on
+                    # a channel that is on time: there a message is this old only when
+                    # the ones after it were lost (to range, say), and capping that too
+                    # broke d_m in 2 of 721 runs that keep it otherwise.
                     hedge = memory.period
                 out.append(new(Neighbour, (sid, sx, sy, sth, sspeed, max(age_h, age_s),
                                            False, h.b, h.nc or age_h > trust_age, u_max,

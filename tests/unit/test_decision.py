@@ -457,23 +457,25 @@ def test_fresh_class_a_neighbour_uses_its_message_flags_and_its_sensed_speed():
 NOW = 10.0
 
 
-@pytest.mark.parametrize(("speed", "age", "late", "memory", "hedged"), [
-    (0.0, 0.25, True, True, 0.05),  # 0.2 s of delay: one period
-    (0.0099, 0.25, True, True, 0.05),  # standing: under 1 cm/s
-    (-0.0099, 0.25, True, True, 0.05),  # (reversing counts the same)
-    (0.0, 0.299, True, True, 0.05),  # just within trust_age (0.3 s)
-    (0.0, 0.03, True, True, 0.03),  # younger than a period: its age as it is
-    (0.0101, 0.25, True, True, 0.25),  # moving: what it meant to do counts in full
-    (-0.0101, 0.25, True, True, 0.25),
-    (0.0, 0.25, False, True, 0.25),  # on time, then the next ones lost (to range, say)
-    (0.0, 0.31, True, True, 0.31),  # past trust_age
-    (0.0, 0.25, True, False, 0.25),  # no memory: the control period is not known
+@pytest.mark.parametrize(("speed", "said", "age", "late", "memory", "hedged"), [
+    (0.0, 0.0, 0.25, True, True, 0.05),  # 0.2 s of delay: one period
+    (0.0099, 0.0099, 0.25, True, True, 0.05),  # standing: under 1 cm/s
+    (-0.0099, -0.0099, 0.25, True, True, 0.05),  # (reversing counts the same)
+    (0.0, 0.0, 0.299, True, True, 0.05),  # just within trust_age (0.3 s)
+    (0.0, 0.0, 0.03, True, True, 0.03),  # younger than a period: its age as it is
+    (0.0101, 0.0, 0.25, True, True, 0.25),  # moving: what it meant to do counts in full
+    (-0.0101, 0.0, 0.25, True, True, 0.25),
+    (0.0, 0.0101, 0.25, True, True, 0.25),  # seen standing, but it said it would move
+    (0.0, -0.5, 0.25, True, True, 0.25),  # (between reversals, say)
+    (0.0, 0.0, 0.25, False, True, 0.25),  # on time, then the next ones lost (to range)
+    (0.0, 0.0, 0.31, True, True, 0.31),  # past trust_age
+    (0.0, 0.0, 0.25, True, False, 0.25),  # no memory: the control period is not known
 ])
 def test_a_standing_neighbour_on_a_late_channel_is_hedged_for_one_period(
-        speed, age, late, memory, hedged):
+        speed, said, age, late, memory, hedged):
     rb = Robust()
     mem = Memory(0.05, "i") if memory else None
-    h = Heard(NOW - age, 1.0, 0.0, 0.0, 0.0, False, False, late=late)
+    h = Heard(NOW - age, 1.0, 0.0, 0.0, said, False, False, late=late)
     (n,) = build_neighbours(NOW, 0.0, 0.0, P, rb, {"k": h},
                             [sensed("k", 1.0, 0.0, speed=speed)], memory=mem)
     assert n.infl == pytest.approx(rb.comm_inflation * P.u_max * hedged)
