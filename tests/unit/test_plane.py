@@ -200,18 +200,17 @@ def test_decide_hands_the_solver_the_half_planes_of_its_docstring(monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", [11, 18])
+@pytest.mark.parametrize("variant", [6, 21])
 def test_a_delayed_class_b_crowd_that_breaks_d_m_is_clean_with_the_plane_choice(variant):
     """paper-20-classB with its starts perturbed on 0.2 s delay, 0.05 s jitter and 30 %
     loss: without the plane choice a class-A agent comes closer than d_m to a class-B;
     with it nobody does (docs/reliability.md §3). The guard is off for both, and the
     escape is the opening-rate one of then; the defaults are clean. (Of variants 0-47
-    on this channel, 6 violate with both off, 5 of them clean with the plane choice
-    alone and all 6 with the defaults; these are two of them. Re-chosen twice on
-    2026-12-19, when the silent bound's margin went to 0 and when a body not heard yet
-    stopped being counted on, and on 2026-12-24, when a standing neighbour on a late
-    channel came to be hedged for one period (6 and 21 were clean even with both off:
-    10 of 48 violated then); each changes runs with late or lost messages. Variant
+    on this channel, 11 violate with both off, all of them clean with the plane choice
+    alone and with the defaults; these are two of them. Re-chosen twice on 2026-12-19,
+    when the silent bound's margin went to 0 and when a body not heard yet stopped
+    being counted on, both of which change runs with late or lost messages; the
+    standing cap of 2026-12-24 (build_neighbours) changed which ones (10 before). Variant
     162, chosen before runs were the same on every CPU, violated on one machine only:
     world/kinematics.py.)"""
     ch = ["channel.delay=0.2", "channel.jitter=0.05", "channel.loss=0.3"]
@@ -219,7 +218,7 @@ def test_a_delayed_class_b_crowd_that_breaks_d_m_is_clean_with_the_plane_choice(
     def run(*extra):
         return simulate(perturbed_starts(load_scenario("paper-20-classB", [*ch, *extra]),
                                          variant)).summary
-    # with the opening-rate escape of then: the planned escape alone clears variant 11
+    # with the opening-rate escape of then: the planned escape alone clears variant 6
     old = "robust.escape_horizon=0"
     off = run("robust.plane_gamma=0", "robust.guard_horizon=0", old)
     alone = run("robust.guard_horizon=0", old)
