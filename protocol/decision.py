@@ -232,9 +232,11 @@ def build_neighbours(now: float, x: float, y: float, params: Params, robust: Rob
     World mode (``sensed`` given): a body's pose and speed come from sensing.
     A class-A body's flags (b, nc) come from its last message, and its distance is
     inflated by a share of u_max × that message's age (for a body seen standing that
-    said it stood, on a channel that delays, × one control period at most). A class-A body that is
-    sensed but has been silent longer than ``robust.stale_timeout`` is treated
-    as class-B with speed bound u_max; the silence is counted from when its
+    said it stood, on a channel that delays, × one control period at most).
+
+    A class-A body that is sensed but has been silent longer than
+    ``robust.stale_timeout`` is treated as class-B, bounded by its sensed speed
+    plus ``robust.silent_margin`` (at most u_max); the silence is counted from when its
     last message was sent, or from when it came into view if that is later
     (``memory.seen``), so a body that has just come into range is not declared
     failed before it had a chance to be heard; meanwhile its sensed speed and
