@@ -26,6 +26,7 @@ import time
 from typing import Any
 
 from protocol import wire
+from protocol.contingency import contingency, plan_steps
 from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
 from protocol.fields import AgentBump, ObstacleGeom
 from protocol.scenario import Scenario, ScenarioError, load_scenario
@@ -66,6 +67,7 @@ class Agent:
                                for o in scenario.obstacles)
         self.bump = AgentBump(p.d_r, p.d_c)
         self.memory = Memory(self.period, spec.id)
+        self.plan_steps = plan_steps(self.robust.plan_horizon, self.period)
         self.b_speed = {b.id: float(b.speed) for b in scenario.class_b}
         self.world_timeout = world_timeout
         self.speed = speed  # the world's time factor: lateness is judged in simulated time
@@ -133,18 +135,23 @@ class Agent:
             phi, b, mu, nc = obs.theta, any(n.is_b for n in nbrs), False, True
             jam = False
             b_silent = b and all(n.silent for n in nbrs if n.is_b)
+            plan = ()
         else:
             d = decide(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params, self.robust,
                        self.memory, self.obstacles, self.bump)
             u, omega, phi, b, mu, nc, jam = d.u, d.omega, d.phi, d.b, d.mu, d.nc, d.jam
             b_silent = d.b_silent
+            plan = contingency(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params,
+                               self.robust, self.memory, u, omega, self.plan_steps,
+                               self.obstacles, self.bump)
         self.steps += 1
         self.seq += 1
         ages = tuple(round(n.age, 6) for n in nbrs if not n.is_b)[: wire.MAX_AGES]
         state = wire.State(self.id, self.incarnation, self.seq, obs.t, obs.x, obs.y, obs.theta,
                            u, phi, b, mu, nc, jam, b_silent)
         ctrl = wire.Control(self.id, self.incarnation, self.seq, obs.t, u, omega, obs.step,
-                            self.gate.rejects.total + self.obs_rejected, self.misses, ages)
+                            self.gate.rejects.total + self.obs_rejected, self.misses, ages,
+                            plan)
         return state, ctrl
 
     # -- Zenoh -----------------------------------------------------------------------
@@ -190,9 +197,13 @@ class Agent:
         for _ in range(3):
             d = decide(x, y, th, self.goal, nbrs, self.params, self.robust, mem,
                        self.obstacles, self.bump)
+        plan = contingency(x, y, th, self.goal, nbrs, self.params, self.robust, mem, d.u,
+                           d.omega, self.plan_steps, self.obstacles, self.bump)
         obs = wire.Observation(0.0, 0, x, y, th, (wire.Body("warm-a", x + 1.0, y, th, 0.3,
                                                             False),), 0)
         wire.decode(wire.encode(obs), wire.Observation)
+        wire.encode(wire.Control(self.id, self.incarnation, 0, 0.0, d.u, d.omega, 0, 0, 0,
+                                 (0.05,), plan))
         wire.encode(wire.State(self.id, self.incarnation, 0, 0.0, x, y, th, d.u, d.phi,
                                d.b, d.mu, d.nc, d.jam, d.b_silent))
 

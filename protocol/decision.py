@@ -200,6 +200,18 @@ class Memory:
         # velocity then (m/s), and how long ago that was (s)
         self.tracks: dict[str, tuple[float, float, float, float, float]] = {}
 
+    def copy(self) -> Memory:
+        """An independent copy, for a rollout (protocol.contingency). Its containers
+        are copied one level: everything they hold is immutable."""
+        m = _object_new(Memory)
+        for name in Memory.__slots__:
+            v = getattr(self, name)
+            t = type(v)
+            if t is dict or t is set:
+                v = v.copy()
+            setattr(m, name, v)
+        return m
+
 
 class Decision(NamedTuple):
     """What ``decide`` returns: the control, what to broadcast, and diagnostics."""
@@ -221,6 +233,7 @@ class Decision(NamedTuple):
 
 # Decision(...) without the Python-level NamedTuple.__new__ (decide's hot paths).
 _tuple_new = tuple.__new__
+_object_new = object.__new__
 
 
 def build_neighbours(now: float, x: float, y: float, params: Params, robust: Robust,

@@ -158,11 +158,17 @@ class Robust:
     # distances fastest, at the speed law's speed (docs/reliability.md §2, the pincer
     # escape)
     escape_horizon: float = 5.0
+    # s, > 0: with each control the agent sends its decision rolled forward this far
+    # (protocol.contingency), and the world plays it while that agent's controls are
+    # late, then brakes; 0 = no plan: the world holds the last command for 0.2 s, then
+    # brakes (docs/multihost.md)
+    plan_horizon: float = 1.0
 
     def problems(self) -> list[tuple[str, str]]:
         out: list[tuple[str, str]] = []
         for name in ("stale_timeout", "margin", "comm_inflation", "trust_age", "silent_margin",
-                     "plane_gamma", "plane_age", "guard_horizon", "escape_horizon"):
+                     "plane_gamma", "plane_age", "guard_horizon", "escape_horizon",
+                     "plan_horizon"):
             v = getattr(self, name)
             if (not isinstance(v, (int, float)) or isinstance(v, bool)
                     or not math.isfinite(v) or v < 0):

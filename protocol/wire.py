@@ -158,6 +158,9 @@ class Control:
     rejected: int = 0  # messages this incarnation rejected so far (cumulative)
     misses: int = 0  # control deadlines this incarnation missed so far (cumulative)
     ages: tuple[float, ...] = ()  # s, age of each neighbour's information used this period
+    # the commands for the periods after ``step``, flat (u₁ m/s, ω₁ rad/s, u₂, ω₂, ...):
+    # what the world plays while this agent's next controls are late (protocol.contingency)
+    plan: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -222,8 +225,9 @@ class Observation:
 Message = State | Control | Odometry | Sensed | Clock | Observation
 
 # Field kinds drive validation. Order of fields = order on the wire.
-_ID, _UINT, _TIME, _POS, _ANGLE, _RATE, _BOOL, _FACTOR, _BODIES, _AGES = range(10)
+_ID, _UINT, _TIME, _POS, _ANGLE, _RATE, _BOOL, _FACTOR, _BODIES, _AGES, _PLAN = range(11)
 MAX_AGES = 64  # ages carried in one Control
+MAX_PLAN = 100  # periods of contingency plan in one Control (protocol.contingency.MAX_PLAN)
 _FLOAT_KINDS = frozenset((_TIME, _POS, _ANGLE, _RATE, _FACTOR))
 _BOUND = {_TIME: MAX_TIME, _POS: MAX_POS, _ANGLE: MAX_ANGLE, _RATE: MAX_RATE}
 
@@ -234,7 +238,7 @@ _SCHEMAS: dict[type, tuple[int, tuple[tuple[str, int], ...]]] = {
                 ("b_silent", _BOOL))),
     Control: (2, (("sender", _ID), ("incarnation", _UINT), ("seq", _UINT), ("t", _TIME),
                   ("u", _RATE), ("omega", _RATE), ("step", _UINT), ("rejected", _UINT),
-                  ("misses", _UINT), ("ages", _AGES))),
+                  ("misses", _UINT), ("ages", _AGES), ("plan", _PLAN))),
     Odometry: (3, (("t", _TIME), ("x", _POS), ("y", _POS), ("theta", _ANGLE),
                    ("step", _UINT))),
     Sensed: (4, (("t", _TIME), ("bodies", _BODIES))),
@@ -289,12 +293,14 @@ def _check_fields(fields: tuple[tuple[str, int], ...], values: tuple) -> list[An
             out.append(_check_bodies(v))
         elif kind == _AGES:
             out.append(_check_ages(v))
+        elif kind == _PLAN:
+            out.append(_check_plan(v))
         else:
             out.append(_coerce(kind, v, name))
     for (name, kind), v in zip(fields, out, strict=True):
         if kind in _FLOAT_KINDS and not math.isfinite(v):
             raise WireError(NON_FINITE, f"{name}={v}")
-        if kind == _AGES and not all(math.isfinite(a) for a in v):
+        if kind in (_AGES, _PLAN) and not all(math.isfinite(a) for a in v):
             raise WireError(NON_FINITE, f"{name}")
     for (name, kind), v in zip(fields, out, strict=True):
         if kind == _ID and not _ID_RE.fullmatch(v):
@@ -308,7 +314,8 @@ def _check_fields(fields: tuple[tuple[str, int], ...], values: tuple) -> list[An
                 raise WireError(RANGE, f"{name}={v}")
         elif kind in _BOUND and abs(v) > _BOUND[kind]:
             raise WireError(RANGE, f"{name}={v}")
-        elif kind == _AGES and not all(0.0 <= a <= MAX_TIME for a in v):
+        elif ((kind == _AGES and not all(0.0 <= a <= MAX_TIME for a in v))
+              or (kind == _PLAN and not all(abs(a) <= MAX_RATE for a in v))):
             raise WireError(RANGE, f"{name}")
     return out
 
@@ -336,6 +343,16 @@ def _check_ages(v: Any) -> tuple[float, ...]:
     # Types only here: finiteness and range are checked with the other fields,
     # so one payload's reason does not depend on the order of its fields.
     return tuple(_coerce(_TIME, a, f"ages[{i}]") for i, a in enumerate(v))
+
+
+def _check_plan(v: Any) -> tuple[float, ...]:
+    if type(v) is not tuple and type(v) is not list:
+        raise WireError(SCHEMA, f"plan: expected array, got {type(v).__name__}")
+    if len(v) > 2 * MAX_PLAN:
+        raise WireError(SCHEMA, f"plan: {len(v)} values > {2 * MAX_PLAN}")
+    if len(v) % 2:
+        raise WireError(SCHEMA, f"plan: {len(v)} values, not (u, omega) pairs")
+    return tuple(_coerce(_RATE, a, f"plan[{i}]") for i, a in enumerate(v))
 
 
 def _depth_ok(obj: tuple, limit: int) -> bool:
@@ -376,6 +393,8 @@ def encode(msg: Message) -> bytes:
                 raw.append(tuple(_normalise_body(b) for b in v))
             elif kind == _AGES:
                 raw.append(tuple(_tx_scalar(_TIME, a) for a in v))
+            elif kind == _PLAN:
+                raw.append(tuple(_tx_scalar(_RATE, a) for a in v))
             else:
                 raw.append(_tx_scalar(kind, v))
         except (TypeError, ValueError) as e:

@@ -3,7 +3,9 @@ true poses, kinematics at dt, class-B motion, onboard sensing (who is within
 R_c of whom), the safety record, arrivals, path lengths and the trajectory.
 
 It knows nothing about how controls arrive (Zenoh or a function call) or how
-agent-to-agent messages travel (that is ``world.channel``).
+agent-to-agent messages travel (that is ``world.channel``). It does own what a
+robot does while its controls are late (``late_command``): that is the robot's
+own watchdog, the same whichever way the controls failed to come.
 """
 
 from __future__ import annotations
@@ -24,6 +26,35 @@ from world.summary import Arrivals, build_summary, per_agent_table, write_summar
 # Up to this many commands at once, set_controls clips them in Python: faster than
 # numpy's per-call overhead (measured: 14 against 17 µs at 30, 5 against 28 µs at 1).
 _PY_CONTROLS = 64
+
+HOLD = 0.2  # s, a robot whose controls are late and came with no plan keeps its last one this long
+PLANNED, HELD, BRAKED = range(3)  # late_command's how
+
+
+def hold_periods(period: float) -> int:
+    """Control periods of ``HOLD`` at ``period`` s (at least one)."""
+    return max(1, round(HOLD / period))
+
+
+def late_command(u: float, omega: float, plan: tuple[float, ...], lag: int,
+                 hold: int) -> tuple[float, float, int]:
+    """What a robot does ``lag`` ≥ 1 periods after the period of its last command
+    (u, ω), which came with ``plan`` (flat u₁, ω₁, ...: protocol.contingency):
+    returns (u, ω, PLANNED | HELD | BRAKED).
+
+    It plays the plan, the agent's own decision rolled forward from what it knew:
+    braking would stop one backing away from a class-B in its path
+    (docs/multihost.md). Without a plan, or past a plan shorter than ``hold``
+    periods, it keeps the last command it has, which is also what its neighbours
+    were told, for ``hold`` periods; then it brakes.
+    """
+    if 0 < 2 * lag <= len(plan):
+        return plan[2 * lag - 2], plan[2 * lag - 1], PLANNED
+    if 0 < lag <= hold:
+        if plan:
+            return plan[-2], plan[-1], HELD
+        return u, omega, HELD
+    return 0.0, 0.0, BRAKED
 
 
 class WorldCore:

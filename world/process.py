@@ -33,7 +33,7 @@ from typing import Any
 from protocol import wire
 from protocol.scenario import Scenario, ScenarioError, load_scenario
 from world.channel import DelayLine, LinkConfig, LinkModel
-from world.core import WorldCore
+from world.core import BRAKED, HELD, PLANNED, WorldCore, hold_periods, late_command
 from world.faults import PROCESS_FAULTS, FaultClock, degraded_link
 from world.summary import AgeStats
 
@@ -76,7 +76,7 @@ class WorldProcess:
         self.n_sub = max(1, round(self.period / scenario.sim.dt))
         self.n_steps = max(1, round(scenario.sim.duration / self.period))
         # periods a robot keeps its last command when the next is late (0.2 s)
-        self.hold_periods = max(1, round(0.2 / self.period))
+        self.hold_periods = hold_periods(self.period)
         self.link = LinkModel(LinkConfig.from_channel(scenario.channel, p.R_c), scenario.sim.seed)
         self.line = DelayLine()
         self.a_ids = [self.core.ids[k] for k in self.core.a_idx.tolist()]
@@ -98,6 +98,8 @@ class WorldProcess:
         self.delivered = 0
         self.applied = 0
         self.misses = 0
+        # missed periods by what the robot did instead (PLANNED, HELD, BRAKED)
+        self.late = [0, 0, 0]
         self.absent: dict[str, int] = {}  # consecutive lock-step misses per agent
         self.faults = FaultClock([f for f in scenario.faults if f.kind not in PROCESS_FAULTS])
         # zfleet run's launcher signals the processes at these simulated times; then
@@ -444,12 +446,15 @@ class WorldProcess:
                 continue
             if aid in self.alive:
                 self.misses += 1
-            if (aid in self.alive and c is not None and 0 < k - c.step <= self.hold_periods):
-                # Late: keep doing what it last said it would do, which is also
-                # what its neighbours were told. Braking unannounced would betray
-                # them (one backing away from a class-B would stop in its path).
-                core.set_control(i, c.u, c.omega)
+            if aid in self.alive and c is not None:
+                # Late: the robot's watchdog plays the agent's plan, holds, or brakes.
+                u, omega, how = late_command(c.u, c.omega, c.plan, k - c.step,
+                                             self.hold_periods)
+                core.set_control(i, u, omega)
+                self.late[how] += 1
             else:
+                if aid in self.alive:
+                    self.late[BRAKED] += 1
                 core.set_control(i, 0.0, 0.0)  # silent, dead or frozen: the robot brakes
 
     def _relay(self, k: int, t: float) -> None:
@@ -507,6 +512,8 @@ class WorldProcess:
         extra = {"faults": self.faults.applied,
                  "rejected_by_reason": by_reason,
                  "agent_deadline_misses": sum(self.agent_misses.values()),
+                 "late_controls": {"planned": self.late[PLANNED], "held": self.late[HELD],
+                                   "braked": self.late[BRAKED]},
                  "pacing": "lockstep" if self.lockstep else f"speed {self.speed:g}",
                  "agents_seen": sorted(self.ever_alive),
                  "presence": self.presence,

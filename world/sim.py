@@ -16,11 +16,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from protocol.contingency import contingency, plan_steps
 from protocol.decision import CASES, Goal, Heard, Memory, Sensed, build_neighbours, decide
 from protocol.fields import AgentBump, ObstacleGeom
 from protocol.scenario import Scenario
 from world.channel import DelayLine, LinkConfig, LinkModel
-from world.core import WorldCore
+from world.core import WorldCore, hold_periods, late_command
 from world.faults import FaultClock, degraded_link
 from world.summary import AgeStats
 
@@ -42,6 +43,11 @@ class _Agent:
     alive: bool = True  # its process runs (not killed, not paused)
     killed: bool = False
     incarnation: int = 0
+    # what its last decision was made from and gave: (x, y, θ, neighbours, u, ω); a
+    # paused process's robot plays the plan it would have sent with it
+    last: tuple | None = None
+    plan: tuple[float, ...] = ()
+    lag: int = 0  # periods since its last command, while paused
 
 
 @dataclass
@@ -68,6 +74,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
     link = LinkModel(LinkConfig.from_channel(sc.channel, p.R_c), sc.sim.seed)
     line = DelayLine()
     bump = AgentBump(p.d_r, p.d_c)
+    hold = hold_periods(cp)
     ids = world.ids
     is_a = world.is_a.tolist()
     b_speed = world.b_speed
@@ -91,7 +98,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
     for step in range(n_steps):
         t = step * cp
         for ev in faults.due(t):
-            _apply_fault(ev, t, by_id, link, sc)
+            _apply_fault(ev, t, by_id, link, sc, bump)
             world.note_process_fault(ev.kind, ev.targets)
             faults.mark(ev, t)
         for rcv, snd, h in line.pop_due(t + 1e-9):
@@ -132,6 +139,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
                 if ag.memory.seen:
                     ag.memory.seen = {}
             dec = decide(x, y, th, ag.goal, nbrs, p, rb, ag.memory, ag.obstacles, bump)
+            ag.last = (x, y, th, nbrs, dec.u, dec.omega)
             c_idx.append(k)
             c_u.append(dec.u)
             c_w.append(dec.omega)
@@ -165,8 +173,14 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
                         line.push(at, (slot[j], ag.id, h))
         for ag in agents:
             if not ag.alive:
-                # A dead or frozen process sends nothing; the robot's watchdog brakes.
-                world.set_control(ag.idx, 0.0, 0.0)
+                # A dead process sends nothing and the robot brakes; a frozen one's
+                # robot plays the plan its last control carried, as the world's does.
+                u = omega = 0.0
+                if not ag.killed and ag.last is not None:
+                    ag.lag += 1
+                    u, omega, _how = late_command(ag.last[4], ag.last[5], ag.plan, ag.lag,
+                                                  hold)
+                world.set_control(ag.idx, u, omega)
         world.advance(n_sub)
 
         if progress is not None:
@@ -201,7 +215,7 @@ def simulate(sc: Scenario, *, progress: Progress | None = None) -> SimResult:
 
 
 def _apply_fault(ev: Any, t: float, by_id: dict[str, _Agent], link: LinkModel,
-                 sc: Scenario) -> None:
+                 sc: Scenario, bump: AgentBump) -> None:
     kind = ev.kind
     targets = [by_id[x] for x in ev.targets if x in by_id]
     if kind == "kill":
@@ -210,6 +224,14 @@ def _apply_fault(ev: Any, t: float, by_id: dict[str, _Agent], link: LinkModel,
             a.killed = True
     elif kind == "pause":
         for a in targets:
+            if a.alive and a.last is not None:
+                # what the agent process sent with its last control
+                x, y, th, nbrs, u, omega = a.last
+                a.plan = contingency(x, y, th, a.goal, nbrs, sc.params, sc.robust, a.memory,
+                                     u, omega, plan_steps(sc.robust.plan_horizon,
+                                                          sc.sim.control_period),
+                                     a.obstacles, bump)
+                a.lag = 0
             a.alive = False
     elif kind == "resume":
         for a in targets:

@@ -148,15 +148,19 @@ def test_a_goal_just_past_a_dead_robot_is_reached(gap, angle):
 def test_a_class_b_driving_into_a_stopped_robot_is_reported_but_not_counted(tmp_path, fault):
     """protocol.md: a crashed class-A is, to everyone else, exactly a class-B; and
     B–B pairs are not counted. b01 drives over the spot where a01 stopped at 0.1 s:
-    summary.json lists that pair under "uncounted", not in its collisions."""
+    summary.json lists that pair under "uncounted", not in its collisions. (Without a
+    plan: with one, the paused a01's robot plays it for a second and stops off b01's
+    road.)"""
     f = tmp_path / "road.toml"
     f.write_text(dead_in_the_road(30.0))
-    s = simulate(load_scenario(str(f), [f"faults=[{fault}]"])).summary
+    s = simulate(load_scenario(str(f), [f"faults=[{fault}]",
+                                        "robust.plan_horizon=0"])).summary
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["collision_pairs"] == [] and s["min_distance"]["AB"] > 0.8
     un = s["uncounted"]
     assert un["collision_pairs"] == ["a01-b01"] and un["violation_pairs"] == ["a01-b01"]
-    assert un["min_distance"] < 0.1
+    # the paused robot first holds its last command for world.core.HOLD (0.2 s)
+    assert un["min_distance"] < (0.1 if "kill" in fault else 0.15)
 
 
 @pytest.mark.parametrize("faults", [

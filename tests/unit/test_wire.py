@@ -13,6 +13,7 @@ from protocol import wire
 from protocol.wire import (
     MAX_AGES,
     MAX_PAYLOAD,
+    MAX_PLAN,
     MAX_SENSED_PAYLOAD,
     MAX_TIME,
     REJECT_REASONS,
@@ -54,9 +55,9 @@ RAW_STATE = [WIRE_VERSION, 1, "a01", 5, 1, 0.5, 1.0, 2.0, 0.3, 0.2, 0.1, True, F
 STATE_FIELDS = ["sender", "incarnation", "seq", "t", "x", "y", "theta", "u", "phi", "b", "mu",
                 "nc", "jam", "b_silent"]
 # The same for Control (tag 2) and Observation (tag 6).
-RAW_CONTROL = [WIRE_VERSION, 2, "a01", 5, 1, 0.5, 0.25, -0.5, 3, 0, 0, [0.1, 0.2]]
+RAW_CONTROL = [WIRE_VERSION, 2, "a01", 5, 1, 0.5, 0.25, -0.5, 3, 0, 0, [0.1, 0.2], [0.2, -0.4]]
 CONTROL_FIELDS = ["sender", "incarnation", "seq", "t", "u", "omega", "step", "rejected", "misses",
-                  "ages"]
+                  "ages", "plan"]
 RAW_OBS = [WIRE_VERSION, 6, 0.5, 5, 1.0, 2.0, 0.3, [["a02", 1.0, 2.0, 0.0, 0.0, False]], 1]
 OBS_FIELDS = ["t", "step", "x", "y", "theta", "bodies", "n_rx"]
 
@@ -159,7 +160,7 @@ def test_state_flag_must_be_bool(flag, bad):
 
 def test_pre_change_arities_rejected():
     # A State without b_silent (or without jam too), or a Control without
-    # step/rejected/misses/ages, is a schema error.
+    # step/rejected/misses/ages (or without its plan), is a schema error.
     assert reason(msgpack.packb(RAW_STATE[:-1])) == "schema"
     assert reason(msgpack.packb(RAW_STATE[:-2])) == "schema"
     assert reason(msgpack.packb([1, 2, "a01", 5, 1, 0.5, 0.25, -0.5])) == "schema"
@@ -177,7 +178,7 @@ def test_control_new_fields_round_trip():
     assert (out.step, out.rejected, out.misses) == (2**63 - 1, 17, 2)
     assert type(out.ages) is tuple and all(type(a) is float for a in out.ages)
     raw = msgpack.unpackb(encode(m))
-    assert len(raw) == 2 + 10 and raw[8:11] == [2**63 - 1, 17, 2]
+    assert len(raw) == 2 + 11 and raw[8:11] == [2**63 - 1, 17, 2] and raw[12] == []
     d = Control("a01", 0, 0, 0.0, 0.0, 0.0)
     assert (d.step, d.rejected, d.misses, d.ages) == (0, 0, 0, ())
     assert decode(encode(d), Control) == d
@@ -286,6 +287,49 @@ def test_control_counters_are_uints(field):
     assert e.value.reason == "schema"
 
 
+# ------------------------------------------------------------------ Control.plan
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, MAX_PLAN])
+def test_control_plan_round_trip(n):
+    plan = tuple(float(v) for v in np.linspace(-1.0, 1.0, 2 * n))
+    m = Control("a01", 1, 2, 3.0, 0.5, -0.5, step=4, plan=plan)
+    out = decode(encode(m), Control)
+    assert out == m and type(out.plan) is tuple and all(type(a) is float for a in out.plan)
+    assert decode(forge_control(plan=[0, 1, -2, 3]), Control).plan == (0.0, 1.0, -2.0, 3.0)
+    m = Control("a01", 0, 0, 0.0, 0.0, 0.0, plan=np.array([0.25, -4.0]))
+    assert decode(encode(m), Control).plan == (0.25, -4.0)
+
+
+@pytest.mark.parametrize(("bad", "why"), [
+    ([0.1], "schema"),  # not (u, ω) pairs
+    ([0.1, 0.2, 0.3], "schema"),
+    ([0.0] * (2 * MAX_PLAN + 2), "schema"),  # longer than any plan
+    ([0.0, True], "schema"),
+    ([0.0, None], "schema"),
+    ([0.0, "1"], "schema"),
+    ([[0.0, 0.0]], "schema"),  # pairs are flat
+    (0.5, "schema"),
+    (None, "schema"),
+    ({}, "schema"),
+    ([0.0, math.nan], "non_finite"),
+    ([math.inf, 0.0], "non_finite"),
+    ([0.0, 1e3 + 1], "range"),
+    ([-2e3, 0.0], "range"),
+])
+def test_control_plan_rejected_with_its_reason(bad, why):
+    assert reason(forge_control(plan=bad), Control) == why
+    if isinstance(bad, list) and len(bad) % 2 == 0 and len(bad) <= 2 * MAX_PLAN:
+        with pytest.raises(WireError) as e:
+            encode(Control("a01", 0, 0, 0.0, 0.0, 0.0, plan=tuple(bad)))
+        assert e.value.reason == why
+
+
+def test_control_plan_edges_accepted():
+    out = decode(forge_control(plan=[-1e3, 1e3] * MAX_PLAN), Control)
+    assert out.plan == (-1e3, 1e3) * MAX_PLAN
+
+
 def test_observation_round_trip():
     m = Observation(12.5, 125, -3.0, 4.5, -0.75, BODIES, n_rx=3)
     payload = encode(m)
@@ -357,7 +401,8 @@ def test_control_over_4096_bytes_too_large():
 
 def test_largest_valid_control_is_far_below_the_cap():
     m = Control("x" * 32, 2**63 - 1, 2**63 - 1, -MAX_TIME, -1e3, 1e3, step=2**63 - 1,
-                rejected=2**63 - 1, misses=2**63 - 1, ages=(math.pi,) * MAX_AGES)
+                rejected=2**63 - 1, misses=2**63 - 1, ages=(math.pi,) * MAX_AGES,
+                plan=(-math.pi, math.e) * MAX_PLAN)
     payload = encode(m)
     assert len(payload) < MAX_PAYLOAD
     assert decode(payload, Control) == m
@@ -465,7 +510,7 @@ def test_non_finite(field, bad):
 def test_non_finite_elsewhere(bad):
     assert reason(msgpack.packb([1, 4, 0.0, [["a", 1.0, bad, 0.0, 0.0, False]]])) == "non_finite"
     assert reason(msgpack.packb([1, 5, 0.0, 1, bad, True])) == "non_finite"
-    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, bad, 0, 0, 0, []])) == "non_finite"
+    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, bad, 0, 0, 0, [], []])) == "non_finite"
 
 
 @pytest.mark.parametrize("bad_id", ["", "A01", "a/b", "a*", "a$", "a b", "a01\n", "é", "a.b",
@@ -494,7 +539,7 @@ def test_range(field, value):
 
 
 def test_range_other_messages():
-    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, 1e3 + 1, 0, 0, 0, []])) == "range"
+    assert reason(msgpack.packb([1, 2, "a", 0, 0, 0.0, 0.0, 1e3 + 1, 0, 0, 0, [], []])) == "range"
     assert reason(msgpack.packb([1, 5, 0.0, -1, 1.0, True])) == "range"  # clock step
     assert reason(msgpack.packb([1, 5, 0.0, 1, -1.0, True])) == "range"  # clock speed
     assert reason(msgpack.packb([1, 3, 0.0, 0.0, 0.0, 0.0, -5])) == "range"  # odom step
