@@ -21,6 +21,7 @@ import sys
 import numpy as np
 
 from bench.timing import time_calls
+from protocol.contingency import contingency, plan_steps
 from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
 from protocol.fields import AgentBump
 from protocol.params import Params, Robust
@@ -404,11 +405,67 @@ def replay_section(rows: list[dict], quick: bool) -> str:
     ])
 
 
+def plan_cost(quick: bool = False) -> dict:
+    """µs per control period of the contingency plan the agent sends with its control
+    (``robust.plan_horizon`` at a 50 ms period), on top of decide(): the stress mix per
+    neighbour count, and calls replayed from paper-20-classB (R_c = 1.25 m, every
+    neighbour count together)."""
+    params, robust = Params(), Robust()
+    bump = AgentBump(params.d_r, params.d_c)
+    steps = plan_steps(robust.plan_horizon, 0.05)
+    repeat = 3 if quick else 5
+    min_time = 0.05 if quick else 0.1
+
+    def cost(calls):
+        def loop(calls=calls):
+            for a in calls:
+                d = decide(*a)
+                contingency(*a[:8], d.u, d.omega, steps, a[8], a[9])
+        return time_calls(loop, inner=len(calls), repeat=repeat, min_time=min_time).median * 1e6
+
+    mix = {}
+    for n in COUNTS:
+        rng = np.random.default_rng(1000 + n)
+        calls = []
+        for _ in range(8 if quick else SETS):
+            theta, goal, nbrs = _situation(rng, n, params)
+            mem = _classify(theta, goal, nbrs, params, robust, bump)[0]
+            calls.append((0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump))
+        mix[n] = cost(calls)
+    kept = record_calls("paper-20-classB", 1.25, keep=32 if quick else REPLAY_KEEP,
+                        duration=40.0 if quick else None)
+    calls = [a for pool in kept.values() for a, _dec in pool]
+    rep = cost(calls)
+    print(f"  plan ({steps} periods): " + "  ".join(f"{n}:{v:.0f}" for n, v in mix.items())
+          + f"  replayed {rep:.0f} µs", file=sys.stderr)
+    return {"steps": steps, "mix": mix, "replayed": rep, "n_replayed": len(calls)}
+
+
+def plan_section(pc: dict) -> str:
+    head = "| | " + " | ".join(f"{n} neighbours" for n in COUNTS) + " |"
+    return "\n".join([
+        f"The contingency plan (`protocol.contingency`, {pc['steps']} periods: "
+        "`robust.plan_horizon` = 1 s at 50 ms), computed with every control: µs per control "
+        "period for `decide()` plus the plan, a budget per period rather than a per-call "
+        "target. On the stress mix it is about "
+        f"{pc['steps']} `decide()` calls; on {pc['n_replayed']} calls replayed from "
+        f"`paper-20-classB` (R_c = 1.25 m, all neighbour counts) it is {pc['replayed']:.0f} "
+        "µs, against a 50 ms period.",
+        "",
+        head,
+        "|---|" + "---:|" * len(COUNTS),
+        "| stress mix, decide + plan (µs) | " + " | ".join(
+            f"{pc['mix'][n]:.0f}" for n in COUNTS) + " |",
+    ])
+
+
 def run(quick: bool = False) -> str:
     rows = measure(quick)
     print("  neighbour profile of the reference scenario ...", file=sys.stderr)
     prof = in_sim_profile(quick)
     print("  decide() on calls recorded from runs ...", file=sys.stderr)
     rep = replayed(quick)
+    print("  the contingency plan per period ...", file=sys.stderr)
+    pc = plan_cost(quick)
     return (section(rows, quick) + "\n\n" + replay_section(rep, quick) + "\n\n"
-            + profile_section(prof))
+            + plan_section(pc) + "\n\n" + profile_section(prof))

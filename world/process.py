@@ -100,6 +100,8 @@ class WorldProcess:
         self.misses = 0
         # missed periods by what the robot did instead (PLANNED, HELD, BRAKED)
         self.late = [0, 0, 0]
+        self.past_hold = 0  # of them, periods past the 0.2 s hold: braked without a plan
+        self.lag_max = 0  # periods, the longest a command was late
         self.absent: dict[str, int] = {}  # consecutive lock-step misses per agent
         self.faults = FaultClock([f for f in scenario.faults if f.kind not in PROCESS_FAULTS])
         # zfleet run's launcher signals the processes at these simulated times; then
@@ -448,10 +450,13 @@ class WorldProcess:
                 self.misses += 1
             if aid in self.alive and c is not None:
                 # Late: the robot's watchdog plays the agent's plan, holds, or brakes.
-                u, omega, how = late_command(c.u, c.omega, c.plan, k - c.step,
-                                             self.hold_periods)
+                lag = k - c.step
+                u, omega, how = late_command(c.u, c.omega, c.plan, lag, self.hold_periods)
                 core.set_control(i, u, omega)
                 self.late[how] += 1
+                if lag > self.hold_periods:
+                    self.past_hold += 1
+                self.lag_max = max(self.lag_max, lag)
             else:
                 if aid in self.alive:
                     self.late[BRAKED] += 1
@@ -513,7 +518,8 @@ class WorldProcess:
                  "rejected_by_reason": by_reason,
                  "agent_deadline_misses": sum(self.agent_misses.values()),
                  "late_controls": {"planned": self.late[PLANNED], "held": self.late[HELD],
-                                   "braked": self.late[BRAKED]},
+                                   "braked": self.late[BRAKED], "past_hold": self.past_hold,
+                                   "longest": self.lag_max},
                  "pacing": "lockstep" if self.lockstep else f"speed {self.speed:g}",
                  "agents_seen": sorted(self.ever_alive),
                  "presence": self.presence,

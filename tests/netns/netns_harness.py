@@ -704,4 +704,6 @@ def figures(s: dict) -> dict:
             "age_p99": m["age_p99"], "deadline_misses": rt["deadline_misses"],
             "miss_fraction": round(rt["deadline_misses"] / periods, 3),
             "agent_deadline_misses": s.get("agent_deadline_misses"),
+            # what the robots did in the missed periods: played the plan, held, braked
+            "late_controls": s.get("late_controls"),
             "wall_time": rt["wall_time"]}

@@ -209,7 +209,8 @@ def test_the_world_plays_a_late_agents_plan_then_brakes():
     assert seen[20:] == [(0.0, 0.0), (0.0, 0.0)]
     others = len(w.a_ids) - 1  # no control at all from them: braked every period
     assert w._summary(1.0)["late_controls"] == {"planned": 20, "held": 0,
-                                                "braked": 2 + 22 * others}
+                                                "braked": 2 + 22 * others,
+                                                "past_hold": 22 - 4, "longest": 22}
     # without a plan: held for 0.2 s, then braked
     w.controls["a01"] = wire.Control("a01", 1, 10, 0.5, 0.3, 0.1, step=40)
     for k, want in ((41, (0.3, 0.1)), (44, (0.3, 0.1)), (45, (0.0, 0.0))):
