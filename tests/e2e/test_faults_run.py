@@ -54,6 +54,10 @@ def test_pause_then_resume_rejoins(small_scenario, tmp_path):
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == 4, s["per_agent"]  # a02 too: it picked up where the world is now
     assert s["runtime"]["deadline_misses"] > 0
+    # SIGSTOP for 3 s (60 periods): the world played a02's last plan (1 s, 20 periods),
+    # then braked its robot for the rest (its session outlives the pause)
+    late = s["late_controls"]
+    assert late["planned"] >= 18 and late["braked"] >= 30 and late["longest"] >= 50, late
 
 
 @pytest.mark.slow
