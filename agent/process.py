@@ -118,8 +118,10 @@ class Agent:
             self._obs_event.set()
 
     # -- one control period ---------------------------------------------------------
-    def step(self, obs: wire.Observation, late: bool) -> tuple[wire.State, wire.Control]:
-        """Decide for one observation; returns the state to broadcast and the control."""
+    def step(self, obs: wire.Observation, late: bool,
+             plan: bool = True) -> tuple[wire.State, wire.Control]:
+        """Decide for one observation; returns the state to broadcast and the control,
+        with its contingency plan unless ``plan`` is false."""
         if self.last_step >= 0 and obs.step > self.last_step + 1:
             self.misses += obs.step - self.last_step - 1  # periods we never answered
         self.last_step = obs.step
@@ -141,9 +143,9 @@ class Agent:
                        self.memory, self.obstacles, self.bump)
             u, omega, phi, b, mu, nc, jam = d.u, d.omega, d.phi, d.b, d.mu, d.nc, d.jam
             b_silent = d.b_silent
-            plan = contingency(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params,
-                               self.robust, self.memory, u, omega, self.plan_steps,
-                               self.obstacles, self.bump)
+            plan = (contingency(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params,
+                                self.robust, self.memory, u, omega, self.plan_steps,
+                                self.obstacles, self.bump) if plan else ())
         self.steps += 1
         self.seq += 1
         ages = tuple(round(n.age, 6) for n in nbrs if not n.is_b)[: wire.MAX_AGES]
@@ -336,9 +338,11 @@ class Agent:
                 continue  # a duplicate or an old one
             await self._await_deliveries(obs.n_rx)
             self._move_to_cell(obs.x, obs.y)
-            late = (not self.lockstep
-                    and (time.monotonic() - received) * self.speed > self.period)
-            state, ctrl = self.step(obs, late)
+            behind = 0.0 if self.lockstep else (time.monotonic() - received) * self.speed
+            # Running behind (half a period gone already): no plan this time. It costs
+            # about 20 decisions, and on an overloaded machine computing it would make
+            # every agent later still; the world holds the last command instead.
+            state, ctrl = self.step(obs, behind > self.period, behind <= 0.5 * self.period)
             self._tx_pub.put(wire.encode(state))
             ctrl_pub.put(wire.encode(ctrl))
 

@@ -11,10 +11,14 @@ the protocol lives, from exactly what the agent knew when it answered.
 
 The rollout predicts the agent with its own commands (the unicycle, exact arcs)
 and every neighbour at constant velocity along its heading. A class-A
-neighbour's distance is shrunk further by ``comm_inflation × ubound`` for each
-period of prediction, as for a message that old (docs/reliability.md §1): it
-reacts to us in ways the prediction does not know. ``decide`` runs on a copy of
-the agent's memory; the agent's own memory is not touched.
+neighbour's distance is shrunk further by its whole ``ubound`` (u_max) for each
+period of prediction: it reacts to us in ways the prediction does not know, and
+while our plan plays it may be as blind as we are, so it is given no share of the
+pair (the stale-information rules give a late message's sender ``comm_inflation``,
+a half; docs/reliability.md §1). Measured in zfleet sim with controls late in
+stalls (20 % of periods, 0.3 s on average): with a half, a swap ring came to
+0.39 m; with the whole, 0.65 m, as without plans (0.62 m). ``decide`` runs on a
+copy of the agent's memory; the agent's own memory is not touched.
 """
 
 from __future__ import annotations
@@ -54,12 +58,14 @@ def contingency(x: float, y: float, theta: float, goal: Goal,
                 neighbours: Sequence[Neighbour], params: Params, robust: Robust,
                 memory: Memory, u: float, omega: float, steps: int,
                 obstacles: Sequence[ObstacleGeom] = (),
-                bump: AgentBump | None = None) -> tuple[float, ...]:
+                bump: AgentBump | None = None, share: float = 1.0) -> tuple[float, ...]:
     """The commands for the ``steps`` control periods after the one (u, ω) answers,
     flat: (u₁, ω₁, u₂, ω₂, ...).
 
     ``x, y, theta`` and ``neighbours`` are what the decision of (u, ω) was made
-    from, ``memory`` the agent's memory after it (copied, not changed).
+    from, ``memory`` the agent's memory after it (copied, not changed). ``share``:
+    of ``ubound`` per second of prediction, how much nearer a class-A neighbour is
+    taken to be (1: all of it).
     """
     if steps <= 0:
         return ()
@@ -67,7 +73,7 @@ def contingency(x: float, y: float, theta: float, goal: Goal,
         raise ValueError(f"contingency: steps {steps} > MAX_PLAN {MAX_PLAN}")
     mem = memory.copy()
     dt = memory.period
-    grow = robust.comm_inflation * dt if robust.inflate else 0.0
+    grow = share * dt if robust.inflate else 0.0
     nbrs = list(neighbours)
     out: list[float] = []
     for _ in range(steps):

@@ -124,19 +124,23 @@ def test_a_plan_outruns_a_class_b_from_behind_that_a_braked_robot_does_not(b_spe
 
 def test_a_class_a_neighbours_margin_grows_along_the_rollout():
     """Predicted at constant velocity, a class-A neighbour may react in ways we do not
-    know: each period of prediction shrinks its distance by comm_inflation × ubound
-    more, so the plan slows for it where a constant-velocity prediction alone would
-    not."""
+    know, and may be as blind as we are: each period of prediction shrinks its
+    distance by its whole ubound × the period more, so the plan slows for it where a
+    constant-velocity prediction alone would not."""
     g = Goal.make(6.0, 0.0, 0.0)
     a = Neighbour("a02", 1.4, 0.0, math.pi, 0.0, 0.05, False, False, False, P.u_max, 0.0)
     mem = Memory(T, "a01")
     d = decide(0.0, 0.0, 0.0, g, [a], P, R, mem, (), BUMP)
     grown = contingency(0.0, 0.0, 0.0, g, [a], P, R, mem, d.u, d.omega, 20, (), BUMP)
-    # comm_inflation = 0: the same decisions, but no growth along the rollout
-    flat = contingency(0.0, 0.0, 0.0, g, [a], P, Robust(comm_inflation=0.0), mem, d.u, d.omega,
-                       20, (), BUMP)
+    half = contingency(0.0, 0.0, 0.0, g, [a], P, R, mem, d.u, d.omega, 20, (), BUMP, share=0.5)
+    flat = contingency(0.0, 0.0, 0.0, g, [a], P, R, mem, d.u, d.omega, 20, (), BUMP, share=0.0)
     assert sum(flat[::2]) == pytest.approx(20 * d.u, rel=1e-3)  # unhindered
-    assert sum(grown[::2]) < 0.8 * sum(flat[::2])
+    assert sum(grown[::2]) < sum(half[::2]) < 0.8 * sum(flat[::2])
+    # and it is the class-A neighbour's: a class-B at the same place is predicted as is
+    b = a._replace(is_b=True, ubound=0.3)
+    assert (contingency(0.0, 0.0, 0.0, g, [b], P, R, mem, d.u, d.omega, 20, (), BUMP)
+            == contingency(0.0, 0.0, 0.0, g, [b], P, R, mem, d.u, d.omega, 20, (), BUMP,
+                           share=0.0))
 
 
 # ------------------------------------------------------------------ the robot's watchdog
@@ -187,6 +191,8 @@ def test_the_agent_process_sends_its_plan_with_each_control():
     assert (nxt.u, nxt.omega) == pytest.approx(ctrl.plan[:2], abs=1e-12)
     off = Agent(load_scenario("circle", ["robust.plan_horizon=0"]), "a01")
     assert off.step(obs, late=False)[1].plan == ()
+    # running behind, the agent sends no plan (the world holds its command instead)
+    assert Agent(load_scenario("circle"), "a01").step(obs, late=False, plan=False)[1].plan == ()
     # an answer that is late already brakes (brake_on_miss): nothing to plan
     assert Agent(load_scenario("circle"), "a01").step(obs, late=True)[1].plan == ()
 
