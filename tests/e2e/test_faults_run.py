@@ -54,10 +54,42 @@ def test_pause_then_resume_rejoins(small_scenario, tmp_path):
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == 4, s["per_agent"]  # a02 too: it picked up where the world is now
     assert s["runtime"]["deadline_misses"] > 0
-    # SIGSTOP for 3 s (60 periods): the world played a02's last plan (1 s, 20 periods),
-    # then braked its robot for the rest (its session outlives the pause)
+    # SIGSTOP for 3 s (60 periods): no class-B in a02's view then, so its control came
+    # with no plan; the world held it for 0.2 s and then braked the robot for the rest
+    # (its session outlives the pause)
     late = s["late_controls"]
-    assert late["planned"] >= 18 and late["braked"] >= 30 and late["longest"] >= 50, late
+    assert late["held"] >= 4 and late["braked"] >= 40 and late["longest"] >= 50, late
+
+
+CHASED = """
+name = "chased"
+[sim]
+duration = 14.0
+[[agents]]
+id = "a01"
+class = "A"
+start = [0.0, 0.0, 0.0]
+goal = [8.0, 0.0]
+[[agents]]
+id = "b01"
+class = "B"
+start = [-1.5, 0.0, 0.0]
+speed = 0.6
+"""
+
+
+def test_a_paused_agent_s_robot_plays_its_plan_with_a_class_b_in_view(tmp_path):
+    """b01 catches up with a01 from behind; a01 is SIGSTOPped at 3 s, b01 1.2 m behind
+    it (in view): the world plays the plan a01's last control carried (1 s, 20
+    periods), then brakes the robot (measured: 20 planned; zfleet sim, the same fault:
+    0.41 m further than without a plan)."""
+    f = tmp_path / "chased.toml"
+    f.write_text(CHASED)
+    s = _run(f, tmp_path, 'faults=[{at = 3.0, kind = "pause", targets = ["a01"], '
+             'duration = 10.0}]', speed="4")
+    late = s["late_controls"]
+    assert 18 <= late["planned"] <= 21 and late["braked"] >= 150, late
+    assert s["collisions"] == 0 and s["violations"] == 0  # b01 into the paused robot: uncounted
 
 
 @pytest.mark.slow

@@ -97,9 +97,10 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     clock, shorter than TCP's retransmission backoff under 20 % loss, and the world
     brakes robots whose controls stall (measured: 20-35 % of periods missed, and
     class-B b01 then drives into a stopped robot); in real time 15 % are missed,
-    and the world plays each robot's plan over them (docs/multihost.md: until
-    2026-12-24 it held the last command for 0.2 s and braked, and b01 drove into a
-    braked robot in about one run in five). Real time costs wall clock, so
+    and the world plays a robot's plan over them while b01 is in its view, holds its
+    command for 0.2 s and brakes it otherwise (docs/multihost.md: until 2026-12-24 it
+    always held and braked, and b01 drove into a braked robot in about one run in
+    five). Real time costs wall clock, so
     that run is kept to 60 simulated seconds (a minute of wall clock). It converged
     between 21.75 s and 30.8 s in 7 runs, and at 43.95 s in one (2026-12-19): the
     four-way meeting can circle for a while when controls are late (README, known
@@ -129,10 +130,9 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     late = s["late_controls"]
     assert late["planned"] + late["held"] + late["braked"] == s["runtime"]["deadline_misses"]
     if percent >= 20:
-        # the robots played their plans through the stalls (36-87 periods per run past
-        # the 0.2 s hold, all but the run's first period played, in the runs of
-        # docs/multihost.md)
-        assert late["planned"] > 0.9 * s["runtime"]["deadline_misses"], late
+        # with b01 in view, the robots played their plans through the stalls
+        # (docs/multihost.md)
+        assert late["planned"] > 0, late
     check_run(fleet, s)
 
 

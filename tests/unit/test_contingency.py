@@ -8,12 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from protocol.contingency import MAX_PLAN, advance, contingency, plan_steps
+from protocol.contingency import MAX_PLAN, advance, contingency, needs_plan, plan_steps
 from protocol.decision import Goal, Memory, Neighbour, decide
 from protocol.fields import AgentBump
 from protocol.params import Params, Robust
+from protocol.scenario import load_scenario
 from world.core import BRAKED, HELD, HOLD, PLANNED, hold_periods, late_command
 from world.kinematics import unicycle_step
+from world.sim import simulate
 
 P, R = Params(), Robust()
 BUMP = AgentBump(P.d_r, P.d_c)
@@ -78,27 +80,48 @@ def _play(x, y, th, cmds, bodies, t0=0.0):
 
 
 def test_the_plan_is_decide_rolled_forward_and_leaves_the_memory_alone():
-    """Alone, the plan is exactly what decide gives along the path it drives, and
-    the agent's own memory is not touched."""
+    """The plan is exactly what decide gives along the path it drives, with the class-B
+    in view driving straight on, and the agent's own memory is not touched."""
     mem = Memory(T, "a01")
     g = Goal.make(4.0, 1.0, 0.3)
-    d = decide(0.0, 0.0, 0.0, g, (), P, R, mem, (), BUMP)
+    b = Neighbour("b01", -1.0, 0.6, 0.4, 0.3, 0.0, True, False, False, 0.3)
+    d = decide(0.0, 0.0, 0.0, g, [b], P, R, mem, (), BUMP)
     before = _state(mem)
-    plan = contingency(0.0, 0.0, 0.0, g, (), P, R, mem, d.u, d.omega, 20, (), BUMP)
+    plan = contingency(0.0, 0.0, 0.0, g, [b], P, R, mem, d.u, d.omega, 20, (), BUMP)
     assert _state(mem) == before
     assert len(plan) == 40 and all(type(v) is float for v in plan)
     ref = mem.copy()
     x, y, th, u, w = 0.0, 0.0, 0.0, d.u, d.omega
     for k in range(20):
         x, y, th = advance(x, y, th, u, w, T)
-        e = decide(x, y, th, g, (), P, R, ref, (), BUMP)
+        b = b._replace(x=b.x + 0.3 * T * math.cos(0.4), y=b.y + 0.3 * T * math.sin(0.4),
+                       age=b.age + T)
+        e = decide(x, y, th, g, [b], P, R, ref, (), BUMP)
         u, w = e.u, e.omega
-        assert (plan[2 * k], plan[2 * k + 1]) == (u, w)
+        assert (plan[2 * k], plan[2 * k + 1]) == pytest.approx((u, w), abs=1e-12)
     # and it is deterministic
-    assert contingency(0.0, 0.0, 0.0, g, (), P, R, mem, d.u, d.omega, 20, (), BUMP) == plan
-    assert contingency(0.0, 0.0, 0.0, g, (), P, R, mem, d.u, d.omega, 0, (), BUMP) == ()
+    b0 = Neighbour("b01", -1.0, 0.6, 0.4, 0.3, 0.0, True, False, False, 0.3)
+    assert contingency(0.0, 0.0, 0.0, g, [b0], P, R, mem, d.u, d.omega, 20, (), BUMP) == plan
+    assert contingency(0.0, 0.0, 0.0, g, [b0], P, R, mem, d.u, d.omega, 0, (), BUMP) == ()
     with pytest.raises(ValueError, match="MAX_PLAN"):
-        contingency(0.0, 0.0, 0.0, g, (), P, R, mem, d.u, d.omega, MAX_PLAN + 1, (), BUMP)
+        contingency(0.0, 0.0, 0.0, g, [b0], P, R, mem, d.u, d.omega, MAX_PLAN + 1, (), BUMP)
+
+
+def test_no_plan_without_a_class_b_in_view():
+    """Against class-A neighbours braking is safe (they avoid a standing robot) and a
+    plan played blind among them is not: none is sent. A silent class-A, treated as
+    class-B, does not call for one either."""
+    mem = Memory(T, "a01")
+    g = Goal.make(4.0, 1.0, 0.3)
+    a = Neighbour("a02", 1.0, 0.5, math.pi, 0.3, 0.05, False, False, False, P.u_max, 0.025)
+    dead = Neighbour("a03", -1.0, 0.5, 0.0, 0.0, 0.6, True, False, False, 0.0, silent=True)
+    b = Neighbour("b01", 0.0, -1.1, 0.0, 0.2, 0.0, True, False, False, 0.2)
+    for nbrs, planned in (((), False), ((a,), False), ((a, dead), False), ((a, b), True),
+                          ((dead, b), True)):
+        assert needs_plan(nbrs) is planned
+        d = decide(0.0, 0.0, 0.0, g, nbrs, P, R, mem.copy(), (), BUMP)
+        plan = contingency(0.0, 0.0, 0.0, g, nbrs, P, R, mem, d.u, d.omega, 20, (), BUMP)
+        assert len(plan) == (40 if planned else 0), nbrs
 
 
 @pytest.mark.parametrize(("b_speed", "gap"), [(0.35, 1.0), (0.4, 1.1), (0.3, 0.95)])
@@ -129,18 +152,19 @@ def test_a_class_a_neighbours_margin_grows_along_the_rollout():
     constant-velocity prediction alone would not."""
     g = Goal.make(6.0, 0.0, 0.0)
     a = Neighbour("a02", 1.4, 0.0, math.pi, 0.0, 0.05, False, False, False, P.u_max, 0.0)
+    far = Neighbour("b09", -3.0, 0.0, math.pi, 0.2, 0.0, True, False, False, 0.2)  # a plan's cause
     mem = Memory(T, "a01")
-    d = decide(0.0, 0.0, 0.0, g, [a], P, R, mem, (), BUMP)
-    grown = contingency(0.0, 0.0, 0.0, g, [a], P, R, mem, d.u, d.omega, 20, (), BUMP)
-    half = contingency(0.0, 0.0, 0.0, g, [a], P, R, mem, d.u, d.omega, 20, (), BUMP, share=0.5)
-    flat = contingency(0.0, 0.0, 0.0, g, [a], P, R, mem, d.u, d.omega, 20, (), BUMP, share=0.0)
+    d = decide(0.0, 0.0, 0.0, g, [a, far], P, R, mem, (), BUMP)
+    args = (0.0, 0.0, 0.0, g, [a, far], P, R, mem, d.u, d.omega, 20, (), BUMP)
+    grown = contingency(*args)
+    half = contingency(*args, share=0.5)
+    flat = contingency(*args, share=0.0)
     assert sum(flat[::2]) == pytest.approx(20 * d.u, rel=1e-3)  # unhindered
     assert sum(grown[::2]) < sum(half[::2]) < 0.8 * sum(flat[::2])
     # and it is the class-A neighbour's: a class-B at the same place is predicted as is
     b = a._replace(is_b=True, ubound=0.3)
-    assert (contingency(0.0, 0.0, 0.0, g, [b], P, R, mem, d.u, d.omega, 20, (), BUMP)
-            == contingency(0.0, 0.0, 0.0, g, [b], P, R, mem, d.u, d.omega, 20, (), BUMP,
-                           share=0.0))
+    args = (0.0, 0.0, 0.0, g, [b, far], P, R, mem, d.u, d.omega, 20, (), BUMP)
+    assert contingency(*args) == contingency(*args, share=0.0)
 
 
 # ------------------------------------------------------------------ the robot's watchdog
@@ -179,7 +203,10 @@ def test_the_agent_process_sends_its_plan_with_each_control():
     from protocol import wire
     from protocol.scenario import load_scenario
 
-    obs = wire.Observation(0.0, 0, -3.0, 0.0, 0.0, (), 0)
+    # a class-B in view, 1.1 m behind, driving away: it calls for a plan
+    def seen(t):
+        return (wire.Body("b01", -4.1 - 0.2 * t, 0.0, math.pi, 0.2, True),)
+    obs = wire.Observation(0.0, 0, -3.0, 0.0, 0.0, seen(0.0), 0)
     ctrl = Agent(load_scenario("circle"), "a01").step(obs, late=False)[1]
     assert len(ctrl.plan) == 2 * plan_steps(R.plan_horizon, 0.05) == 40
     assert wire.decode(wire.encode(ctrl), wire.Control).plan == ctrl.plan
@@ -187,8 +214,11 @@ def test_the_agent_process_sends_its_plan_with_each_control():
     agent = Agent(load_scenario("circle"), "a01")
     agent.step(obs, late=False)
     x, y, th = advance(-3.0, 0.0, 0.0, ctrl.u, ctrl.omega, 0.05)
-    nxt = agent.step(wire.Observation(0.05, 1, x, y, th, (), 0), late=False)[1]
+    nxt = agent.step(wire.Observation(0.05, 1, x, y, th, seen(0.05), 0), late=False)[1]
     assert (nxt.u, nxt.omega) == pytest.approx(ctrl.plan[:2], abs=1e-12)
+    # nobody in view: no plan
+    alone = wire.Observation(0.0, 0, -3.0, 0.0, 0.0, (), 0)
+    assert Agent(load_scenario("circle"), "a01").step(alone, late=False)[1].plan == ()
     off = Agent(load_scenario("circle", ["robust.plan_horizon=0"]), "a01")
     assert off.step(obs, late=False)[1].plan == ()
     # running behind, the agent sends no plan (the world holds its command instead)
@@ -224,23 +254,39 @@ def test_the_world_plays_a_late_agents_plan_then_brakes():
         assert tuple(w.core.controls[i]) == want
 
 
+CHASED = """
+name = "chased"
+[sim]
+duration = 14.0
+[[agents]]
+id = "a01"
+class = "A"
+start = [0.0, 0.0, 0.0]
+goal = [8.0, 0.0]
+[[agents]]
+id = "b01"
+class = "B"
+start = [-1.5, 0.0, 0.0]
+speed = 0.6
+"""
+
+
 def test_a_paused_process_s_robot_plays_its_plan_in_the_simulator_too(tmp_path):
     """zfleet sim models a paused process as the world process sees one: its robot
-    plays the plan its last control carried (robust.plan_horizon), then stands."""
-    from protocol.scenario import load_scenario
-    from tests.support.scenarios import dead_in_the_road
-    from world.sim import simulate
+    plays the plan its last control carried (robust.plan_horizon), then stands.
+    a01 drives east with class-B b01 catching up behind it: in view (1.2 m) at 3 s,
+    not yet (1.3 m, beyond R_c) at 2 s, when there is no plan to play."""
+    f = tmp_path / "chased.toml"
+    f.write_text(CHASED)
 
-    f = tmp_path / "road.toml"
-    f.write_text(dead_in_the_road(24.0))
-
-    def left(horizon):
+    def left(horizon, at=3.0):
         return simulate(load_scenario(str(f), [
-            'faults=[{at = 5.0, kind = "pause", targets = ["a01"], duration = 20.0}]',
+            f'faults=[{{at = {at}, kind = "pause", targets = ["a01"], duration = 10.0}}]',
             f"robust.plan_horizon={horizon}"])).summary["per_agent"]["a01"][
                 "final_distance_to_goal"]
 
     none, half, one = left(0), left(0.5), left(1.0)
-    # at ≈ k_u tanh(distance) ≈ 0.5 m/s; without a plan it holds for HOLD (0.2 s)
+    # at about k_u tanh(distance) ≈ 0.5 m/s; without a plan it holds for HOLD (0.2 s)
     assert none - one == pytest.approx(0.5 * (1.0 - HOLD), abs=0.05)
     assert none - half == pytest.approx(0.5 * (0.5 - HOLD), abs=0.05)
+    assert left(1.0, at=2.0) == left(0, at=2.0)
