@@ -407,7 +407,8 @@ def replay_section(rows: list[dict], quick: bool) -> str:
 
 def plan_cost(quick: bool = False) -> dict:
     """µs per control period of the contingency plan the agent sends with its control
-    (``robust.plan_horizon`` at a 50 ms period), on top of decide(): the stress mix per
+    while a class-B is in view (``robust.plan_horizon`` at a 50 ms period), on top of
+    decide(): the stress mix per
     neighbour count, and calls replayed from paper-20-classB (R_c = 1.25 m, every
     neighbour count together)."""
     params, robust = Params(), Robust()
@@ -445,12 +446,14 @@ def plan_section(pc: dict) -> str:
     head = "| | " + " | ".join(f"{n} neighbours" for n in COUNTS) + " |"
     return "\n".join([
         f"The contingency plan (`protocol.contingency`, {pc['steps']} periods: "
-        "`robust.plan_horizon` = 1 s at 50 ms), computed with every control: µs per control "
-        "period for `decide()` plus the plan, a budget per period rather than a per-call "
-        "target. On the stress mix it is about "
-        f"{pc['steps']} `decide()` calls; on {pc['n_replayed']} calls replayed from "
-        f"`paper-20-classB` (R_c = 1.25 m, all neighbour counts) it is {pc['replayed']:.0f} "
-        "µs, against a 50 ms period.",
+        "`robust.plan_horizon` = 1 s at 50 ms), computed with every control while a "
+        "class-B is in view: µs per control period for `decide()` plus the plan, a budget "
+        "per period rather than a per-call target. With a class-B among the neighbours "
+        f"(the stress mix from 4 neighbours on) it is about {pc['steps']} `decide()` "
+        "calls; without one (0 and 2 neighbours) no plan is made. On "
+        f"{pc['n_replayed']} calls replayed from `paper-20-classB` (R_c = 1.25 m, all "
+        f"neighbour counts, with and without class-B) it is {pc['replayed']:.0f} µs, "
+        "against a 50 ms period.",
         "",
         head,
         "|---|" + "---:|" * len(COUNTS),
