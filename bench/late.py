@@ -14,12 +14,10 @@ its ubound, not all of it), ``hold`` (robust.plan_horizon = 0). One JSON line pe
 run on standard output (docs/reliability.md §2 has what it measured).
 """
 
-import json
 import random
 import sys
 import tomllib
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
 
@@ -87,7 +85,7 @@ def main(argv: list[str]) -> int:
         print("F must be in [0, 1) and L >= 1", file=sys.stderr)
         return 2
     variants, fams = argv[2].split(","), argv[3].split(",")
-    from bench.scan import FAMILIES
+    from bench.scan import FAMILIES, emit
 
     bad = [v for v in variants if v not in ("plan", "half", "hold")]
     bad += [f for f in fams if f not in FAMILIES]
@@ -95,11 +93,8 @@ def main(argv: list[str]) -> int:
         print(f"unknown variant or family: {', '.join(bad)}", file=sys.stderr)
         return 2
     first, count = int(argv[4]), int(argv[5])
-    jobs = [(F, L, v, f, s) for f in fams for s in range(first, first + count) for v in variants]
-    with ProcessPoolExecutor(2) as pool:
-        for r in pool.map(run, jobs):
-            print(json.dumps(r), flush=True)
-    return 0
+    return emit(run, [(F, L, v, f, s) for f in fams for s in range(first, first + count)
+                      for v in variants])
 
 
 if __name__ == "__main__":

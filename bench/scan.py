@@ -380,8 +380,14 @@ def main(argv: list[str]) -> int:
     first, count = int(argv[1]), int(argv[2])
     jobs = [(f, s, c) for c in channels for f in argv[0].split(",")
             for s in range(first, first + count)]
+    return emit(run_one, jobs)
+
+
+def emit(fn: Callable[[Any], dict[str, Any]], jobs: list) -> int:
+    """Run ``fn`` over ``jobs`` on two worker processes; one JSON line per result, in
+    the jobs' order, as each comes."""
     with ProcessPoolExecutor(2) as pool:
-        for res in pool.map(run_one, jobs):
+        for res in pool.map(fn, jobs):
             print(json.dumps(res), flush=True)
     return 0
 

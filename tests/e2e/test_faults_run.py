@@ -8,7 +8,7 @@ import subprocess
 import pytest
 
 from tests.e2e.conftest import ENV, ZFLEET, alive
-from tests.support.scenarios import dead_in_the_road
+from tests.support.scenarios import chased, dead_in_the_road
 
 
 def _run(scenario, tmp_path, *sets, speed="4"):
@@ -61,21 +61,6 @@ def test_pause_then_resume_rejoins(small_scenario, tmp_path):
     assert late["held"] >= 4 and late["braked"] >= 40 and late["longest"] >= 50, late
 
 
-CHASED = """
-name = "chased"
-[sim]
-duration = 14.0
-[[agents]]
-id = "a01"
-class = "A"
-start = [0.0, 0.0, 0.0]
-goal = [8.0, 0.0]
-[[agents]]
-id = "b01"
-class = "B"
-start = [-1.5, 0.0, 0.0]
-speed = 0.6
-"""
 
 
 def test_a_paused_agent_s_robot_plays_its_plan_with_a_class_b_in_view(tmp_path):
@@ -84,7 +69,7 @@ def test_a_paused_agent_s_robot_plays_its_plan_with_a_class_b_in_view(tmp_path):
     periods), then brakes the robot (measured: 20 planned; zfleet sim, the same fault:
     0.41 m further than without a plan)."""
     f = tmp_path / "chased.toml"
-    f.write_text(CHASED)
+    f.write_text(chased())
     s = _run(f, tmp_path, 'faults=[{at = 3.0, kind = "pause", targets = ["a01"], '
              'duration = 10.0}]', speed="4")
     late = s["late_controls"]

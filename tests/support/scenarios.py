@@ -91,3 +91,25 @@ class = "B"
 start = [-8.0, 0.05, 0.0]
 speed = 0.5
 '''
+
+
+
+def chased(duration: float = 14.0) -> str:
+    """a01 drives east to (8, 0) with class-B b01 catching up behind it (0.6 m/s from
+    1.5 m back): b01 comes into a01's view (R_c) at about 3 s. A fault on a01 then
+    says what its robot does with a class-B in view (its contingency plan)."""
+    return f'''
+name = "chased"
+[sim]
+duration = {duration}
+[[agents]]
+id = "a01"
+class = "A"
+start = [0.0, 0.0, 0.0]
+goal = [8.0, 0.0]
+[[agents]]
+id = "b01"
+class = "B"
+start = [-1.5, 0.0, 0.0]
+speed = 0.6
+'''

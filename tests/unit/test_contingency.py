@@ -13,6 +13,7 @@ from protocol.decision import Goal, Memory, Neighbour, decide
 from protocol.fields import AgentBump
 from protocol.params import Params, Robust
 from protocol.scenario import load_scenario
+from tests.support.scenarios import chased
 from world.core import BRAKED, HELD, HOLD, PLANNED, hold_periods, late_command
 from world.kinematics import unicycle_step
 from world.sim import simulate
@@ -254,21 +255,6 @@ def test_the_world_plays_a_late_agents_plan_then_brakes():
         assert tuple(w.core.controls[i]) == want
 
 
-CHASED = """
-name = "chased"
-[sim]
-duration = 14.0
-[[agents]]
-id = "a01"
-class = "A"
-start = [0.0, 0.0, 0.0]
-goal = [8.0, 0.0]
-[[agents]]
-id = "b01"
-class = "B"
-start = [-1.5, 0.0, 0.0]
-speed = 0.6
-"""
 
 
 def test_a_paused_process_s_robot_plays_its_plan_in_the_simulator_too(tmp_path):
@@ -277,7 +263,7 @@ def test_a_paused_process_s_robot_plays_its_plan_in_the_simulator_too(tmp_path):
     a01 drives east with class-B b01 catching up behind it: in view (1.2 m) at 3 s,
     not yet (1.3 m, beyond R_c) at 2 s, when there is no plan to play."""
     f = tmp_path / "chased.toml"
-    f.write_text(CHASED)
+    f.write_text(chased())
 
     def left(horizon, at=3.0):
         return simulate(load_scenario(str(f), [
