@@ -26,7 +26,7 @@ import time
 from typing import Any
 
 from protocol import wire
-from protocol.contingency import contingency, plan_steps
+from protocol.contingency import contingency, needs_plan, plan_steps
 from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
 from protocol.fields import AgentBump, ObstacleGeom
 from protocol.scenario import Scenario, ScenarioError, load_scenario
@@ -129,10 +129,12 @@ class Agent:
         sensed = [Sensed(b.id, b.x, b.y, b.theta, b.speed, b.is_b, obs.t) for b in obs.bodies]
         nbrs = build_neighbours(obs.t, obs.x, obs.y, self.params, self.robust, self.heard,
                                 sensed, self.b_speed, self.id, self.memory)
-        if late and self.robust.brake_on_miss:
-            # Our answer would arrive after its period started: stop rather than act
-            # on a stale picture.
+        if late:
             self.misses += 1
+        if late and self.robust.brake_on_miss and not needs_plan(nbrs):
+            # Our answer would arrive after its period started: stop rather than act
+            # on a stale picture. (Not with a class-B in view: stopping in its path is
+            # what the plan is for, and the world may be playing ours; below.)
             u = omega = 0.0
             phi, b, mu, nc = obs.theta, any(n.is_b for n in nbrs), False, True
             jam = False
@@ -143,9 +145,11 @@ class Agent:
                        self.memory, self.obstacles, self.bump)
             u, omega, phi, b, mu, nc, jam = d.u, d.omega, d.phi, d.b, d.mu, d.nc, d.jam
             b_silent = d.b_silent
+            # Late with a class-B in view, the plan is made all the same: without one
+            # the world would hold this command for 0.2 s and brake, in its path.
             plan = (contingency(obs.x, obs.y, obs.theta, self.goal, nbrs, self.params,
                                 self.robust, self.memory, u, omega, self.plan_steps,
-                                self.obstacles, self.bump) if plan else ())
+                                self.obstacles, self.bump) if plan or late else ())
         self.steps += 1
         self.seq += 1
         ages = tuple(round(n.age, 6) for n in nbrs if not n.is_b)[: wire.MAX_AGES]

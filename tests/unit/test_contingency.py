@@ -224,8 +224,14 @@ def test_the_agent_process_sends_its_plan_with_each_control():
     assert off.step(obs, late=False)[1].plan == ()
     # running behind, the agent sends no plan (the world holds its command instead)
     assert Agent(load_scenario("circle"), "a01").step(obs, late=False, plan=False)[1].plan == ()
-    # an answer that is late already brakes (brake_on_miss): nothing to plan
-    assert Agent(load_scenario("circle"), "a01").step(obs, late=True)[1].plan == ()
+    # an answer that is late brakes (brake_on_miss) where only class-A are about ...
+    late_alone = Agent(load_scenario("circle"), "a01").step(alone, late=True)[1]
+    assert (late_alone.u, late_alone.omega, late_alone.plan) == (0.0, 0.0, ())
+    # ... but not in a class-B's view: it decides and plans, behind or not (a braked
+    # robot would stand in its path while the world held the stop)
+    late_b = Agent(load_scenario("circle"), "a01").step(obs, late=True, plan=False)[1]
+    assert (late_b.u, late_b.omega) == (ctrl.u, ctrl.omega) and late_b.plan == ctrl.plan
+    assert late_b.misses == 1
 
 
 def test_the_world_plays_a_late_agents_plan_then_brakes():
