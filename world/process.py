@@ -9,10 +9,11 @@ model lets through (at exact simulated times), and integrates.
 
 Two pacings: real time (``--speed X``: simulated time runs X times faster than
 the wall clock; a control that has not arrived by its period's deadline is a
-miss and the robot brakes) and ``--lockstep`` (the world advances a period
-only when every live agent's control for it has arrived, or a timeout counts a
-miss), which with the link model's per-link seeding gives the same summary,
-run after run.
+miss, and the robot plays the plan the last control carried, or holds that
+control for 0.2 s, then brakes: ``world.core.late_command``) and ``--lockstep``
+(the world advances a period only when every live agent's control for it has
+arrived, or a timeout counts a miss), which with the link model's per-link
+seeding gives the same summary, run after run.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ class WorldProcess:
         self.period = scenario.sim.control_period
         self.n_sub = max(1, round(self.period / scenario.sim.dt))
         self.n_steps = max(1, round(scenario.sim.duration / self.period))
-        # periods a robot keeps its last command when the next is late (0.2 s)
+        # periods a robot keeps a last command that came with no plan (0.2 s)
         self.hold_periods = hold_periods(self.period)
         self.link = LinkModel(LinkConfig.from_channel(scenario.channel, p.R_c), scenario.sim.seed)
         self.line = DelayLine()
