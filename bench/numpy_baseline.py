@@ -715,6 +715,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         if p.phi_dot_fade > 0.0 and nf < p.phi_dot_fade:
             phi_dot *= nf / p.phi_dot_fade  # φ̇ faded where the blend nearly cancels
         omega = -k_w * wrap(theta - phi) + phi_dot
+        if plan is not None:
+            omega = -wrap(theta - phi) / mem.period  # the planned escape turns as planned
         if abs(omega) > p.omega_max and not n_b:
             u, omega = turn_first_np(theta, phi, phi_dot, u, max(low, 0.0), k_w, p.omega_max,
                                      p.rho)

@@ -1118,6 +1118,18 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             # near class-B (docs/reliability.md §4.2).
             k_w = params.k_omega_b
         omega = -k_w * wrap(theta - phi) + phi_dot
+        if plan is not None:
+            # The planned escape turns as it was planned: each way out is scored as a
+            # turn in place at up to ω_max, then straight on (and the agent stands, above,
+            # until it is within _PLAN_ALIGN). The heading law is an exponential approach
+            # at k_ω_b = 4/s instead: an agent parked where three class-B paths meet at
+            # 0.3 m/s (test_pincer.py) stood 0.2 s turning 41° to 20°, which ω_max does
+            # in 0.04 s, while the way out closed; then the guard held it still and they
+            # hit it (0.51 m). Turning so as to face the plan within one period
+            # (saturated at ω_max below), it got out at 0.86 m. Doing so only while
+            # standing, and steering by the law once driving, was measured worse
+            # (docs/reliability.md §2).
+            omega = -wrap(theta - phi) / memory.period
     else:
         # At the goal or where the blend cancels, the direction is undefined: hold.
         phi = theta

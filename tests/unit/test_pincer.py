@@ -3,10 +3,11 @@
 Class-B agents yield to no one. When two or three close in from different
 sides, every heading the field (19) offers closes on one of them, the speed
 bounds (25) contradict each other and the paper's law stalls the agent where
-their paths meet. decide() then steers along the heading that opens the
-distance to every closing threat fastest (_escape_heading). A moving agent gets
-through; an agent parked where three paths meet at 0.3 m/s does not (a strict
-xfail: the known limitation of docs/reliability.md §3).
+their paths meet. decide() then steers out along a way it plans over
+Robust.escape_horizon (_escape_plan; _escape_heading, the heading that opens the
+distance to every closing threat fastest, without a plan). Agents passing through
+two- and three-class-B pincers get out, and so do agents parked where their paths
+meet, at 0.2 and 0.3 m/s.
 """
 
 from __future__ import annotations
@@ -41,13 +42,9 @@ def _pincer_toml(n_b: int, speed: float, parked: bool) -> str:
     return "\n".join(lines) + "\n"
 
 
-PARKED = pytest.mark.xfail(strict=True, reason="a parked agent caught where 2-3 class-B "
-                           "paths meet stalls and is hit (docs/reliability.md §3)")
-
-
 @pytest.mark.parametrize(("n_b", "speed", "parked"), [
     (2, 0.2, False), (2, 0.3, False), (3, 0.2, False), (3, 0.3, False), (2, 0.2, True),
-    (2, 0.3, True), (3, 0.2, True), pytest.param(3, 0.3, True, marks=PARKED)])
+    (2, 0.3, True), (3, 0.2, True), (3, 0.3, True)])
 def test_a_pincer_of_class_b(n_b, speed, parked):
     sc = parse_scenario(tomllib.loads(_pincer_toml(n_b, speed, parked)), "pincer")
     s = simulate(sc).summary
@@ -350,6 +347,32 @@ def test_a_planned_escape_drives_at_the_plans_speed_bounds_or_not(monkeypatch):
     mem.escape = True
     d = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, mem)
     assert d.u > 0.0
+
+
+@pytest.mark.parametrize("period", [0.05, 0.1, 0.02])
+def test_a_planned_escape_turns_as_planned(monkeypatch, period):
+    """The plan scores each way out as a turn in place at up to ω_max and then straight
+    on, so the agent turns so as to face the plan within one control period, at ω_max
+    where that is too far; it stands while more than _PLAN_ALIGN off, and drives at the
+    plan's speed within it. (The heading law's exponential approach, k_ω_b = 4/s,
+    stood a parked agent still while the way out closed: the triple pincer of
+    test_a_pincer_of_class_b at 0.3 m/s was hit at 0.51 m.)"""
+    p, rb = Params(), Robust(guard_horizon=0.0)
+    goal = Goal.make(10.0, 0.0, 0.0)
+    for turn in (0.4, -0.4, 0.6, 1.5, -1.5, 0.3, -0.1, 0.02):
+        monkeypatch.setattr(dec, "_escape_plan",
+                            lambda geo, theta, *a, turn=turn: (wrap(theta + turn), p.u_max))
+        mem = Memory(period)
+        mem.escape = True
+        d = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, mem)
+        assert mem.n_escape == 1
+        assert d.phi == pytest.approx(turn)
+        assert d.omega == pytest.approx(max(-p.omega_max, min(p.omega_max, turn / period)))
+        # standing (u = 0 within the bounds, which say forwards here) until aligned
+        assert (d.u == p.u_max) if abs(turn) < dec._PLAN_ALIGN else (d.u < p.u_max)
+    # not escaping, the heading law steers as before
+    d = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, Memory(period))
+    assert abs(d.omega) < p.omega_max
 
 
 def test_the_plane_choice_leaves_a_planned_escape_alone(monkeypatch):

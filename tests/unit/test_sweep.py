@@ -101,17 +101,16 @@ def test_class_b_crowd_has_no_violation_up_to_0_2_s_delay_with_30_percent_loss()
     assert not failures, failures
 
 
-# The one violating run of the class-B sweeps at seeds 1-8 (404 runs), since the pincer
-# escape's rules of 2026-12-24 (docs/reliability.md §2, "what the plan did not see"): they
-# cleared 7 violating runs of 2112 elsewhere and tipped this one. Held apart, and
-# checked by the strict xfail below, so that a change that clears it, or a new hit,
-# shows.
-KNOWN_HIT = ("paper-20-classB", 0, "d0-l0.5", ["b01-a11", "b02-a11"])
+# The one violating run of the class-B sweeps at seeds 1-8 (404 runs) from the pincer
+# escape's rules of 2026-12-24 (docs/reliability.md §2, "what the plan did not see") to
+# the turn in place of the same day, late: a11's planned escape flipped between opposite
+# directions as a07 came and went at R_c, and each turn took the heading law's time.
+FLIPPED = ("paper-20-classB", "d0-l0.5", 2)
 
 
 @pytest.mark.slow
 def test_no_collision_in_the_class_b_sweeps():
-    """The sweep's class-B scenarios on every cell: no collision but KNOWN_HIT, and each
+    """The sweep's class-B scenarios on every cell: no collision, and each
     kill cell's other agents all arrive. One seed of each (`make faults` runs eight). A
     class-B driving into the robot a kill cell killed (it avoids no one, and neither
     does a dead robot: a B–B pair, world.safety) is not a collision; the sweep reports
@@ -130,19 +129,17 @@ def test_no_collision_in_the_class_b_sweeps():
         if r["cell"].startswith("kill"):
             assert r["faults"] == ["kill"]
             assert r["arrived"] == r["can_arrive"], (r["scenario"], r["cell"])
-    assert [h for h in hits if h != KNOWN_HIT] == [], hits
+    assert hits == [], hits
     # what is left out is real: in paper-20-classB b04 drives over the spot where a11 died
     assert dead >= 1
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="paper-20-classB at 50 % loss, seed 2: a11's planned "
-                   "escape flips between opposite directions as a07 comes and goes at R_c "
-                   "(docs/reliability.md §2)")
-def test_the_known_class_b_sweep_hit():
+def test_the_sweep_run_whose_plan_flipped_is_clean():
     from protocol.scenario import load_scenario
     from world.sim import simulate
 
-    cell = next(c for c in default_cells() if c.key == KNOWN_HIT[2])
-    s = simulate(load_scenario(KNOWN_HIT[0], [*cell.channel, "sim.seed=2"])).summary
+    name, key, seed = FLIPPED
+    cell = next(c for c in default_cells() if c.key == key)
+    s = simulate(load_scenario(name, [*cell.channel, f"sim.seed={seed}"])).summary
     assert s["violations"] == 0 and s["collisions"] == 0, s["violation_pairs"]
