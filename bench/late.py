@@ -10,7 +10,8 @@ or the brake. The agent still decides in a late period (its memory moves on, its
 state is broadcast with the command the robot really got), which is harsher than
 the runtime's stalls, where the observations stall too. VARIANTS, comma-separated:
 ``plan`` (the default plan), ``half`` (a class-A neighbour's margin growing by half
-its ubound, not all of it), ``hold`` (robust.plan_horizon = 0). One JSON line per
+its ubound, not all of it), ``hold`` (robust.plan_horizon = 0), ``hS`` (the plan
+over S seconds, e.g. ``h3``: robust.plan_horizon = S). One JSON line per
 run on standard output (docs/reliability.md §2 has what it measured).
 """
 
@@ -38,6 +39,8 @@ def run(job: tuple[float, float, str, str, int]) -> dict[str, Any]:
         return {"family": family, "seed": seed, "infeasible": True}
     if variant == "hold":
         sc = replace(sc, robust=replace(sc.robust, plan_horizon=0.0))
+    elif _horizon(variant):
+        sc = replace(sc, robust=replace(sc.robust, plan_horizon=float(variant[1:])))
     share = 0.5 if variant == "half" else 1.0
     steps = pc.plan_steps(sc.robust.plan_horizon, sc.sim.control_period)
     hold = hold_periods(sc.sim.control_period)
@@ -76,6 +79,14 @@ def run(job: tuple[float, float, str, str, int]) -> dict[str, Any]:
             "pairs": s["violation_pairs"]}
 
 
+def _horizon(v: str) -> bool:
+    """Whether ``v`` is an ``hS`` variant with S a positive number of seconds."""
+    try:
+        return v.startswith("h") and float(v[1:]) > 0.0
+    except ValueError:
+        return False
+
+
 def main(argv: list[str]) -> int:
     if len(argv) != 6:
         print(__doc__.split("\n\n")[1], file=sys.stderr)
@@ -87,7 +98,7 @@ def main(argv: list[str]) -> int:
     variants, fams = argv[2].split(","), argv[3].split(",")
     from bench.scan import FAMILIES, emit
 
-    bad = [v for v in variants if v not in ("plan", "half", "hold")]
+    bad = [v for v in variants if v not in ("plan", "half", "hold") and not _horizon(v)]
     bad += [f for f in fams if f not in FAMILIES]
     if bad:
         print(f"unknown variant or family: {', '.join(bad)}", file=sys.stderr)
