@@ -27,7 +27,10 @@ from netns_harness import (
     first_breach,
 )
 
+from protocol.params import Params
+
 pytestmark = pytest.mark.netns
+R_C = Params().R_c  # m; the crossing scenario keeps the default sensing radius
 
 def _report(name: str, s: dict, record_property, **extra) -> dict:
     """Print and record the figures (and append them to $ZFLEET_NETNS_FIGURES)."""
@@ -129,9 +132,11 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     # every missed period is accounted for by what the robot did instead
     late = s["late_controls"]
     assert late["planned"] + late["held"] + late["braked"] == s["runtime"]["deadline_misses"]
-    if percent >= 20:
+    if percent >= 20 and s["min_distance"]["AB"] < R_C:
         # with b01 in view, the robots played their plans through the stalls
-        # (docs/multihost.md)
+        # (docs/multihost.md). Only if it came into view: a plan is made only with a
+        # class-B within R_c, and in one run of ten (2026-12-24) b01 passed 1.36 m
+        # from everyone, so none was made and none could be played.
         assert late["planned"] > 0, late
     check_run(fleet, s)
 
