@@ -21,10 +21,12 @@ address lives inside namespaces we made: traffic cannot leave them (there is
 no route out, no forwarding, no NAT). Processes run inside with
 ``ip netns exec`` (which execs in place: the ``Popen`` pid is the process).
 
-Impairments are nftables tables in an agent's own namespace, on its ``eth0``,
-both directions (hooks ``input`` and ``output``): random loss with
-``numgen random mod 100 < N drop``, a partition with ``drop`` whose table is
-deleted again to heal. The router is restarted by killing its process (by pid)
+Impairments are nftables tables. Random loss (``numgen random mod 100 < N
+drop``) is a ``bridge`` table on the switch matching the agent's port both ways,
+so neither end knows of a lost packet (LOSS_AT; "host" puts it in the agent's own
+hooks instead). A partition is a ``drop`` in an agent's own namespace, on its
+``eth0``, both directions (hooks ``input`` and ``output``), whose table is deleted
+again to heal. The router is restarted by killing its process (by pid)
 and starting a new one. The fixture finalizer stops every process we started
 (by pid: SIGTERM, then SIGKILL) and only then deletes every namespace, which
 deletes the veths, the bridge and the nftables tables with them, on success
@@ -63,6 +65,22 @@ LEASE_MS = 2000
 # 4 control periods): on a lossy LAN with sub-millisecond RTT a lost segment would
 # otherwise stall a stream that long. docs/deploy.md recommends the same setting.
 RTO_MIN = os.environ.get("ZFLEET_NETNS_RTO_MIN", "10ms")
+# Thin-stream TCP in every namespace (docs/deploy.md, "Lossy links"): no delayed ACKs
+# on the route (an ACK held 40 ms inflates the RTT samples the timeout is set from),
+# linear instead of exponential timeouts for the first 6 retransmissions of a stream
+# with under 4 segments in flight, and no backoff past 1 s (Linux 6.15+; refused
+# quietly before). Under 20 % loss each way a retransmission gets through and is
+# acknowledged only 64 % of the time, and the default doubling turned chains of losses
+# into stalls of up to 22 s (tcp_loss.py: with these, 3 s at most, and 2-10x fewer
+# messages over 1 s late). In the 20 % test (loss on the switch) periods missed went
+# from 15-21 % to 11-14 %, the longest stall no shorter (docs/multihost.md, 2026-12-24).
+# ZFLEET_NETNS_THIN=0 leaves the kernel's defaults.
+THIN = os.environ.get("ZFLEET_NETNS_THIN", "1") != "0"
+# Where add_loss drops packets by default: "link" (on the switch: neither end knows
+# of a loss) or "host" (the agent's own hooks, where its outgoing losses are local and
+# TCP resends them at once; the only model until 2026-12-24). Fabric.add_loss.
+LOSS_AT = os.environ.get("ZFLEET_NETNS_LOSS_AT", "link")
+THIN_SYSCTLS = ("net.ipv4.tcp_thin_linear_timeouts=1", "net.ipv4.tcp_rto_max_ms=1000")
 
 # Zenoh tuning for fast failure detection and quick re-dialling, passed as --cfg
 # to router, world and agents (test_zenoh_tuning_is_accepted checks every key
@@ -224,6 +242,8 @@ class Fabric:
     hosts: dict[str, Host] = field(default_factory=dict)
     procs: list[Proc] = field(default_factory=list)
     created: list[str] = field(default_factory=list)
+    # name -> (namespace, nft family, table) of its add_loss
+    _loss: dict[str, tuple[str, str, str]] = field(default_factory=dict)
 
     @property
     def switch(self) -> str:
@@ -254,9 +274,14 @@ class Fabric:
             sh("ip", "-n", sw, "link", "set", port, "up")
             sh("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", "eth0")
             sh("ip", "-n", ns, "link", "set", "eth0", "up")
-            if RTO_MIN:
+            route = ["rto_min", RTO_MIN] if RTO_MIN else []
+            if THIN:
+                route += ["quickack", "1"]
+                for kv in THIN_SYSCTLS:
+                    sh("ip", "netns", "exec", ns, "sysctl", "-q", "-w", kv, check=False)
+            if route:
                 sh("ip", "-n", ns, "route", "replace", f"{SUBNET}.0/24", "dev", "eth0",
-                   "proto", "kernel", "scope", "link", "src", ip, "rto_min", RTO_MIN)
+                   "proto", "kernel", "scope", "link", "src", ip, *route)
             self.hosts[name] = Host(name, ns, ip, port)
 
     def ns(self, name: str) -> str:
@@ -339,10 +364,40 @@ table inet {table} {{
 """
         sh("ip", "netns", "exec", self.ns(name), "nft", "-f", "-", stdin=script)
 
-    def add_loss(self, name: str, percent: int) -> None:
-        """Drop ``percent`` % of packets, at random, in and out of ``name``'s eth0."""
+    def add_loss(self, name: str, percent: int, at: str | None = None) -> None:
+        """Drop ``percent`` % of packets, at random, both ways on ``name``'s link.
+
+        ``at`` (default LOSS_AT): "link" drops them on the switch, where ``name``'s
+        port is bridged, so neither end knows of a loss until its timer says so, as
+        on a radio; "host" drops them in ``name``'s own input and output hooks, and a
+        drop on output is local: TCP learns of it at once and resends, so the
+        direction from ``name`` suffers much less (docs/multihost.md)."""
         assert 0 < percent < 100
-        self._table(name, "zf_loss", f"counter numgen random mod 100 < {percent} counter drop")
+        at = at or LOSS_AT
+        rule = f"counter numgen random mod 100 < {percent} counter drop"
+        if at == "host":
+            self._table(name, "zf_loss", rule)
+            self._loss[name] = (self.ns(name), "inet", "zf_loss")
+            return
+        if at != "link":
+            raise ValueError(f"add_loss: at must be 'link' or 'host', not {at!r}")
+        port = self.hosts[name].port
+        table = f"zf_loss_{port}"
+        sh("ip", "netns", "exec", self.switch, "nft", "-f", "-", stdin=f"""
+table bridge {table} {{
+  chain up {{ type filter hook forward priority -10; policy accept;
+    iifname "{port}" {rule}
+  }}
+  chain down {{ type filter hook forward priority -10; policy accept;
+    oifname "{port}" {rule}
+  }}
+}}
+""")
+        self._loss[name] = (self.switch, "bridge", table)
+
+    def loss_counters(self, name: str) -> dict[str, list[int]]:
+        """[seen, dropped] packets per direction of ``name``'s loss (add_loss)."""
+        return self._counters(*self._loss[name])
 
     def partition(self, name: str) -> None:
         """Drop everything in and out of ``name``'s eth0, until ``heal``."""
@@ -352,9 +407,11 @@ table inet {table} {{
         sh("ip", "netns", "exec", self.ns(name), "nft", "delete", "table", "inet", "zf_part")
 
     def counters(self, name: str, table: str) -> dict[str, list[int]]:
-        """Packet counters of one of our tables, per chain, in rule order."""
-        r = sh("ip", "netns", "exec", self.ns(name), "nft", "-j", "list", "table", "inet",
-               table)
+        """Packet counters of one of our tables in ``name``, per chain, in rule order."""
+        return self._counters(self.ns(name), "inet", table)
+
+    def _counters(self, ns: str, family: str, table: str) -> dict[str, list[int]]:
+        r = sh("ip", "netns", "exec", ns, "nft", "-j", "list", "table", family, table)
         out: dict[str, list[int]] = {}
         for item in json.loads(r.stdout)["nftables"]:
             rule = item.get("rule")

@@ -93,18 +93,19 @@ def test_baseline_over_namespaces(fleet, record_property):
 ])
 def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     """``percent`` % random loss on every agent's link, both directions, for the
-    whole run (from before the agents connect). TCP turns it into retransmission
-    delay: stale information and late controls, which the protocol must absorb.
+    whole run (from before the agents connect), dropped on the switch. TCP turns it
+    into retransmission delay: stale information and late controls, which the
+    protocol must absorb.
 
     In real time (--speed 1): at --speed 3 a 50 ms control period is 17 ms of wall
     clock, shorter than TCP's retransmission backoff under 20 % loss, and the world
     brakes robots whose controls stall (measured: 20-35 % of periods missed, and
-    class-B b01 then drives into a stopped robot); in real time 15 % are missed,
-    and the world plays a robot's plan over them while b01 is in its view, holds its
-    command for 0.2 s and brakes it otherwise (docs/multihost.md: until 2026-12-24 it
-    always held and braked, and b01 drove into a braked robot in about one run in
-    five). Real time costs wall clock, so
-    that run is kept to 60 simulated seconds (a minute of wall clock). It converged
+    class-B b01 then drives into a stopped robot); in real time 11-14 % are missed
+    (docs/multihost.md), and the world plays a robot's plan over them while b01 is
+    in its view, holds its command for 0.2 s and brakes it otherwise (until
+    2026-12-24 it always held and braked, and b01 drove into a braked robot in
+    about one run in five). Real time costs wall clock, so that run is kept to 60
+    simulated seconds (a minute of wall clock). It converged
     between 21.75 s and 30.8 s in 7 runs, and at 43.95 s in one (2026-12-19): the
     four-way meeting can circle for a while when controls are late (README, known
     limits), and 45 s, the earlier duration, left too little room."""
@@ -121,7 +122,7 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     s = fleet.wait_done(timeout=150)
     seen = dropped = 0
     for aid in AGENTS:
-        for chain, (n, d) in fab.counters(aid, "zf_loss").items():  # [seen, dropped]
+        for chain, (n, d) in fab.loss_counters(aid).items():  # [seen, dropped]
             assert n > 300, (aid, chain, n)
             assert abs(d / n - percent / 100) < 0.08, (aid, chain, n, d)
             seen, dropped = seen + n, dropped + d

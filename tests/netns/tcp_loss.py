@@ -1,0 +1,214 @@
+"""How late small periodic messages arrive over TCP under random loss, per kernel
+setting: the measurement behind the harness's thin-stream settings
+(netns_harness.THIN_SYSCTLS; docs/multihost.md, "TCP under heavy loss").
+
+Not a test (it runs for minutes and needs root): two network namespaces joined by a
+veth pair, nftables dropping ``--loss`` % of the client's packets in and out (or of
+each side's incoming ones, ``--drop-at receivers``), and
+``--streams`` TCP connections each carrying a ``--size``-byte message every
+``--period`` seconds both ways, the shape of the fleet's pose and control streams.
+A message's lateness is measured from when it was due to be sent, so a sender held
+up by a full socket buffer counts too. Prints one JSON line per direction.
+
+    sudo .venv/bin/python tests/netns/tcp_loss.py --variant quickack+thin --seconds 300
+
+Variants (joined with '+'): ``base`` (route rto_min only), ``quickack`` (route
+quickack 1: no delayed ACKs), ``thin`` (net.ipv4.tcp_thin_linear_timeouts=1),
+``rtomax`` (net.ipv4.tcp_rto_max_ms=1000, Linux 6.15+).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+A, B = "zfl-tcp-a", "zfl-tcp-b"
+IP_A, IP_B = "10.78.0.1", "10.78.0.2"
+PORT = 7600
+VARIANTS = {"base", "quickack", "thin", "rtomax"}
+
+
+def sh(*cmd: str, check: bool = True, stdin: str | None = None) -> subprocess.CompletedProcess:
+    r = subprocess.run(cmd, capture_output=True, text=True, input=stdin)
+    if check and r.returncode:
+        raise SystemExit(f"{' '.join(cmd)}: exit {r.returncode}: {r.stderr.strip()}")
+    return r
+
+
+def _exact(sock: socket.socket, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        part = sock.recv(n - len(buf))
+        if not part:
+            return None
+        buf += part
+    return buf
+
+
+def _stream(sock: socket.socket, args: argparse.Namespace, t0: float | None,
+            lat: list) -> None:
+    """Send on a thread (to schedule), receive here, until the run's end. The server
+    reads the run's start (``t0``) as the stream's first 8 bytes, on the stream's own
+    thread: a stream whose first segment is in backoff must hold up no other."""
+    if t0 is None:
+        start = _exact(sock, 8)
+        if start is None:
+            return
+        (t0,) = struct.unpack("!d", start)
+    end = t0 + args.seconds
+    pad = b"\0" * (args.size - 8)
+
+    def send() -> None:
+        k = 0
+        while (due := t0 + k * args.period) < end:
+            time.sleep(max(0.0, due - time.monotonic()))
+            try:
+                sock.sendall(struct.pack("!d", due) + pad)
+            except OSError:
+                return
+            k += 1
+
+    threading.Thread(target=send, daemon=True).start()
+    sock.settimeout(max(1.0, end + 60 - time.monotonic()))  # a stall longer ends the stream
+    while True:
+        try:
+            msg = _exact(sock, args.size)
+        except OSError:
+            return
+        if msg is None:
+            return
+        (due,) = struct.unpack("!d", msg[:8])
+        lat.append(time.monotonic() - due)
+        if due + args.period >= end:
+            return
+
+
+def peer(args: argparse.Namespace) -> None:
+    """One side, inside its namespace: accept or open the streams, measure, print."""
+    socks = []
+    if args.role == "serve":
+        ls = socket.create_server((IP_A, PORT), backlog=args.streams)
+        for _ in range(args.streams):
+            socks.append(ls.accept()[0])
+        ls.close()
+        t0 = None
+    else:
+        for _ in range(args.streams):
+            socks.append(socket.create_connection((IP_A, PORT), timeout=10))
+        t0 = time.monotonic() + 1.0  # CLOCK_MONOTONIC is shared by namespaces
+        for s in socks:
+            s.sendall(struct.pack("!d", t0))
+    for s in socks:
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    lats: list[list[float]] = [[] for _ in socks]
+    threads = [threading.Thread(target=_stream, args=(s, args, t0, lat))
+               for s, lat in zip(socks, lats, strict=True)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    all_ = sorted(x for lat in lats for x in lat)
+    n = len(all_)
+
+    def q(p: float) -> float:
+        return round(all_[min(n - 1, int(p * n))], 4) if n else float("nan")
+
+    direction = "to client" if args.role == "connect" else "to server"
+    print(json.dumps({"direction": direction, "received": n,
+                      "expected": args.streams * int(args.seconds / args.period),
+                      "late_over_1s": sum(x > 1.0 for x in all_),
+                      "late_over_40ms": sum(x > 0.04 for x in all_), "p50": q(0.5),
+                      "p90": q(0.9),
+                      "p99": q(0.99), "p999": q(0.999), "max": round(all_[-1], 3) if n
+                      else None}))
+
+
+def run(args: argparse.Namespace) -> int:
+    parts = set(args.variant.split("+"))
+    if not parts <= VARIANTS:
+        print(f"--variant: unknown {sorted(parts - VARIANTS)}; known {sorted(VARIANTS)}",
+              file=sys.stderr)
+        return 2
+    for ns in (A, B):
+        sh("ip", "netns", "del", ns, check=False)
+    try:
+        sh("ip", "netns", "add", A)
+        sh("ip", "netns", "add", B)
+        sh("ip", "link", "add", "zfl-tcp-va", "netns", A, "type", "veth", "peer", "name",
+           "zfl-tcp-vb", "netns", B)
+        for ns, dev, ip in ((A, "zfl-tcp-va", IP_A), (B, "zfl-tcp-vb", IP_B)):
+            sh("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", dev)
+            sh("ip", "-n", ns, "link", "set", dev, "up")
+            route = ["rto_min", args.rto_min]
+            if "quickack" in parts:
+                route += ["quickack", "1"]
+            sh("ip", "-n", ns, "route", "replace", "10.78.0.0/24", "dev", dev, "proto",
+               "kernel", "scope", "link", "src", ip, *route)
+            if "thin" in parts:
+                sh("ip", "netns", "exec", ns, "sysctl", "-q", "-w",
+                   "net.ipv4.tcp_thin_linear_timeouts=1")
+            if "rtomax" in parts:
+                sh("ip", "netns", "exec", ns, "sysctl", "-q", "-w",
+                   "net.ipv4.tcp_rto_max_ms=1000")
+        # --drop-at client: the client's input and output hooks, as the harness does
+        # (a drop on output is local: TCP learns of it at once and resends);
+        # receivers: each side's input hook, so neither sender knows
+        where = {"client": ((B, "input"), (B, "output")),
+                 "receivers": ((B, "input"), (A, "input"))}[args.drop_at]
+        for ns, hook in where:
+            sh("ip", "netns", "exec", ns, "nft", "-f", "-", stdin=(
+                f"table inet zf_loss_{hook} {{\n  chain c {{ type filter hook {hook} "
+                f"priority 0; numgen random mod 100 < {args.loss} drop; }}\n}}"))
+        common = [f"--{k.replace('_', '-')}={v}" for k, v in
+                  (("seconds", args.seconds), ("streams", args.streams),
+                   ("size", args.size), ("period", args.period))]
+        server = subprocess.Popen(["ip", "netns", "exec", A, sys.executable, __file__,
+                                   "--role", "serve", *common], stdout=subprocess.PIPE,
+                                  text=True)
+        time.sleep(0.5)
+        client = subprocess.Popen(["ip", "netns", "exec", B, sys.executable, __file__,
+                                   "--role", "connect", *common], stdout=subprocess.PIPE,
+                                  text=True)
+        outs = [p.communicate(timeout=args.seconds + 180)[0] for p in (client, server)]
+        for out in outs:
+            for line in out.splitlines():
+                print(json.dumps({"variant": args.variant, "loss": args.loss,
+                                  "drop_at": args.drop_at,
+                                  **json.loads(line)}))
+        return max(client.returncode, server.returncode)
+    finally:
+        for ns in (A, B):
+            sh("ip", "netns", "del", ns, check=False)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variant", default="base", help="'+'-joined: " + ", ".join(
+        sorted(VARIANTS)))
+    ap.add_argument("--seconds", type=float, default=300.0)
+    ap.add_argument("--loss", type=int, default=20, help="%% dropped each way")
+    ap.add_argument("--drop-at", choices=("client", "receivers"), default="client",
+                    help="client: its input and output (as the netns harness); "
+                    "receivers: each side's input")
+    ap.add_argument("--streams", type=int, default=32)
+    ap.add_argument("--size", type=int, default=300, help="bytes per message")
+    ap.add_argument("--period", type=float, default=0.05, help="s between messages")
+    ap.add_argument("--rto-min", default="10ms")
+    ap.add_argument("--role", choices=("serve", "connect"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.size < 8 or not 0 < args.loss < 100:
+        ap.error("--size must be >= 8 and --loss in 1..99")
+    if args.role:
+        peer(args)
+        return 0
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
