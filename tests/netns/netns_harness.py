@@ -21,12 +21,11 @@ address lives inside namespaces we made: traffic cannot leave them (there is
 no route out, no forwarding, no NAT). Processes run inside with
 ``ip netns exec`` (which execs in place: the ``Popen`` pid is the process).
 
-Impairments are nftables tables. Random loss (``numgen random mod 100 < N
-drop``) is a ``bridge`` table on the switch matching the agent's port both ways,
-so neither end knows of a lost packet (LOSS_AT; "host" puts it in the agent's own
-hooks instead). A partition is a ``drop`` in an agent's own namespace, on its
-``eth0``, both directions (hooks ``input`` and ``output``), whose table is deleted
-again to heal. The router is restarted by killing its process (by pid)
+Impairments are nftables tables: random loss (``numgen random mod 100 < N
+drop``) and partitions (``drop``, whose table is deleted again to heal), each a
+``bridge`` table on the switch matching the agent's port both ways, so neither
+end knows of a lost packet (LOSS_AT; "host" puts them in the agent's own
+``input`` and ``output`` hooks instead, on its ``eth0``). The router is restarted by killing its process (by pid)
 and starting a new one. The fixture finalizer stops every process we started
 (by pid: SIGTERM, then SIGKILL) and only then deletes every namespace, which
 deletes the veths, the bridge and the nftables tables with them, on success
@@ -76,9 +75,9 @@ RTO_MIN = os.environ.get("ZFLEET_NETNS_RTO_MIN", "10ms")
 # from 15-21 % to 11-14 %, the longest stall no shorter (docs/multihost.md, 2026-12-24).
 # ZFLEET_NETNS_THIN=0 leaves the kernel's defaults.
 THIN = os.environ.get("ZFLEET_NETNS_THIN", "1") != "0"
-# Where add_loss drops packets by default: "link" (on the switch: neither end knows
-# of a loss) or "host" (the agent's own hooks, where its outgoing losses are local and
-# TCP resends them at once; the only model until 2026-12-24). Fabric.add_loss.
+# Where loss and partitions drop packets by default: "link" (on the switch: neither
+# end knows of a loss) or "host" (the agent's own hooks, where its outgoing losses
+# are local errors its TCP sees; the only model until 2026-12-24). Fabric._impair.
 LOSS_AT = os.environ.get("ZFLEET_NETNS_LOSS_AT", "link")
 THIN_SYSCTLS = ("net.ipv4.tcp_thin_linear_timeouts=1", "net.ipv4.tcp_rto_max_ms=1000")
 
@@ -242,8 +241,8 @@ class Fabric:
     hosts: dict[str, Host] = field(default_factory=dict)
     procs: list[Proc] = field(default_factory=list)
     created: list[str] = field(default_factory=list)
-    # name -> (namespace, nft family, table) of its add_loss
-    _loss: dict[str, tuple[str, str, str]] = field(default_factory=dict)
+    # (name, "loss" | "part") -> (namespace, nft family, table) of that impairment
+    _tables: dict[tuple[str, str], tuple[str, str, str]] = field(default_factory=dict)
 
     @property
     def switch(self) -> str:
@@ -351,8 +350,20 @@ class Fabric:
             proc.t_exit = time.monotonic()
 
     # -- impairments: nftables inside the host's own namespace -------------------------------
-    def _table(self, name: str, table: str, rule: str) -> None:
-        script = f"""
+    def _impair(self, name: str, kind: str, rule: str, at: str | None) -> None:
+        """One nftables table applying ``rule`` to everything into and out of
+        ``name`` (chains "in" and "out", as seen from ``name``).
+
+        ``at`` (default LOSS_AT): "link" puts it on the switch, matching ``name``'s
+        port, so a packet is lost on the wire and neither end knows until its own
+        timer says so, as on a radio. "host" puts it in ``name``'s own input and
+        output hooks, where a drop on the way out is an error ``name``'s TCP sees:
+        the segment goes again with the next write, so that direction is delayed
+        but never really lost (docs/multihost.md, "Where the loss is")."""
+        at = at or LOSS_AT
+        table = f"zf_{kind}"
+        if at == "host":
+            ns, family, script = self.ns(name), "inet", f"""
 table inet {table} {{
   chain in {{ type filter hook input priority -10; policy accept;
     iifname "eth0" {rule}
@@ -362,53 +373,43 @@ table inet {table} {{
   }}
 }}
 """
-        sh("ip", "netns", "exec", self.ns(name), "nft", "-f", "-", stdin=script)
-
-    def add_loss(self, name: str, percent: int, at: str | None = None) -> None:
-        """Drop ``percent`` % of packets, at random, both ways on ``name``'s link.
-
-        ``at`` (default LOSS_AT): "link" drops them on the switch, where ``name``'s
-        port is bridged, so neither end knows of a loss until its timer says so, as
-        on a radio; "host" drops them in ``name``'s own input and output hooks, and a
-        drop on output is local: TCP learns of it at once and resends, so the
-        direction from ``name`` suffers much less (docs/multihost.md)."""
-        assert 0 < percent < 100
-        at = at or LOSS_AT
-        rule = f"counter numgen random mod 100 < {percent} counter drop"
-        if at == "host":
-            self._table(name, "zf_loss", rule)
-            self._loss[name] = (self.ns(name), "inet", "zf_loss")
-            return
-        if at != "link":
-            raise ValueError(f"add_loss: at must be 'link' or 'host', not {at!r}")
-        port = self.hosts[name].port
-        table = f"zf_loss_{port}"
-        sh("ip", "netns", "exec", self.switch, "nft", "-f", "-", stdin=f"""
+        elif at == "link":
+            port = self.hosts[name].port
+            table = f"{table}_{port}"
+            ns, family, script = self.switch, "bridge", f"""
 table bridge {table} {{
-  chain up {{ type filter hook forward priority -10; policy accept;
-    iifname "{port}" {rule}
-  }}
-  chain down {{ type filter hook forward priority -10; policy accept;
+  chain in {{ type filter hook forward priority -10; policy accept;
     oifname "{port}" {rule}
   }}
+  chain out {{ type filter hook forward priority -10; policy accept;
+    iifname "{port}" {rule}
+  }}
 }}
-""")
-        self._loss[name] = (self.switch, "bridge", table)
+"""
+        else:
+            raise ValueError(f"impairment at must be 'link' or 'host', not {at!r}")
+        sh("ip", "netns", "exec", ns, "nft", "-f", "-", stdin=script)
+        self._tables[(name, kind)] = (ns, family, table)
 
-    def loss_counters(self, name: str) -> dict[str, list[int]]:
-        """[seen, dropped] packets per direction of ``name``'s loss (add_loss)."""
-        return self._counters(*self._loss[name])
+    def add_loss(self, name: str, percent: int, at: str | None = None) -> None:
+        """Drop ``percent`` % of packets, at random, both ways on ``name``'s link
+        (``at``: see _impair)."""
+        assert 0 < percent < 100
+        self._impair(name, "loss", f"counter numgen random mod 100 < {percent} counter drop",
+                     at)
 
-    def partition(self, name: str) -> None:
-        """Drop everything in and out of ``name``'s eth0, until ``heal``."""
-        self._table(name, "zf_part", "counter drop")
+    def partition(self, name: str, at: str | None = None) -> None:
+        """Drop everything into and out of ``name``, until ``heal``."""
+        self._impair(name, "part", "counter drop", at)
 
     def heal(self, name: str) -> None:
-        sh("ip", "netns", "exec", self.ns(name), "nft", "delete", "table", "inet", "zf_part")
+        ns, family, table = self._tables.pop((name, "part"))
+        sh("ip", "netns", "exec", ns, "nft", "delete", "table", family, table)
 
-    def counters(self, name: str, table: str) -> dict[str, list[int]]:
-        """Packet counters of one of our tables in ``name``, per chain, in rule order."""
-        return self._counters(self.ns(name), "inet", table)
+    def counters(self, name: str, kind: str) -> dict[str, list[int]]:
+        """Packet counters of ``name``'s impairment ``kind`` ("loss", "part"), per
+        chain ("in", "out"), in rule order."""
+        return self._counters(*self._tables[(name, kind)])
 
     def _counters(self, ns: str, family: str, table: str) -> dict[str, list[int]]:
         r = sh("ip", "netns", "exec", ns, "nft", "-j", "list", "table", family, table)

@@ -122,7 +122,7 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     s = fleet.wait_done(timeout=150)
     seen = dropped = 0
     for aid in AGENTS:
-        for chain, (n, d) in fab.loss_counters(aid).items():  # [seen, dropped]
+        for chain, (n, d) in fab.counters(aid, "loss").items():  # [seen, dropped]
             assert n > 300, (aid, chain, n)
             assert abs(d / n - percent / 100) < 0.08, (aid, chain, n, d)
             seen, dropped = seen + n, dropped + d
@@ -175,7 +175,7 @@ def test_partition_one_agent_then_heal(fleet, record_property, at, down):
     fleet.cut.add("a01")
     fab.partition("a01")
     time.sleep(down)
-    blocked = fab.counters("a01", "zf_part")
+    blocked = fab.counters("a01", "part")
     fab.heal("a01")
     fleet.mark("healed")
     assert blocked["in"][0] > 0 and blocked["out"][0] > 0, blocked
