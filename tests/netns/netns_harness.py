@@ -25,11 +25,11 @@ Impairments are nftables tables: random loss (``numgen random mod 100 < N
 drop``) and partitions (``drop``, whose table is deleted again to heal), each a
 ``bridge`` table on the switch matching the agent's port both ways, so neither
 end knows of a lost packet (LOSS_AT; "host" puts them in the agent's own
-``input`` and ``output`` hooks instead, on its ``eth0``). The router is restarted by killing its process (by pid)
-and starting a new one. The fixture finalizer stops every process we started
-(by pid: SIGTERM, then SIGKILL) and only then deletes every namespace, which
-deletes the veths, the bridge and the nftables tables with them, on success
-and on failure alike.
+``input`` and ``output`` hooks instead, on its ``eth0``). The router is
+restarted by killing its process (by pid) and starting a new one. The fixture
+finalizer stops every process we started (by pid: SIGTERM, then SIGKILL) and
+only then deletes every namespace, which deletes the veths, the bridge and the
+nftables tables with them, on success and on failure alike.
 """
 
 from __future__ import annotations

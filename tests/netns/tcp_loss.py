@@ -125,7 +125,7 @@ def peer(args: argparse.Namespace) -> None:
                       "late_over_1s": sum(x > 1.0 for x in all_),
                       "late_over_40ms": sum(x > 0.04 for x in all_), "p50": q(0.5),
                       "p90": q(0.9),
-                      "p99": q(0.99), "p999": q(0.999), "max": round(all_[-1], 3) if n
+                      "p99": q(0.99), "p999": q(0.999), "max": round(all_[-1], 4) if n
                       else None}))
 
 
