@@ -70,15 +70,18 @@ RTO_MIN = os.environ.get("ZFLEET_NETNS_RTO_MIN", "10ms")
 # with under 4 segments in flight, and no backoff past 1 s (Linux 6.15+; refused
 # quietly before). Under 20 % loss each way a retransmission gets through and is
 # acknowledged only 64 % of the time, and the default doubling turned chains of losses
-# into stalls of up to 22 s (tcp_loss.py: with these, 3 s at most, and 2-10x fewer
-# messages over 1 s late). In the 20 % test (loss on the switch) periods missed went
-# from 15-21 % to 11-14 %, the longest stall no shorter (docs/multihost.md, 2026-12-24).
+# into stalls of up to 22 s (tcp_loss.py: with these about 3 s, 4.2 s the most seen,
+# and 3-8x fewer messages over 1 s late on average). In the 20 % test (loss on the
+# switch) periods missed went from 15-21 % to 11-14 %, the longest stall no shorter
+# (docs/multihost.md, 2026-12-24).
 # ZFLEET_NETNS_THIN=0 leaves the kernel's defaults.
-THIN = os.environ.get("ZFLEET_NETNS_THIN", "1") != "0"
+THIN = os.environ.get("ZFLEET_NETNS_THIN", "1").lower() not in ("0", "false", "no", "off")
 # Where loss and partitions drop packets by default: "link" (on the switch: neither
 # end knows of a loss) or "host" (the agent's own hooks, where its outgoing losses
 # are local errors its TCP sees; the only model until 2026-12-24). Fabric._impair.
 LOSS_AT = os.environ.get("ZFLEET_NETNS_LOSS_AT", "link")
+if LOSS_AT not in ("link", "host"):
+    raise ValueError(f"ZFLEET_NETNS_LOSS_AT must be 'link' or 'host', not {LOSS_AT!r}")
 THIN_SYSCTLS = ("net.ipv4.tcp_thin_linear_timeouts=1", "net.ipv4.tcp_rto_max_ms=1000")
 
 # Zenoh tuning for fast failure detection and quick re-dialling, passed as --cfg
@@ -171,9 +174,12 @@ def _probe() -> str | None:
                "netns", b, check=False)
         if r.returncode != 0:
             return f"cannot create a veth pair between namespaces: {r.stderr.strip()}"
-        r = sh("ip", "netns", "exec", b, "nft", "add", "table", "inet", "probe", check=False)
-        if r.returncode != 0:
-            return f"nftables does not work inside a namespace: {r.stderr.strip()}"
+        for family in ("inet", "bridge"):  # the hosts' tables, and the switch's
+            r = sh("ip", "netns", "exec", b, "nft", "add", "table", family, "probe",
+                   check=False)
+            if r.returncode != 0:
+                return (f"nftables ({family} family) does not work inside a namespace: "
+                        f"{r.stderr.strip()}")
     except (OSError, subprocess.SubprocessError) as e:
         return f"cannot probe network namespaces: {e}"
     finally:
@@ -277,7 +283,9 @@ class Fabric:
             if THIN:
                 route += ["quickack", "1"]
                 for kv in THIN_SYSCTLS:
-                    sh("ip", "netns", "exec", ns, "sysctl", "-q", "-w", kv, check=False)
+                    # tcp_rto_max_ms is refused before Linux 6.15: that one may fail
+                    sh("ip", "netns", "exec", ns, "sysctl", "-q", "-w", kv,
+                       check="rto_max" not in kv)
             if route:
                 sh("ip", "-n", ns, "route", "replace", f"{SUBNET}.0/24", "dev", "eth0",
                    "proto", "kernel", "scope", "link", "src", ip, *route)
@@ -349,26 +357,32 @@ class Fabric:
         if proc.t_exit is None:
             proc.t_exit = time.monotonic()
 
-    # -- impairments: nftables inside the host's own namespace -------------------------------
+    # -- impairments: nftables on the switch or in the host's own namespace ------------------
     def _impair(self, name: str, kind: str, rule: str, at: str | None) -> None:
         """One nftables table applying ``rule`` to everything into and out of
         ``name`` (chains "in" and "out", as seen from ``name``).
 
         ``at`` (default LOSS_AT): "link" puts it on the switch, matching ``name``'s
         port, so a packet is lost on the wire and neither end knows until its own
-        timer says so, as on a radio. "host" puts it in ``name``'s own input and
+        timer says so, as on a radio (IPv4 only, as in "host": ARP, which TCP's traffic
+        keeps confirmed, would otherwise fail on its own at high loss and make the
+        counters ambiguous). "host" puts it in ``name``'s own input and
         output hooks, where a drop on the way out is an error ``name``'s TCP sees:
         the segment goes again with the next write, so that direction is delayed
         but never really lost (docs/multihost.md, "Where the loss is")."""
         at = at or LOSS_AT
         table = f"zf_{kind}"
+        if (name, kind) in self._tables:
+            raise RuntimeError(f"{name} already has a {kind} impairment")
+        # a partition sees every packet before the loss table does (lower runs first)
+        prio = -20 if kind == "part" else -10
         if at == "host":
             ns, family, script = self.ns(name), "inet", f"""
 table inet {table} {{
-  chain in {{ type filter hook input priority -10; policy accept;
+  chain in {{ type filter hook input priority {prio}; policy accept;
     iifname "eth0" {rule}
   }}
-  chain out {{ type filter hook output priority -10; policy accept;
+  chain out {{ type filter hook output priority {prio}; policy accept;
     oifname "eth0" {rule}
   }}
 }}
@@ -378,11 +392,11 @@ table inet {table} {{
             table = f"{table}_{port}"
             ns, family, script = self.switch, "bridge", f"""
 table bridge {table} {{
-  chain in {{ type filter hook forward priority -10; policy accept;
-    oifname "{port}" {rule}
+  chain in {{ type filter hook forward priority {prio}; policy accept;
+    oifname "{port}" ether type ip {rule}
   }}
-  chain out {{ type filter hook forward priority -10; policy accept;
-    iifname "{port}" {rule}
+  chain out {{ type filter hook forward priority {prio}; policy accept;
+    iifname "{port}" ether type ip {rule}
   }}
 }}
 """
@@ -403,8 +417,9 @@ table bridge {table} {{
         self._impair(name, "part", "counter drop", at)
 
     def heal(self, name: str) -> None:
-        ns, family, table = self._tables.pop((name, "part"))
+        ns, family, table = self._tables[(name, "part")]
         sh("ip", "netns", "exec", ns, "nft", "delete", "table", family, table)
+        del self._tables[(name, "part")]
 
     def counters(self, name: str, kind: str) -> dict[str, list[int]]:
         """Packet counters of ``name``'s impairment ``kind`` ("loss", "part"), per
@@ -764,4 +779,6 @@ def figures(s: dict) -> dict:
             "agent_deadline_misses": s.get("agent_deadline_misses"),
             # what the robots did in the missed periods: played the plan, held, braked
             "late_controls": s.get("late_controls"),
-            "wall_time": rt["wall_time"]}
+            "wall_time": rt["wall_time"],
+            # the harness settings the docs' tables compare
+            "loss_at": LOSS_AT, "thin_tcp": THIN, "rto_min": RTO_MIN}

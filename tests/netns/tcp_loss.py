@@ -1,6 +1,6 @@
 """How late small periodic messages arrive over TCP under random loss, per kernel
 setting: the measurement behind the harness's thin-stream settings
-(netns_harness.THIN_SYSCTLS; docs/multihost.md, "TCP under heavy loss").
+(netns_harness.THIN_SYSCTLS; docs/multihost.md, "Thin-stream TCP").
 
 Not a test (it runs for minutes and needs root): two network namespaces joined by a
 veth pair, nftables dropping ``--loss`` % of the client's packets in and out (or of
@@ -10,7 +10,12 @@ each side's incoming ones, ``--drop-at receivers``), and
 A message's lateness is measured from when it was due to be sent, so a sender held
 up by a full socket buffer counts too. Prints one JSON line per direction.
 
-    sudo .venv/bin/python tests/netns/tcp_loss.py --variant quickack+thin --seconds 300
+    sudo .venv/bin/python tests/netns/tcp_loss.py --variant quickack+thin+rtomax \
+        --drop-at receivers --seconds 120
+
+(the docs' "thin-stream settings" are ``quickack+thin+rtomax``, their "kernel
+defaults" ``base``; docs/multihost.md's table is 120 s runs of both, with both
+``--drop-at`` placements).
 
 Variants (joined with '+'): ``base`` (route rto_min only), ``quickack`` (route
 quickack 1: no delayed ACKs), ``thin`` (net.ipv4.tcp_thin_linear_timeouts=1),
@@ -27,11 +32,13 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 A, B = "zfl-tcp-a", "zfl-tcp-b"
 IP_A, IP_B = "10.78.0.1", "10.78.0.2"
 PORT = 7600
 VARIANTS = {"base", "quickack", "thin", "rtomax"}
+RTO_MAX = Path("/proc/sys/net/ipv4/tcp_rto_max_ms")
 
 
 def sh(*cmd: str, check: bool = True, stdin: str | None = None) -> subprocess.CompletedProcess:
@@ -61,22 +68,22 @@ def _stream(sock: socket.socket, args: argparse.Namespace, t0: float | None,
         if start is None:
             return
         (t0,) = struct.unpack("!d", start)
-    end = t0 + args.seconds
+    n = _count(args)
+    end = t0 + n * args.period
     pad = b"\0" * (args.size - 8)
 
     def send() -> None:
-        k = 0
-        while (due := t0 + k * args.period) < end:
+        for k in range(n):
+            due = t0 + k * args.period
             time.sleep(max(0.0, due - time.monotonic()))
             try:
                 sock.sendall(struct.pack("!d", due) + pad)
             except OSError:
                 return
-            k += 1
 
     threading.Thread(target=send, daemon=True).start()
     sock.settimeout(max(1.0, end + 60 - time.monotonic()))  # a stall longer ends the stream
-    while True:
+    for _ in range(n):
         try:
             msg = _exact(sock, args.size)
         except OSError:
@@ -85,8 +92,11 @@ def _stream(sock: socket.socket, args: argparse.Namespace, t0: float | None,
             return
         (due,) = struct.unpack("!d", msg[:8])
         lat.append(time.monotonic() - due)
-        if due + args.period >= end:
-            return
+
+
+def _count(args: argparse.Namespace) -> int:
+    """Messages per stream and direction."""
+    return max(1, round(args.seconds / args.period))
 
 
 def peer(args: argparse.Namespace) -> None:
@@ -94,13 +104,16 @@ def peer(args: argparse.Namespace) -> None:
     socks = []
     if args.role == "serve":
         ls = socket.create_server((IP_A, PORT), backlog=args.streams)
+        ls.settimeout(120)  # SYNs back off under loss, but a client that died is not coming
+        print("ready", flush=True)
         for _ in range(args.streams):
             socks.append(ls.accept()[0])
         ls.close()
         t0 = None
     else:
         for _ in range(args.streams):
-            socks.append(socket.create_connection((IP_A, PORT), timeout=10))
+            # SYNs go again at 1, 3, 7, 15 s: under 20 % loss a 10 s timeout failed
+            socks.append(socket.create_connection((IP_A, PORT), timeout=60))
         t0 = time.monotonic() + 1.0  # CLOCK_MONOTONIC is shared by namespaces
         for s in socks:
             s.sendall(struct.pack("!d", t0))
@@ -121,7 +134,7 @@ def peer(args: argparse.Namespace) -> None:
 
     direction = "to client" if args.role == "connect" else "to server"
     print(json.dumps({"direction": direction, "received": n,
-                      "expected": args.streams * int(args.seconds / args.period),
+                      "expected": args.streams * _count(args),
                       "late_over_1s": sum(x > 1.0 for x in all_),
                       "late_over_40ms": sum(x > 0.04 for x in all_), "p50": q(0.5),
                       "p90": q(0.9),
@@ -135,8 +148,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"--variant: unknown {sorted(parts - VARIANTS)}; known {sorted(VARIANTS)}",
               file=sys.stderr)
         return 2
+    if "rtomax" in parts and not RTO_MAX.exists():
+        print(f"--variant rtomax: needs Linux 6.15 or later (no {RTO_MAX} here)",
+              file=sys.stderr)
+        return 2
     for ns in (A, B):
         sh("ip", "netns", "del", ns, check=False)
+    peers: list[subprocess.Popen] = []
     try:
         sh("ip", "netns", "add", A)
         sh("ip", "netns", "add", B)
@@ -156,9 +174,9 @@ def run(args: argparse.Namespace) -> int:
             if "rtomax" in parts:
                 sh("ip", "netns", "exec", ns, "sysctl", "-q", "-w",
                    "net.ipv4.tcp_rto_max_ms=1000")
-        # --drop-at client: the client's input and output hooks, as the harness does
-        # (a drop on output is local: TCP learns of it at once and resends);
-        # receivers: each side's input hook, so neither sender knows
+        # --drop-at client: the client's input and output hooks, as the netns harness
+        # did until 2026-12-24 (a drop on output is an error the sender's TCP sees);
+        # receivers: each side's input hook, so neither sender knows, as on the wire
         where = {"client": ((B, "input"), (B, "output")),
                  "receivers": ((B, "input"), (A, "input"))}[args.drop_at]
         for ns, hook in where:
@@ -171,10 +189,14 @@ def run(args: argparse.Namespace) -> int:
         server = subprocess.Popen(["ip", "netns", "exec", A, sys.executable, __file__,
                                    "--role", "serve", *common], stdout=subprocess.PIPE,
                                   text=True)
-        time.sleep(0.5)
+        peers.append(server)
+        if server.stdout.readline().strip() != "ready":
+            print("the server did not start listening", file=sys.stderr)
+            return 1
         client = subprocess.Popen(["ip", "netns", "exec", B, sys.executable, __file__,
                                    "--role", "connect", *common], stdout=subprocess.PIPE,
                                   text=True)
+        peers.append(client)
         outs = [p.communicate(timeout=args.seconds + 180)[0] for p in (client, server)]
         for out in outs:
             for line in out.splitlines():
@@ -183,6 +205,10 @@ def run(args: argparse.Namespace) -> int:
                                   **json.loads(line)}))
         return max(client.returncode, server.returncode)
     finally:
+        for p in peers:  # on a timeout or ^C: nothing left running in the namespaces
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
         for ns in (A, B):
             sh("ip", "netns", "del", ns, check=False)
 
@@ -194,8 +220,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--loss", type=int, default=20, help="%% dropped each way")
     ap.add_argument("--drop-at", choices=("client", "receivers"), default="client",
-                    help="client: its input and output (as the netns harness); "
-                    "receivers: each side's input")
+                    help="client: its input and output (the netns harness until "
+                    "2026-12-24); receivers: each side's input (lost on the wire)")
     ap.add_argument("--streams", type=int, default=32)
     ap.add_argument("--size", type=int, default=300, help="bytes per message")
     ap.add_argument("--period", type=float, default=0.05, help="s between messages")

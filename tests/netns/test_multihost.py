@@ -2,7 +2,7 @@
 its own "host", real TCP over veth links and a bridge, impaired with nftables.
 
 Each test runs the 4-agent crossing (plus one class-B) for 60 simulated
-seconds at --speed 3 (20 s of wall clock; the 20 % loss test 45 s in real time),
+seconds at --speed 3 (20 s of wall clock; the 20 % loss test 60 s in real time),
 real-time pacing, and checks the world's summary.json. A diagnosed failure of
 the runtime is raised as a named KnownRuntimeIssue so that its message says
 what went wrong; docs/multihost.md has the measurements.
@@ -133,11 +133,12 @@ def test_random_loss_on_every_agent_link(fleet, record_property, percent):
     # every missed period is accounted for by what the robot did instead
     late = s["late_controls"]
     assert late["planned"] + late["held"] + late["braked"] == s["runtime"]["deadline_misses"]
-    if percent >= 20 and s["min_distance"]["AB"] < R_C:
+    if percent >= 20 and s["min_distance"]["AB"] < R_C - 0.1:
         # with b01 in view, the robots played their plans through the stalls
         # (docs/multihost.md). Only if it came into view: a plan is made only with a
         # class-B within R_c, and in one run of ten (2026-12-24) b01 passed 1.36 m
-        # from everyone, so none was made and none could be played.
+        # from everyone, so none was made and none could be played. (0.1 m inside R_c:
+        # a graze of its edge may see no late period.)
         assert late["planned"] > 0, late
     check_run(fleet, s)
 
