@@ -78,20 +78,30 @@ def _stream(sock: socket.socket, args: argparse.Namespace, t0: float | None,
             time.sleep(max(0.0, due - time.monotonic()))
             try:
                 sock.sendall(struct.pack("!d", due) + pad)
-            except OSError:
+            except OSError as e:
+                print(f"stream send: {e}", file=sys.stderr)
                 return
 
-    threading.Thread(target=send, daemon=True).start()
+    sender = threading.Thread(target=send, daemon=True)
+    sender.start()
     sock.settimeout(max(1.0, end + 60 - time.monotonic()))  # a stall longer ends the stream
-    for _ in range(n):
-        try:
+    try:
+        for _ in range(n):
             msg = _exact(sock, args.size)
-        except OSError:
-            return
-        if msg is None:
-            return
-        (due,) = struct.unpack("!d", msg[:8])
-        lat.append(time.monotonic() - due)
+            if msg is None:
+                print("stream: the peer closed early", file=sys.stderr)
+                return
+            (due,) = struct.unpack("!d", msg[:8])
+            lat.append(time.monotonic() - due)
+        # Half-close only once this side has sent everything AND received everything,
+        # then read to the peer's FIN: a FIN then means "all yours arrived", so no side
+        # exits (leaving an orphan socket to retransmit, or not) with data in flight.
+        sender.join(timeout=max(1.0, end + 60 - time.monotonic()))
+        sock.shutdown(socket.SHUT_WR)
+        if sock.recv(1):
+            print("stream: more than the expected messages", file=sys.stderr)
+    except OSError as e:
+        print(f"stream receive: {e}", file=sys.stderr)
 
 
 def _count(args: argparse.Namespace) -> int:

@@ -39,7 +39,7 @@ def test_tcp_loss_measures_both_directions(netns_ok, no_leftovers, drop_at):
     assert {row["direction"] for row in rows} == {"to client", "to server"}
     for row in rows:
         # every message arrives (TCP delays, never loses), each is timed
-        assert row["received"] == row["expected"] == 2 * 40, row
+        assert row["received"] == row["expected"] == 2 * 40, (row, r.stderr)
         assert row["drop_at"] == drop_at and row["variant"] == THIN
         assert 0 <= row["p50"] <= row["p90"] <= row["p99"] <= row["p999"] <= row["max"]
         assert row["late_over_1s"] <= row["late_over_40ms"] <= row["received"]
