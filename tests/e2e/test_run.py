@@ -33,7 +33,10 @@ def _fleet_pids(launcher: subprocess.Popen, n_agents: int, timeout: float = 30.0
 
 def test_run_has_one_process_per_agent_is_safe_and_leaves_nothing(small_scenario, tmp_path):
     out = tmp_path / "out"
-    p = _start(str(small_scenario), "--speed", "5", "--out", str(out))
+    # 55 s, not the fixture's 45: idle, the last agent arrives at 38-39 s; in a loaded
+    # CI run its late controls left one 0.02 m tolerance short at 45 s
+    p = _start(str(small_scenario), "--speed", "5", "--set", "sim.duration=55",
+               "--out", str(out))
     agents, worlds = _fleet_pids(p, 4)
     ids = sorted(c.split("--id ")[1].split()[0] for c in agents.values())
     assert ids == ["a01", "a02", "a03", "a04"]
@@ -43,7 +46,8 @@ def test_run_has_one_process_per_agent_is_safe_and_leaves_nothing(small_scenario
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "run"
     assert s["collisions"] == 0 and s["violations"] == 0
-    assert s["converged"] == 4
+    assert s["converged"] == 4, {k: s[k] for k in (
+        "time_to_converge", "per_agent", "late_controls", "runtime", "agent_deadline_misses")}
     assert s["messages"]["sent"] > 0 and s["messages"]["delivered"] > 0
     assert sorted(s["processes"]["agents"]) == ids
     assert {pid for v in s["processes"]["agents"].values() for pid in v} == set(agents)
