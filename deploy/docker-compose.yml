@@ -31,6 +31,10 @@ x-zfleet-service: &zfleet-service
   image: zfleet:latest
   init: true
   stop_grace_period: 15s
+  # Thin-stream TCP: no doubling of the retransmission timeout for a lost
+  # segment of a small periodic stream (docs/deploy.md, "Lossy links").
+  sysctls: &thin-tcp
+    net.ipv4.tcp_thin_linear_timeouts: 1
   depends_on:
     router:
       condition: service_healthy
@@ -64,6 +68,7 @@ services:
     image: eclipse/zenoh:1.10.2
     init: true
     restart: unless-stopped
+    sysctls: *thin-tcp
     # REST bound to the container's loopback: only the health check uses it
     # (REST can also publish, so it is not offered to the network).
     command: ["-c", "/etc/zenoh/router.json5", "--rest-http-port", "127.0.0.1:8000"]

@@ -55,6 +55,13 @@ RUNS_DIR = "/runs"
 # Containers start in any order and images may be slow to start: give the world
 # and the agents time to find each other (the defaults, 30 s, suit one host).
 START_TIMEOUT = 120
+# Per network namespace, so a container sets it for itself without touching its host.
+# Zenoh's links are TCP and our streams small and periodic (thin): without it a lost
+# segment's retransmission timeout doubles each time, and under 20 % loss messages
+# were held up to 22 s (3 s with it; docs/multihost.md, "Thin-stream TCP"). Known to
+# Linux since 2.6.34. (tcp_rto_max_ms would bound it too, but only Linux 6.15 and
+# later know it, and an unknown sysctl stops the container from starting.)
+THIN_TCP = {"net.ipv4.tcp_thin_linear_timeouts": 1}
 
 # ---------------------------------------------------------------- Zenoh configs
 # The REAL_TIME queue, the same in the router's and the clients' transport/link/tx.
@@ -366,6 +373,9 @@ def build_compose(sc: Scenario, scenario_file: str, *, overrides: Sequence[str] 
            if image == IMAGE else {}),
         "init": True,
         "stop_grace_period": "15s",
+        Comment("Thin-stream TCP: no doubling of the retransmission timeout for a\n"
+                "lost segment of a small periodic stream (docs/deploy.md)."): None,
+        "sysctls": dict(THIN_TCP),
         "depends_on": {ROUTER_SERVICE: {"condition": "service_healthy"}},
     })
     probe = {"interval": "30s", "timeout": "10s", "retries": 3, "start_period": "30s"}
@@ -388,6 +398,7 @@ def build_compose(sc: Scenario, scenario_file: str, *, overrides: Sequence[str] 
             "image": router_image,
             "init": True,
             "restart": "unless-stopped",
+            "sysctls": dict(THIN_TCP),
             "command": ["-c", f"{CONFIG_DIR}/router.json5", "--rest-http-port", ROUTER_REST],
             "environment": {"RUST_LOG": "${RUST_LOG:-info}"},
             "volumes": [f"./zenoh/router.json5:{CONFIG_DIR}/router.json5:ro"],

@@ -276,6 +276,8 @@ def check_shape(compose_file: Path, expect: Scenario) -> dict[str, Any]:
         assert hc and hc["test"] and hc["test"][0] in ("CMD", "CMD-SHELL"), f"{name}: healthcheck"
         assert not hc.get("disable"), name
         assert s.get("init") is True, f"{name}: init"
+        # thin-stream TCP in every container, the router's too (docs/deploy.md)
+        assert s.get("sysctls") == {"net.ipv4.tcp_thin_linear_timeouts": 1}, name
 
     routers = {n: s for n, s in services.items() if s["image"].startswith("eclipse/zenoh:")}
     assert list(routers) == ["router"], routers
