@@ -401,6 +401,22 @@ def _probability(value: float | None, path: str, out: Problems) -> None:
 # ----------------------------------------------------------------------------
 
 
+# Speeds whose defaults (0.5 m/s) must not exceed u_max: a file that sets only a lower
+# u_max gets them at u_max instead of an error about fields it never wrote. Given
+# explicitly, they are checked as written (Params.problems).
+_CAPPED_BY_U_MAX = ("k_u", "yield_speed")
+_PARAM_DEFAULTS = {f.name: f.default for f in fields(Params)}
+
+
+def _speed_defaults(kwargs: dict[str, Any]) -> None:
+    u_max = kwargs.get("u_max")
+    if not (type(u_max) is float and 0.0 < u_max < math.inf):
+        return  # absent (the defaults fit the default u_max) or invalid (reported)
+    for name in _CAPPED_BY_U_MAX:
+        if name not in kwargs and _PARAM_DEFAULTS[name] > u_max:
+            kwargs[name] = u_max
+
+
 def _from_dataclass(cls: type, raw: dict[str, Any], path: str, out: Problems) -> Any:
     """Params / Robust: unknown keys here, value checks by the class's own problems()."""
     known = {f.name: f for f in fields(cls)}
@@ -418,6 +434,8 @@ def _from_dataclass(cls: type, raw: dict[str, Any], path: str, out: Problems) ->
                 continue
             v = float(v) if x is not None else v
         kwargs[k] = v
+    if cls is Params:
+        _speed_defaults(kwargs)
     obj = cls(**kwargs)
     found = obj.problems()
     out.extend((f"{path}.{name}", msg) for name, msg in found)
@@ -433,6 +451,8 @@ def _parse_sim(raw: dict[str, Any], out: Problems) -> SimConfig | None:
     duration = _number(raw, "duration", "sim", out, d.duration)
     tol = _number(raw, "goal_tolerance", "sim", out, d.goal_tolerance)
     rec = _number(raw, "record_every", "sim", out, d.record_every)
+    if "record_every" not in raw and type(dt) is float and dt > rec:
+        rec = dt  # the default sampling, 0.05 s, is finer than a coarser dt can give
     seed = raw.get("seed", d.seed)
     if isinstance(seed, bool) or not isinstance(seed, int):
         out.append(("sim.seed", f"must be an integer, got {_show(seed)}"))

@@ -158,6 +158,26 @@ def test_defaults_applied():
     assert ChannelConfig().range is None
 
 
+def test_defaults_above_a_lower_u_max_follow_it():
+    # k_u and yield_speed default to 0.5 m/s: a file that only slows the robots down
+    # gets them at u_max, not an error about fields it never wrote
+    s = parse_scenario({**base(), "params": {"u_max": 0.3}})
+    assert (s.params.u_max, s.params.k_u, s.params.yield_speed) == (0.3, 0.3, 0.3)
+    s = parse_scenario({**base(), "params": {"u_max": 0.4, "k_u": 0.2}})
+    assert (s.params.k_u, s.params.yield_speed) == (0.2, 0.4)
+    s = parse_scenario({**base(), "params": {"u_max": 2}})  # defaults below it stay
+    assert (s.params.k_u, s.params.yield_speed) == (0.5, 0.5)
+    # written out, they are checked as written
+    for name in ("k_u", "yield_speed"):
+        found = problems({"params.u_max": 0.3, f"params.{name}": 0.5})
+        assert [p for p, _ in found] == [f"params.{name}"] and "u_max = 0.3" in found[0][1]
+    # a coarse dt: the default trajectory sampling (0.05 s) becomes dt
+    s = parse_scenario({**base(), "sim": {"dt": 0.1, "control_period": 0.2}})
+    assert (s.sim.dt, s.sim.record_every) == (0.1, 0.1)
+    found = problems({"sim.dt": 0.1, "sim.control_period": 0.2, "sim.record_every": 0.05})
+    assert [p for p, _ in found] == ["sim.record_every"]
+
+
 def test_ints_become_floats():
     s = parse_scenario(base())
     assert s.agents[0].start == (0.0, 0.0, 0.0)
