@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_ERROR  # not completed: interfaces.md's "1 anything else"
     except BrokenPipeError:
         return EXIT_ERROR
 

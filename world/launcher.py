@@ -244,8 +244,10 @@ def run_fleet(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     if stopping:
-        print("zfleet run: stopped; every child process has been ended", file=sys.stderr)
-        return 130 if stopping[0] == signal.SIGINT else 143
+        # interfaces.md: 0 only for a run that completed, 2 bad input, 1 anything else
+        print(f"zfleet run: stopped by {signal.Signals(stopping[0]).name}; every child "
+              "process has been ended", file=sys.stderr)
+        return 1
     summary_path = out / "summary.json"
     if code != 0 or not summary_path.exists():
         print(f"zfleet run: the world process exited with {code}", file=sys.stderr)

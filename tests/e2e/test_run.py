@@ -108,8 +108,9 @@ def test_stopping_the_launcher_stops_every_child(small_scenario, tmp_path, sig):
     agents, worlds = _fleet_pids(p, 4)
     time.sleep(1.0)
     p.send_signal(sig)
-    p.communicate(timeout=30)
-    assert p.returncode in (130, 143)
+    _, stderr = p.communicate(timeout=30)
+    assert p.returncode == 1, stderr  # interfaces.md: not a completed run
+    assert f"stopped by {sig.name}" in stderr
     assert wait_gone([*agents, *worlds]) == []
 
 
