@@ -80,6 +80,20 @@ def speed_factor(text: str) -> float:
     return v
 
 
+# Where a world started by hand listens, and where agents (and `zfleet health`) started
+# by hand look for it, when nothing says otherwise: one host, no router, no scouting.
+ONE_HOST_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def one_host_default(args: argparse.Namespace, *, listen: bool) -> None:
+    """With no -l, -e, -c or $ZENOH_CONFIG: listen on (the world) or connect to (an
+    agent, a health probe) ONE_HOST_ENDPOINT, so that `zfleet world` and `zfleet agent`
+    in two terminals find each other. Anything given says otherwise."""
+    if args.listen or args.connect or args.config or os.environ.get("ZENOH_CONFIG"):
+        return
+    (args.listen if listen else args.connect).append(ONE_HOST_ENDPOINT)
+
+
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     """The zenoh-python examples' flags (examples/common/common.py), same meaning."""
     g = p.add_argument_group("zenoh")

@@ -418,7 +418,7 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
 
 
 def run_agent(args: argparse.Namespace) -> int:
-    from agent.net import config_from_args, zenoh_reason
+    from agent.net import config_from_args, one_host_default, zenoh_reason
 
     if not args.id:
         print("error: --id: required (or set AGENT_ID)", file=sys.stderr)
@@ -427,6 +427,7 @@ def run_agent(args: argparse.Namespace) -> int:
         sc = load_scenario(args.scenario, args.overrides)
         agent = Agent(sc, args.id, world_timeout=args.world_timeout, speed=args.speed,
                       lockstep=args.lockstep)
+        one_host_default(args, listen=False)
         conf = config_from_args(args)
     except ScenarioError as e:
         for path, msg in e.problems:

@@ -517,7 +517,7 @@ def cmd_health(args: argparse.Namespace) -> int:
     """Exit 0 if the process's liveliness token is visible, 1 if not, 2 on bad input."""
     import zenoh
 
-    from agent.net import config_from_args, zenoh_reason
+    from agent.net import config_from_args, one_host_default, zenoh_reason
     from protocol import wire
 
     if not args.world and not args.id:
@@ -529,6 +529,7 @@ def cmd_health(args: argparse.Namespace) -> int:
     try:
         key = (wire.world_alive_key(args.fleet) if args.world
                else wire.alive_key(args.fleet, args.id))
+        one_host_default(args, listen=False)
         conf = config_from_args(args)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -557,13 +557,12 @@ def add_world_args(p: argparse.ArgumentParser) -> None:
 
 
 def run_world(args: argparse.Namespace) -> int:
-    from agent.net import config_from_args, zenoh_reason
+    from agent.net import config_from_args, one_host_default, zenoh_reason
     from world.cli import ProgressLine, _print_outcome, default_out, prepare_out
 
     try:
         sc = load_scenario(args.scenario, args.overrides)
-        if not args.listen and not args.connect and not args.config:
-            args.listen = ["tcp/127.0.0.1:7447"]  # a one-host default; say otherwise with -l/-e/-c
+        one_host_default(args, listen=True)
         conf = config_from_args(args)
         progress = ProgressLine()
         w = WorldProcess(sc, speed=args.speed, lockstep=args.lockstep,

@@ -7,7 +7,13 @@ import argparse
 
 import pytest
 
-from agent.net import add_zenoh_args, config_from_args, positive
+from agent.net import (
+    ONE_HOST_ENDPOINT,
+    add_zenoh_args,
+    config_from_args,
+    one_host_default,
+    positive,
+)
 from world.cli import main
 
 
@@ -83,3 +89,26 @@ def test_the_time_factor_is_finite_positive_and_within_what_the_wire_carries(arg
 def test_health_refuses_a_timeout_zenoh_cannot_take(capsys):
     assert main(["health", "--world", "--timeout", "1e300"]) == 2
     assert "error: --timeout 1e+300:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv,env,listen,connect", [
+    # nothing said: the world listens where agents and probes started by hand look
+    ([], None, [ONE_HOST_ENDPOINT], [ONE_HOST_ENDPOINT]),
+    # anything said wins: no default beside it
+    (["-e", "tcp/10.0.0.1:7447"], None, [], ["tcp/10.0.0.1:7447"]),
+    (["-l", "tcp/0.0.0.0:7448"], None, ["tcp/0.0.0.0:7448"], []),
+    (["-c", "z.json5"], None, [], []),
+    ([], "z.json5", [], []),
+])
+def test_the_one_host_default_fills_in_only_when_nothing_is_given(argv, env, listen,
+                                                                  connect, monkeypatch):
+    if env:
+        monkeypatch.setenv("ZENOH_CONFIG", env)
+    else:
+        monkeypatch.delenv("ZENOH_CONFIG", raising=False)
+    world = _args(*argv)
+    one_host_default(world, listen=True)
+    agent = _args(*argv)
+    one_host_default(agent, listen=False)
+    assert world.listen == listen and world.connect == [e for e in connect if e in argv]
+    assert agent.connect == connect and agent.listen == [e for e in listen if e in argv]
