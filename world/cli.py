@@ -137,7 +137,27 @@ def _print_outcome(summary: dict, out: Path) -> None:
         print(f"not counted: {un['violations']} pair(s) within d_m in which no body avoids "
               f"(a class-B and a robot a fault had stopped; {un['collisions']} touching), "
               f"closest {un['min_distance']:.3f} m: {', '.join(un['violation_pairs'])}")
+    _warn_if_late(summary)
     print(f"outputs in {out}")
+
+
+# A real-time run whose controls were this often late says so: its figures are then
+# about the machine or the links as much as the protocol (summary.json: late_controls).
+_LATE_WARN = 0.05
+
+
+def _warn_if_late(summary: dict) -> None:
+    rt = summary.get("runtime") or {}
+    if summary.get("mode") != "run" or summary.get("pacing") == "lockstep":
+        return
+    missed = rt.get("deadline_misses") or 0
+    periods = missed + (rt.get("control_steps") or 0)
+    if periods and missed / periods > _LATE_WARN:
+        print(f"warning: {missed} of {periods} control periods ({100 * missed / periods:.0f} %) "
+              f"had no control in time, so the world held, braked or played a plan "
+              f"(late_controls in summary.json); at {summary.get('pacing', 'this pace')} "
+              f"this machine or these links could not keep up: a lower --speed, or "
+              f"--lockstep, gives the protocol's own figures", file=sys.stderr)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from world.cli import main, prepare_out
+from world.cli import _warn_if_late, main, prepare_out
 
 SHORT = ["--set", "sim.duration=0.5", "--no-plots"]
 
@@ -99,3 +99,23 @@ def test_run_refuses_an_out_whose_logs_is_a_file_before_starting_anything(tmp_pa
     (tmp_path / "logs").write_text("")
     assert main(["run", "circle", "--out", str(tmp_path)]) == 2
     assert f"{tmp_path / 'logs'}: exists and is not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("mode,pacing,missed,applied,warned", [
+    ("run", "speed 40", 705, 95, True),  # measured: 4 agents at --speed 40 on 2 cores
+    ("run", "speed 1", 4, 796, False),  # 0.5 %: the odd late period is not news
+    ("run", "speed 1", 50, 750, True),
+    ("run", "lockstep", 700, 100, False),  # lock-step waits: nothing is ever late
+    ("sim", None, 700, 100, False),
+    ("run", "speed 1", 0, 0, False),  # no live agent, no period
+])
+def test_a_real_time_run_whose_controls_were_often_late_says_so(mode, pacing, missed, applied,
+                                                                warned, capsys):
+    summary = {"mode": mode, "runtime": {"deadline_misses": missed, "control_steps": applied}}
+    if pacing:
+        summary["pacing"] = pacing
+    _warn_if_late(summary)
+    err = capsys.readouterr().err
+    assert ("warning:" in err) is warned
+    if warned:
+        assert f"{missed} of {missed + applied} control periods" in err and pacing in err
