@@ -514,9 +514,10 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     # stepping aside for a jammed class-A neighbour within d_c (as decide)
     jammed_near = [nb.name for nb, (_r, _d, de) in zip(nbrs, geo, strict=True)
                    if not nb.is_b and nb.jam and de <= d_c]
-    # ... and, parked, out of the way of one busy with a class-B closing in (as decide)
+    # ... and, parked, out of the way of one busy with a class-B closing in, not with
+    # silent class-A alone (as decide)
     busy = [r_ki for nb, (r_ki, d, de) in zip(nbrs, geo, strict=True)
-            if not nb.is_b and nb.b and de <= d_c
+            if not nb.is_b and nb.b and not nb.b_silent and de <= d_c
             and np.dot(r_ki, nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)])) > 0.02 * d]
     busy_near = bool(busy)
     busy_ahead = any(np.dot(r_ki, eta) <= 0.0 for r_ki in busy)

@@ -656,7 +656,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 mu = True
                 if not nbs:
                     mu_b = True
-                if de <= d_c and rx * kvx + ry * kvy > closing * d:
+                if not nbs and de <= d_c and rx * kvx + ry * kvy > closing * d:
                     busy_near = True
                     if rx * ct + ry * st <= 0.0:
                         busy_ahead = True
@@ -781,7 +781,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # towards a parked a02 that stood still, and b04 hit it). Only where the parked
     # agent has no class-B in view at all, a silent class-A included: its own b is
     # then false. (Gated on true class-B only, two parked agents beside a dead robot,
-    # both saying b, made way for each other in turn, for good.)
+    # both saying b, made way for each other in turn, for good.) Nor for a neighbour
+    # whose b comes from silent class-A alone (its b_silent): nothing converges on it.
+    # On a bursty channel two parked neighbours, each missing the other's messages,
+    # took each other for silent, said b and made way in turn (bench.scan ring 7013,
+    # 0.3 s / 50 % + bursts: 20 of 30 home, 25 with this).
     yielding = False
     parked = memory.arrived or dist_g < _YIELD_NEAR or blocked
     if not true_b and params.yield_speed > 0.0 and (

@@ -69,3 +69,36 @@ def test_the_baseline_mirrors_the_swirl_gate_on_b_silent():
         assert m1.jam >= p.jam_time and m2.jam >= p.jam_time
         omegas[b_silent] = d.omega
     assert omegas[True] != omegas[False]  # the swirl turned one and not the other
+
+
+def test_the_baseline_mirrors_the_busy_gate_on_b_silent():
+    # Parked on its goal, a class-A neighbour 1 m east backing into it at 0.4 m/s and
+    # saying b: made way for if its b comes from a true class-B, not if from silent
+    # class-A alone (b_silent).
+    import math
+
+    import numpy as np
+
+    from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
+    from protocol.decision import Goal, Memory, Neighbour, decide
+    from protocol.fields import AgentBump
+    from protocol.params import Params, Robust
+
+    p, rb = Params(), Robust()
+    bump = AgentBump(p.d_r, p.d_c)
+    coef = bump_coefficients(p.d_r, p.d_c)
+    dcoef = np.polyder(coef)
+    speeds = {}
+    for b_silent in (False, True):
+        nb = Neighbour("k", 1.0, 0.0, 0.0, -0.4, 0.0, False, True, False, p.u_max, 0.0,
+                       b_silent=b_silent)
+        nbi = NbInfo("k", np.array([1.0, 0.0]), 0.0, -0.4, 0.0, False, True, False,
+                     p.u_max, name="k", b_silent=b_silent)
+        m1, m2 = Memory(0.05), MemNp(period=0.05)
+        d = decide(0.0, 0.0, math.pi, Goal.make(0.0, 0.0, math.pi), [nb], p, rb, m1, (), bump)
+        u, w, *_ = decide_np(np.zeros(2), math.pi, make_goal(0.0, 0.0, math.pi), [nbi], p, rb,
+                             m2, coef, dcoef)
+        assert abs(d.u - u) < 1e-9 and abs(d.omega - w) < 1e-9
+        speeds[b_silent] = (m1.n_yield, d.u)
+    assert speeds[False] == (1, p.yield_speed)  # west, away from k, at yield_speed
+    assert speeds[True][0] == 0 and speeds[True][1] < p.yield_speed

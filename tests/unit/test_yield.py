@@ -453,9 +453,10 @@ def test_goals_nearer_than_d_r_are_reached():
     assert s["converged"] == 20
 
 
-def busy(x, y, theta, u, b=True, nid="k"):
+def busy(x, y, theta, u, b=True, nid="k", b_silent=False):
     """A class-A neighbour that says it has a class-B near (b)."""
-    return Neighbour(nid, x, y, theta, u, 0.0, False, b, False, P.u_max, 0.0, False, False, False)
+    return Neighbour(nid, x, y, theta, u, 0.0, False, b, False, P.u_max, 0.0, False, False, False,
+                     b_silent)
 
 
 def test_a_parked_agent_makes_way_for_a_neighbour_fleeing_a_class_b():
@@ -482,6 +483,12 @@ def test_a_parked_agent_makes_way_for_a_neighbour_fleeing_a_class_b():
         "a silent body in view": ([busy(1.0, 0.0, 0.0, -0.4),
                                    Neighbour("s0", 0.0, 1.2, 0.0, 0.0, 0.0, True, False, False,
                                              0.0, 0.0, True, True, False)], HOME, parked()),
+        # k's b comes from silent class-A alone (b_silent): no class-B is closing on it.
+        # On a bursty channel each of two parked neighbours, missing the other's
+        # messages, took it for silent and said b: they made way for each other in
+        # turn (bench.scan ring 7013, 0.3 s / 50 % + bursts: 20 of 30 home)
+        "k busy with a silent body": ([busy(1.0, 0.0, 0.0, -0.4, b_silent=True)], HOME,
+                                      parked()),
         "k moving off": ([busy(1.0, 0.0, 0.0, 0.4)], HOME, parked()),
         "k beyond d_c": ([busy(1.3, 0.0, 0.0, -0.4)], HOME, parked()),
         "not parked": ([busy(1.0, 0.0, 0.0, -0.4)], FAR, Memory(0.05, "p")),
