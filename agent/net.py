@@ -86,10 +86,12 @@ ONE_HOST_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 def one_host_default(args: argparse.Namespace, *, listen: bool) -> None:
-    """With no -l, -e, -c or $ZENOH_CONFIG: listen on (the world) or connect to (an
-    agent, a health probe) ONE_HOST_ENDPOINT, so that `zfleet world` and `zfleet agent`
-    in two terminals find each other. Anything given says otherwise."""
-    if args.listen or args.connect or args.config or os.environ.get("ZENOH_CONFIG"):
+    """With no -l, -e, -c, $ZENOH_CONFIG, nor a --cfg of listen/ or connect/ keys:
+    listen on (the world) or connect to (an agent, a health probe) ONE_HOST_ENDPOINT,
+    so that `zfleet world` and `zfleet agent` in two terminals find each other.
+    Anything given says otherwise."""
+    if args.listen or args.connect or args.config or os.environ.get("ZENOH_CONFIG") or any(
+            item.startswith(("listen/", "connect/")) for item in args.cfg):
         return
     (args.listen if listen else args.connect).append(ONE_HOST_ENDPOINT)
 

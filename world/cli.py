@@ -11,6 +11,7 @@ import json
 import logging
 import os
 import re
+import signal
 import sys
 import time
 from datetime import datetime
@@ -160,6 +161,10 @@ def _warn_if_late(summary: dict) -> None:
               f"--lockstep, gives the protocol's own figures", file=sys.stderr)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from world.sim import simulate
 
@@ -170,9 +175,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(f"error: --out {out}: {bad}", file=sys.stderr)
         return EXIT_BAD_INPUT
     progress = ProgressLine()
+    # SIGTERM as Ctrl-C: "interrupted", exit 1 (interfaces.md), not death by signal (143)
+    old_term = signal.signal(signal.SIGTERM, _interrupt)
     try:
         res = simulate(sc, progress=progress)
     finally:
+        signal.signal(signal.SIGTERM, old_term)
         progress.close()
     bad = write_or_keep(res.world, out, res.summary, not args.no_plots)
     if bad:

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
+import time
+
+import pytest
 
 from tests.e2e.conftest import ENV, ZFLEET
 
@@ -60,3 +64,16 @@ def test_bad_input_exits_2_naming_the_field(tmp_path):
     r = run("sim", "circle", "--set", "sim.nope=1")
     assert r.returncode == 2 and "sim.nope" in r.stderr
     assert not (tmp_path / "o").exists()  # nothing written for a refused run
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_an_interrupted_sim_exits_1(sig, tmp_path):
+    # interfaces.md: 0 a completed run, 2 bad input, 1 anything else (not 130 / 143)
+    p = subprocess.Popen([ZFLEET, "sim", "--set", "sim.duration=100000", "--no-plots",
+                          "--out", str(tmp_path / "o")], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=ENV)
+    time.sleep(3.0)  # into the run (imports and set-up take about 1 s)
+    p.send_signal(sig)
+    _, stderr = p.communicate(timeout=60)
+    assert p.returncode == 1, stderr
+    assert "interrupted" in stderr

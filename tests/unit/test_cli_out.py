@@ -119,3 +119,15 @@ def test_a_real_time_run_whose_controls_were_often_late_says_so(mode, pacing, mi
     assert ("warning:" in err) is warned
     if warned:
         assert f"{missed} of {missed + applied} control periods" in err and pacing in err
+
+
+def test_the_outcome_lines_carry_the_warning(capsys, tmp_path):
+    from world.cli import _print_outcome
+
+    summary = {"scenario": "s", "mode": "run", "pacing": "speed 40", "collisions": 0,
+               "violations": 0, "converged": 0, "agents": {"A": 4, "B": 0},
+               "min_distance": {"AA": 1.0, "AB": None}, "time_to_converge": None,
+               "runtime": {"deadline_misses": 705, "control_steps": 95}}
+    _print_outcome(summary, tmp_path)
+    out = capsys.readouterr()
+    assert "705 of 800 control periods" in out.err and "outputs in" in out.out

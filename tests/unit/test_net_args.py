@@ -99,6 +99,10 @@ def test_health_refuses_a_timeout_zenoh_cannot_take(capsys):
     (["-l", "tcp/0.0.0.0:7448"], None, ["tcp/0.0.0.0:7448"], []),
     (["-c", "z.json5"], None, [], []),
     ([], "z.json5", [], []),
+    (["--cfg", "listen/endpoints:[\"tcp/0.0.0.0:7448\"]"], None, [], []),
+    (["--cfg", "connect/endpoints:[\"tcp/10.0.0.1:7447\"]"], None, [], []),
+    # a --cfg of another key does not say where
+    (["--cfg", "transport/link/tx/lease:3000"], None, [ONE_HOST_ENDPOINT], [ONE_HOST_ENDPOINT]),
 ])
 def test_the_one_host_default_fills_in_only_when_nothing_is_given(argv, env, listen,
                                                                   connect, monkeypatch):
@@ -112,3 +116,27 @@ def test_the_one_host_default_fills_in_only_when_nothing_is_given(argv, env, lis
     one_host_default(agent, listen=False)
     assert world.listen == listen and world.connect == [e for e in connect if e in argv]
     assert agent.connect == connect and agent.listen == [e for e in listen if e in argv]
+
+
+@pytest.mark.parametrize("argv,expect", [
+    (["world", "circle", "--start-timeout", "0.1"], "listen"),
+    (["agent", "circle", "--id", "a01"], "connect"),
+    (["health", "--world"], "connect"),
+])
+def test_world_agent_and_health_take_the_one_host_default(argv, expect, monkeypatch,
+                                                          tmp_path):
+    import agent.net
+
+    seen = {}
+
+    def capture(args, **_kw):
+        seen["listen"], seen["connect"] = list(args.listen), list(args.connect)
+        raise ValueError("captured")  # each CLI turns this into exit 2, before any Zenoh
+
+    monkeypatch.delenv("ZENOH_CONFIG", raising=False)
+    monkeypatch.setattr(agent.net, "config_from_args", capture)
+    if argv[0] == "world":
+        argv = [*argv, "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    assert seen[expect] == [ONE_HOST_ENDPOINT]
+    assert seen["connect" if expect == "listen" else "listen"] == []
