@@ -55,12 +55,13 @@ RUNS_DIR = "/runs"
 # Containers start in any order and images may be slow to start: give the world
 # and the agents time to find each other (the defaults, 30 s, suit one host).
 START_TIMEOUT = 120
-# Per network namespace, so a container sets it for itself without touching its host.
-# Zenoh's links are TCP and our streams small and periodic (thin): without it a lost
-# segment's retransmission timeout doubles each time, and under 20 % loss messages
-# were held up to 22 s (3 s with it; docs/multihost.md, "Thin-stream TCP"). Known to
-# Linux since 2.6.34. (tcp_rto_max_ms would bound it too, but only Linux 6.15 and
-# later know it, and an unknown sysctl stops the container from starting.)
+# Per network namespace (Linux 4.15 or so on), so a container sets it for itself
+# without touching its host. Zenoh's links are TCP and our streams small and periodic
+# (thin): without it a lost segment's retransmission timeout doubles each time. Under
+# 20 % loss it halved the messages held over 1 s and kept streams out of the longest
+# backoffs (31 s once without it; docs/multihost.md, "Thin-stream TCP"). tcp_rto_max_ms
+# would cap the rest at 1 s, but only Linux 6.15 and later know it, and an unknown
+# sysctl stops the container from starting.
 THIN_TCP = {"net.ipv4.tcp_thin_linear_timeouts": 1}
 
 # ---------------------------------------------------------------- Zenoh configs
