@@ -84,9 +84,17 @@ def _stream(sock: socket.socket, args: argparse.Namespace, t0: float | None,
 
     sender = threading.Thread(target=send, daemon=True)
     sender.start()
-    sock.settimeout(max(1.0, end + 60 - time.monotonic()))  # a stall longer ends the stream
+    # One deadline for the whole stream, 60 s past its last message: a stall longer
+    # ends it. (A timeout per call could add up past the caller's own bound.)
+    deadline = end + 60
+
+    def left() -> float:
+        return max(0.1, deadline - time.monotonic())
+
+    sock.settimeout(left())
     try:
         for _ in range(n):
+            sock.settimeout(left())
             msg = _exact(sock, args.size)
             if msg is None:
                 print("stream: the peer closed early", file=sys.stderr)
@@ -96,8 +104,9 @@ def _stream(sock: socket.socket, args: argparse.Namespace, t0: float | None,
         # Half-close only once this side has sent everything AND received everything,
         # then read to the peer's FIN: a FIN then means "all yours arrived", so no side
         # exits (leaving an orphan socket to retransmit, or not) with data in flight.
-        sender.join(timeout=max(1.0, end + 60 - time.monotonic()))
+        sender.join(timeout=left())
         sock.shutdown(socket.SHUT_WR)
+        sock.settimeout(left())
         if sock.recv(1):
             print("stream: more than the expected messages", file=sys.stderr)
     except OSError as e:
