@@ -125,6 +125,7 @@ class WorldProcess:
         self.write_error: str | None = None  # writing the outputs failed (run_world)
         self.now = 0.0
         self.step = 0
+        self.finished = False  # every step of the run was taken (not stopped by a signal)
         self._wake: asyncio.Event | None = None
         self._rx_pubs: dict[str, Any] = {}
 
@@ -299,6 +300,8 @@ class WorldProcess:
             if self.progress is not None:
                 self.progress(self.core.t, self.sc.sim.duration, self.core.min_distance_so_far,
                               self.core.arrivals.count, len(self.a_ids))
+        else:
+            self.finished = True
 
     async def _wait_for_launcher(self, stop: asyncio.Event) -> None:
         """Started --signalled, the world marks the process faults' robots at their
@@ -606,6 +609,11 @@ def run_world(args: argparse.Namespace) -> int:
         print(f"error: --out {out}: {w.write_error} (the summary is above)", file=sys.stderr)
         return 1
     _print_outcome(summary, out)
+    if not w.finished:
+        # interfaces.md: 0 only for a run that completed (its summary covers what ran)
+        print(f"world: stopped at t = {w.core.t:.2f} s of {sc.sim.duration:g} s; the outputs "
+              "cover the run so far", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -166,3 +166,22 @@ def test_parked_agents_step_aside_for_a_jammed_one_over_zenoh(tmp_path):
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["per_agent"]["a0"]["final_distance_to_goal"] <= 0.1, s["per_agent"]["a0"]
     assert s["converged"] == 6
+
+
+def test_a_world_stopped_before_the_end_of_its_run_exits_1(small_scenario, tmp_path):
+    # interfaces.md keeps 0 for a completed run: a world stopped by SIGTERM (docker
+    # stop, say) still writes what it has, and says it stopped
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    p = subprocess.Popen([ZFLEET, "world", str(small_scenario), "-l", f"tcp/127.0.0.1:{port}",
+                          "--start-timeout", "60", "--no-plots", "--out", str(tmp_path / "w")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    time.sleep(3.0)  # waiting for agents that never come
+    p.send_signal(signal.SIGTERM)
+    _, stderr = p.communicate(timeout=60)
+    assert p.returncode == 1, stderr
+    assert "world: stopped at t = 0.00 s of 45 s" in stderr
+    assert (tmp_path / "w" / "summary.json").exists()
