@@ -198,6 +198,37 @@ class _ClockWatch:
         self._session.close()
 
 
+# Decisions per second one core kept up with, agent processes and world together
+# (2026-12-25, 2 cores, the default scenario's 16 agents at 20 Hz: --speed 2 missed
+# 0.5 % of its periods, 3 missed 7 %, 4 missed 24 % and collided; 30 agents in real
+# time 0.01-36 % over past runs). A real-time run asking more than this says so first.
+_DECISIONS_PER_CORE = 16 * 20
+
+
+def overload_warning(n_agents: int, speed: float, period: float, lockstep: bool,
+                     cores: int) -> str | None:
+    """A warning if ``n_agents`` agent processes deciding every ``period`` s of a
+    clock ``speed`` times real time are likely more than ``cores`` cores keep up with."""
+    if lockstep or n_agents == 0:
+        return None
+    rate = n_agents * speed / period  # decisions per wall-clock second
+    if rate <= _DECISIONS_PER_CORE * cores:
+        return None
+    fit = _DECISIONS_PER_CORE * cores * period / n_agents
+    return (f"warning: {n_agents} agents deciding every {period:g} s at --speed {speed:g} "
+            f"is {rate:.0f} decisions a second, more than {cores} core(s) here are likely "
+            f"to keep up with (about {_DECISIONS_PER_CORE * cores}): late controls are held "
+            f"and braked, and when everyone is late that is not safe. --lockstep is exact "
+            f"and never late; in real time, --speed {max(fit, 0.1):.1g} or less")
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))  # what this process may use (taskset, cgroups)
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def run_fleet(args: argparse.Namespace) -> int:
     from world.cli import default_out, prepare_out
     from world.faults import expand
@@ -225,6 +256,10 @@ def run_fleet(args: argparse.Namespace) -> int:
     try:
         print(f"zfleet run: {sc.name}: 1 world + {len(sc.class_a)} agent processes on "
               f"{endpoint}, logs in {fleet.logs}", file=sys.stderr)
+        warn = overload_warning(len(sc.class_a), args.speed, sc.sim.control_period,
+                                args.lockstep, _cores())
+        if warn:
+            print(warn, file=sys.stderr)
         fleet.start_all()
         if events:
             clock = _ClockWatch(sc.net.fleet, endpoint)

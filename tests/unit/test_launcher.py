@@ -146,3 +146,16 @@ def test_process_faults_send_their_signal_and_say_when_late(tmp_path, kind, sig,
     assert sent == [getattr(launcher.signal, sig)]
     assert f.applied[-1]["targets"] == ["a02"]  # an unknown id is skipped, not faked
     assert "1.00 s after its time" in caplog.text
+
+
+def test_a_run_likely_to_overload_the_machine_is_warned_of_before_it_starts():
+    from world.launcher import overload_warning
+
+    # measured on 2 cores with 16 agents at 20 Hz: --speed 2 kept up, 4 collided
+    assert overload_warning(16, 2.0, 0.05, False, 2) is None
+    w = overload_warning(16, 4.0, 0.05, False, 2)
+    assert w and "1280 decisions a second" in w and "--lockstep" in w and "--speed 2" in w
+    assert overload_warning(16, 4.0, 0.05, False, 4) is None  # twice the cores
+    assert overload_warning(16, 4.0, 0.05, True, 2) is None  # lock-step is never late
+    assert overload_warning(30, 1.0, 0.01, False, 2)  # a 10 ms period is 5x the work
+    assert overload_warning(0, 100.0, 0.05, False, 1) is None
