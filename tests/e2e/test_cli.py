@@ -69,11 +69,19 @@ def test_bad_input_exits_2_naming_the_field(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_an_interrupted_sim_exits_1(sig, tmp_path):
     # interfaces.md: 0 a completed run, 2 bad input, 1 anything else (not 130 / 143)
+    # As from a terminal: tests/suite.sh runs this suite as a background job, whose
+    # SIGINT the shell ignores, and Python keeps an ignored SIGINT ignored
     p = subprocess.Popen([ZFLEET, "sim", "--set", "sim.duration=100000", "--no-plots",
                           "--out", str(tmp_path / "o")], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=ENV)
+                         stderr=subprocess.PIPE, text=True, env=ENV,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(3.0)  # into the run (imports and set-up take about 1 s)
     p.send_signal(sig)
-    _, stderr = p.communicate(timeout=60)
+    try:
+        _, stderr = p.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        p.kill()  # not left running after a failure
+        p.communicate()
+        raise
     assert p.returncode == 1, stderr
     assert "interrupted" in stderr
