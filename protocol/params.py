@@ -104,7 +104,8 @@ class Params:
         if not 0.0 < self.epsilon_i < 1.0:
             out.append(("epsilon_i", f"must be in (0, 1), got {self.epsilon_i}"))
         if self.k_u > self.u_max:
-            out.append(("k_u", f"must be <= u_max = {self.u_max}, got {self.k_u}"))
+            out.append(("k_u", f"must be <= u_max = {self.u_max}, got {self.k_u} (the nominal "
+                                "speed: lower it with u_max)"))
         return out
 
 

@@ -171,6 +171,9 @@ def test_defaults_above_a_lower_u_max_follow_it():
     for name in ("k_u", "yield_speed"):
         found = problems({"params.u_max": 0.3, f"params.{name}": 0.5})
         assert [p for p, _ in found] == [f"params.{name}"] and "u_max = 0.3" in found[0][1]
+    # a bundled file writes k_u out: lowering u_max alone says what to lower with it
+    found = problems({"params.u_max": 0.3, "params.k_u": 0.5})
+    assert "lower it with u_max" in found[0][1]
     # a coarse dt: the default trajectory sampling (0.05 s) becomes dt
     s = parse_scenario({**base(), "sim": {"dt": 0.1, "control_period": 0.2}})
     assert (s.sim.dt, s.sim.record_every) == (0.1, 0.1)
