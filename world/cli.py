@@ -127,12 +127,24 @@ def _load(args: argparse.Namespace):
     return load_scenario(args.scenario, args.overrides)
 
 
+def _short_line(r: dict) -> str:
+    """One agent of summary["not_converged"], for the closing lines of a run."""
+    first = r.get("first_arrival")
+    how = "never home" if first is None else f"home at {first:.1f} s, then off"
+    near = ("nothing near" if r.get("nearest") is None
+            else f"{r['nearest']} {r['nearest_distance']:.2f} m away")
+    return f"{r['id']} {r['final_distance_to_goal']:.2f} m off ({how}; {near})"
+
+
 def _print_outcome(summary: dict, out: Path) -> None:
     md = summary["min_distance"]
     print(f"{summary['scenario']} ({summary['mode']}): collisions {summary['collisions']}, "
           f"violations {summary['violations']}, converged {summary['converged']}/"
           f"{summary['agents']['A']}, min distance AA {md['AA']} AB {md['AB']}, "
           f"time to converge {summary['time_to_converge']}")
+    short = summary.get("not_converged") or []
+    if short:
+        print("not home: " + "; ".join(_short_line(r) for r in short))
     un = summary.get("uncounted") or {}
     if un.get("violations"):
         print(f"not counted: {un['violations']} pair(s) within d_m in which no body avoids "

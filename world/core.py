@@ -259,6 +259,31 @@ class WorldCore:
     def min_distance_so_far(self) -> float:
         return min(self.safety.min_aa, self.safety.min_ab)
 
+    def not_converged(self, final: np.ndarray) -> list[dict[str, Any]]:
+        """Each class-A agent not within tolerance of its goal at the end: how far off,
+        when it had first got there (None: never), and the body nearest to it then (within
+        the safety sweep's cutoff; None beyond): a class-B passing over a parked agent's
+        goal at the end of a run, a neighbour holding it off, or nothing near at all."""
+        I, J, D = self._pairs
+        near: dict[int, tuple[float, int]] = {}
+        for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
+            if d < near.get(i, (math.inf, -1))[0]:
+                near[i] = (d, j)
+            if d < near.get(j, (math.inf, -1))[0]:
+                near[j] = (d, i)
+        out = []
+        for row, k in enumerate(self.a_idx.tolist()):
+            if self.arrivals.inside[row]:
+                continue
+            first = self.arrivals.first[row]
+            d, j = near.get(k, (math.inf, -1))
+            out.append({"id": self.ids[k],
+                        "final_distance_to_goal": round(float(final[row]), 6),
+                        "first_arrival": None if math.isnan(first) else round(float(first), 6),
+                        "nearest": self.ids[j] if j >= 0 else None,
+                        "nearest_distance": round(d, 6) if j >= 0 else None})
+        return out
+
     # -- results ----------------------------------------------------------------
     def summary(self, *, mode: str, messages: dict[str, Any], runtime: dict[str, Any],
                 extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -266,9 +291,11 @@ class WorldCore:
         a = self.a_idx
         final = np.hypot(self.poses[a, 0] - self.goals[a, 0], self.poses[a, 1] - self.goals[a, 1])
         per_agent = per_agent_table([self.ids[k] for k in a], final,
-                                    self.safety.per_agent_min[a], self.path[a])
+                                    self.safety.per_agent_min[a], self.path[a],
+                                    self.arrivals.first)
         ex = {"stalled": list(self.stalled), "seed": sc.sim.seed,
-              "encounters": dict(self.encounters)}
+              "encounters": dict(self.encounters),
+              "not_converged": self.not_converged(final)}
         if self.safety.first_violation is not None:
             ex["first_violation"] = round(self.safety.first_violation, 6)
         if self.safety.first_collision is not None:

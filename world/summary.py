@@ -61,6 +61,7 @@ class Arrivals:
         self._gy = self.goals[:, 1].copy()
         self.tol = tolerance
         self.since = np.full(len(self.goals), np.nan)
+        self.first = np.full(len(self.goals), np.nan)  # s, first within tolerance (kept)
         self.inside = np.zeros(len(self.goals), dtype=bool)
         self._key = self.inside.tobytes()
 
@@ -76,6 +77,7 @@ class Arrivals:
         self._key = key
         entered = now_in & ~self.inside
         self.since[entered] = t
+        self.first[entered & np.isnan(self.first)] = t
         self.since[~now_in] = np.nan
         self.inside = now_in
 
@@ -121,12 +123,20 @@ def build_summary(*, scenario: str, mode: str, duration: float, n_a: int, n_b: i
 
 
 def per_agent_table(ids: Sequence[str], final_dist: np.ndarray, min_dist: np.ndarray,
-                    path: np.ndarray) -> dict[str, dict[str, float]]:
-    return {
-        i: {"final_distance_to_goal": float(fd), "min_distance": float(md),
-            "path_length": float(pl)}
-        for i, fd, md, pl in zip(ids, final_dist, min_dist, path, strict=True)
-    }
+                    path: np.ndarray, first: np.ndarray | None = None
+                    ) -> dict[str, dict[str, float | None]]:
+    """interfaces.md §3's per-agent keys, and ``first_arrival`` (s, when the agent
+    first came within tolerance of its goal, None if it never did) when ``first`` is
+    given: with final_distance_to_goal it tells an agent that never got there from
+    one pushed off its goal later."""
+    out: dict[str, dict[str, float | None]] = {}
+    for k, (i, fd, md, pl) in enumerate(zip(ids, final_dist, min_dist, path, strict=True)):
+        row: dict[str, float | None] = {"final_distance_to_goal": float(fd),
+                                        "min_distance": float(md), "path_length": float(pl)}
+        if first is not None:
+            row["first_arrival"] = None if math.isnan(first[k]) else float(first[k])
+        out[i] = row
+    return out
 
 
 def write_summary(path: str | Path, summary: Mapping[str, Any]) -> Path:

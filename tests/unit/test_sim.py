@@ -85,6 +85,65 @@ def test_summary_contract_and_determinism():
     assert a["runtime"]["control_steps"] == 8 * round(30 / 0.05)
 
 
+_PUSHED = """
+name = "pushed"
+[sim]
+duration = 38.0
+[[agents]]
+id = "a01"
+class = "A"
+start = [0.0, 0.0, 0.0]
+goal = [3.0, 0.0]
+[[agents]]
+id = "a02"
+class = "A"
+start = [0.0, 6.0, 0.0]
+goal = [30.0, 6.0]
+[[agents]]
+id = "b01"
+class = "B"
+start = [-9.0, 0.05, 0.0]
+speed = 0.3
+"""
+
+
+def test_agents_not_home_say_how_far_since_when_and_what_is_near():
+    """a01 gets home at about 9 s and a class-B driving over its goal is pushing it off
+    when the run ends; a02 has 30 m to go in 38 s, with nothing near."""
+    import tomllib
+
+    s = simulate(parse_scenario(tomllib.loads(_PUSHED), "pushed")).summary
+    assert s["converged"] == 0 and s["violations"] == 0
+    short = {r["id"]: r for r in s["not_converged"]}
+    assert set(short) == {"a01", "a02"}
+    a01, a02 = short["a01"], short["a02"]
+    assert 5.0 < a01["first_arrival"] < 15.0 and a01["final_distance_to_goal"] > 0.1
+    assert a01["nearest"] == "b01" and 0.8 < a01["nearest_distance"] < 1.25
+    assert a02["first_arrival"] is None and a02["nearest"] is None
+    assert a02["nearest_distance"] is None and a02["final_distance_to_goal"] > 5.0
+    # the same figures per agent, and first_arrival for every agent of a run
+    assert s["per_agent"]["a01"]["first_arrival"] == a01["first_arrival"]
+    assert s["per_agent"]["a01"]["final_distance_to_goal"] == a01["final_distance_to_goal"]
+    assert s["per_agent"]["a02"]["first_arrival"] is None
+    done = simulate(load_scenario("crossing")).summary
+    assert done["not_converged"] == []
+    assert all(0.0 < v["first_arrival"] <= done["time_to_converge"]
+               for v in done["per_agent"].values())
+
+
+def test_first_arrival_is_kept_when_an_agent_leaves_its_goal():
+    import numpy as np
+
+    from world.summary import Arrivals
+
+    arr = Arrivals(np.array([[0.0, 0.0], [5.0, 0.0]]), 0.1)
+    arr.update(1.0, np.array([[0.05, 0.0], [3.0, 0.0]]))
+    arr.update(2.0, np.array([[0.5, 0.0], [3.0, 0.0]]))  # pushed off
+    arr.update(3.0, np.array([[0.0, 0.0], [5.0, 0.0]]))  # both home
+    assert arr.first.tolist() == [1.0, 3.0] and arr.since.tolist() == [3.0, 3.0]
+    assert arr.time_to_converge() == 3.0
+
+
 def test_channel_delay_shows_in_age_of_information():
     s = simulate(load_scenario("circle", ["sim.duration=40", "channel.delay=0.2"])).summary
     assert s["messages"]["age_p50"] >= 0.2
