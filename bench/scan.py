@@ -367,7 +367,11 @@ def run_one(job: tuple[str, int, str]) -> dict[str, Any]:
             "violation_pairs": s["violation_pairs"], "killed": killed,
             "uncounted": s["uncounted"]["violation_pairs"],
             "short": sorted(k for k, v in s["per_agent"].items()
-                            if v["final_distance_to_goal"] > sc.sim.goal_tolerance)}
+                            if v["final_distance_to_goal"] > sc.sim.goal_tolerance),
+            # of them, those that had been home: pushed off (by a class-B passing at the
+            # end of the run, say), not stuck on the way; with what was nearest at the end
+            "pushed": [(r["id"], r["nearest"], r["nearest_distance"])
+                       for r in s["not_converged"] if r["first_arrival"] is not None]}
 
 
 def main(argv: list[str]) -> int:

@@ -34,6 +34,16 @@ def test_a_field_run_reaches_every_goal_without_touching_an_obstacle():
     res = scan.run_one(("field", 1, "mid"))
     assert res["collisions"] == 0 and res["violations"] == 0
     assert res["converged"] == res["A"] == 1 and res["min_distance"]["obstacle"] > 0.0
+    assert res["short"] == [] and res["pushed"] == []
+
+
+def test_a_circle_swap_with_class_b_leaving_at_the_end_names_who_was_pushed_off():
+    # circle-b 9427: a00 and a11 home by 54 s, pushed off their goals by a class-B
+    # leaving through the far side of the circle as the run ends (docs/protocol.md §16)
+    res = scan.run_one(("circle-b", 9427, "ideal"))
+    assert res["violations"] == 0 and res["short"] == ["a00", "a11"]
+    assert [(i, b) for i, b, _d in res["pushed"]] == [("a00", "b00"), ("a11", "b02")]
+    assert all(0.8 < d < 1.25 for _i, _b, d in res["pushed"])
 
 
 def test_ring_draws_class_a_circle_swaps_from_sparse_to_tight():
