@@ -326,6 +326,7 @@ class WorldCore:
             p = self.scenario.params
             title = f"{self.scenario.name} ({summary['mode']})"
             plot_trajectories(traj, out / "trajectories.png", obstacles=self.obstacles,
-                              rho=p.rho, title=title)
+                              rho=p.rho, title=title,
+                              not_home=[r["id"] for r in summary.get("not_converged", ())])
             plot_min_distance(traj, out / "min_distance.png", d_m=p.d_m, rho=p.rho, title=title)
         return out

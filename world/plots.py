@@ -40,6 +40,7 @@ _PATH_POINTS_MIN, _PATH_POINTS_MAX = 200, 4000
 _SERIES_POINTS_MAX = 4000
 _ARROWS_MAX = 50  # class-B paths that get a direction arrow (more would clutter)
 _DPI = 120
+_NOT_HOME = (0.85, 0.0, 0.0, 1.0)  # the ring round an agent not home at the end
 
 Obstacle = tuple[float, float, float]
 
@@ -50,17 +51,25 @@ def plot_trajectories(
     obstacles: Sequence[Obstacle] = (),
     rho: float | None = None,
     title: str | None = None,
+    not_home: Sequence[str] = (),
 ) -> Path:
     """Draw every agent's path to `path` (PNG, or any format by its suffix).
 
     Class-A: own colour, circle at the start, x at the goal. Class-B: black,
     dashed. The final pose is a disc of radius `rho` with a heading tick (a dot
     if `rho` is None). Obstacles are (cx, cy, radius) grey discs. Legend only
-    for ≤ 12 agents, id labels at the starts for ≤ 30. Returns the path.
+    for ≤ 12 agents, id labels at the starts for ≤ 30. The agents in `not_home`
+    (ids; summary.json's not_converged) get a red ring round their final pose and
+    are counted in the title. Returns the path.
     """
     rho = _check_rho(rho)
     obs = _check_obstacles(obstacles)
     n = traj.n_agents
+    unknown = sorted(set(not_home) - set(traj.ids))
+    if unknown:
+        raise ValueError(f"plot_trajectories: not_home names agents not in the trajectory: "
+                         f"{', '.join(unknown)}")
+    short = np.isin(np.asarray(traj.ids), list(not_home)) if len(not_home) else None
     is_a = traj.is_class_a
     colors = _agent_colors(is_a)
     starts = traj.starts[:, :2]
@@ -145,6 +154,27 @@ def plot_trajectories(
     else:
         ax.scatter(final[:, 0], final[:, 1], s=marker_size * 0.6, c=colors, zorder=3)
 
+    if short is not None and short.any():
+        if rho is None:
+            ax.scatter(final[short, 0], final[short, 1], s=marker_size * 6.0, marker="o",
+                       facecolors="none", edgecolors=_NOT_HOME, linewidths=2.0, zorder=6)
+        else:
+            k = int(short.sum())
+            ax.add_collection(
+                EllipseCollection(
+                    np.full(k, 3.0 * rho),
+                    np.full(k, 3.0 * rho),
+                    np.zeros(k),
+                    units="xy",
+                    offsets=final[short, :2],
+                    offset_transform=ax.transData,
+                    facecolors="none",
+                    edgecolors=_NOT_HOME,
+                    linewidths=2.0,
+                    zorder=6,
+                )
+            )
+
     if n <= LABEL_MAX_AGENTS:
         for i, name in enumerate(traj.ids):
             ax.annotate(
@@ -187,6 +217,8 @@ def plot_trajectories(
     n_a = int(is_a.sum())
     if title is None:
         title = f"Trajectories: {n_a} class-A" + (f", {n - n_a} class-B (black)" if n > n_a else "")
+    if short is not None and short.any():
+        title += f"; {int(short.sum())} not home (red rings)"
     ax.set_title(title)
     return _save(fig, path)
 

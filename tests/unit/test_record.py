@@ -214,6 +214,26 @@ def test_plots_for_mixed_fleet_with_obstacles(tmp_path):
     _assert_png(q)
 
 
+@pytest.mark.parametrize("rho", [0.4, None])
+def test_agents_not_home_get_a_red_ring_at_their_final_pose(tmp_path, rho):
+    traj = _filled(3, 1, steps=100)
+    plain = imread(plot_trajectories(traj, tmp_path / "plain.png", rho=rho, title="t"))
+    same = imread(plot_trajectories(traj, tmp_path / "same.png", rho=rho, title="t",
+                                    not_home=[]))
+    ringed = imread(plot_trajectories(traj, tmp_path / "ring.png", rho=rho, title="t",
+                                      not_home=[traj.ids[1]]))
+    assert np.array_equal(plain, same)
+    assert plain.shape == ringed.shape
+    changed = np.any(np.abs(plain - ringed) > 0.1, axis=2)
+    assert changed.any()
+    # the new pixels are the ring's red, plus the title's count
+    new = ringed[changed][:, :3]
+    red = (new[:, 0] > 0.7) & (new[:, 1] < 0.3) & (new[:, 2] < 0.3)
+    assert red.sum() > 50
+    with pytest.raises(ValueError, match="nobody"):
+        plot_trajectories(traj, tmp_path / "bad.png", not_home=["nobody"])
+
+
 def test_min_distance_with_all_nan_ab_and_no_rho(tmp_path):
     traj = _filled(3, 0, steps=50, nan_ab=True)
     assert np.isnan(traj.d_ab).all()
