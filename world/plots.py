@@ -82,20 +82,7 @@ def plot_trajectories(
     ax = fig.add_subplot()
 
     if obs.shape[0]:
-        ax.add_collection(
-            EllipseCollection(
-                2 * obs[:, 2],
-                2 * obs[:, 2],
-                np.zeros(obs.shape[0]),
-                units="xy",
-                offsets=obs[:, :2],
-                offset_transform=ax.transData,
-                facecolors="0.6",
-                edgecolors="0.35",
-                linewidths=0.8,
-                zorder=1,
-            )
-        )
+        _discs(ax, obs[:, :2], 2 * obs[:, 2], "0.6", "0.35", 0.8, 1)
 
     xy = _decimate_paths(traj.poses[:, :, :2], n)  # (T', N, 2)
     if xy.shape[0] >= 2:
@@ -131,20 +118,7 @@ def plot_trajectories(
     if rho is not None:
         face = colors.copy()
         face[:, 3] = 0.25
-        ax.add_collection(
-            EllipseCollection(
-                np.full(n, 2 * rho),
-                np.full(n, 2 * rho),
-                np.zeros(n),
-                units="xy",
-                offsets=final[:, :2],
-                offset_transform=ax.transData,
-                facecolors=face,
-                edgecolors=colors,
-                linewidths=1.0,
-                zorder=3,
-            )
-        )
+        _discs(ax, final[:, :2], np.full(n, 2 * rho), face, colors, 1.0, 3)
         tip = final[:, :2] + rho * np.column_stack((np.cos(final[:, 2]), np.sin(final[:, 2])))
         ax.add_collection(
             LineCollection(
@@ -159,21 +133,8 @@ def plot_trajectories(
             ax.scatter(final[short, 0], final[short, 1], s=marker_size * 6.0, marker="o",
                        facecolors="none", edgecolors=_NOT_HOME, linewidths=2.0, zorder=6)
         else:
-            k = int(short.sum())
-            ax.add_collection(
-                EllipseCollection(
-                    np.full(k, 3.0 * rho),
-                    np.full(k, 3.0 * rho),
-                    np.zeros(k),
-                    units="xy",
-                    offsets=final[short, :2],
-                    offset_transform=ax.transData,
-                    facecolors="none",
-                    edgecolors=_NOT_HOME,
-                    linewidths=2.0,
-                    zorder=6,
-                )
-            )
+            _discs(ax, final[short, :2], np.full(int(short.sum()), 3.0 * rho), "none",
+                   _NOT_HOME, 2.0, 6)
 
     if n <= LABEL_MAX_AGENTS:
         for i, name in enumerate(traj.ids):
@@ -281,6 +242,25 @@ def plot_min_distance(
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title if title is not None else "Smallest pairwise distance")
     return _save(fig, path)
+
+
+def _discs(ax, centres: np.ndarray, diameters: np.ndarray, face, edge, width: float,
+           z: int) -> None:
+    """Circles of the given diameters (m, data units) at ``centres`` (k, 2)."""
+    ax.add_collection(
+        EllipseCollection(
+            diameters,
+            diameters,
+            np.zeros(len(diameters)),
+            units="xy",
+            offsets=centres,
+            offset_transform=ax.transData,
+            facecolors=face,
+            edgecolors=edge,
+            linewidths=width,
+            zorder=z,
+        )
+    )
 
 
 def _check_rho(rho: float | None) -> float | None:
