@@ -739,7 +739,9 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             u, omega = g
     else:
         mem.vel = {}
-    return u, omega, b_flag, nc, mem.jammed, b_flag and not true_b
+    # jammed within 0.3 m of the goal on stale information: not said (as decide)
+    quiet = dist_g < 0.3 and any(nb.age >= rb.plane_age for nb in nbrs)
+    return u, omega, b_flag, nc, mem.jammed and not quiet, b_flag and not true_b
 
 
 def guard_np(theta, u, omega, V, geo, p, rb, period):

@@ -226,7 +226,9 @@ class Decision(NamedTuple):
     n_a: int  # class-A neighbours used
     n_b: int  # class-B neighbours used (including silent class-A)
     d_min: float  # m, smallest effective (inflated) distance to a neighbour, inf if none
-    jam: bool = False  # broadcast: jammed in this conflict (parked neighbours step aside)
+    # broadcast: jammed in this conflict (parked neighbours step aside); not said within
+    # _YIELD_NEAR of the goal while some neighbour's information is robust.plane_age old
+    jam: bool = False
     # broadcast: b is set by silent class-A bodies alone (none of them a true class-B)
     b_silent: bool = False
 
@@ -1165,9 +1167,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.n_guard += 1
     elif memory.vel:
         memory.vel = {}
+    # Jammed within _YIELD_NEAR of the goal on stale information, keep it to ourselves:
+    # there parked neighbours step aside for it, and on lossy channels neighbours parked
+    # on goals about 1.05 m apart pushed each other off in turn (docs/protocol.md §8).
+    # On a perfect channel information is one period old and this never holds.
+    say_jam = memory.jammed and (dist_g >= _YIELD_NEAR or age_max < robust.plane_age)
     return _tuple_new(Decision, (u, omega, b_flag, mu, nc, phi, case, len(neighbours) - n_b,
-                                 n_b, d_min,
-                                 memory.jammed, b_flag and not true_b))
+                                 n_b, d_min, say_jam, b_flag and not true_b))
 
 
 # in agent radii ϱ: a turn at ω_max sweeping a circle this wide (5 cm for 0.4 m

@@ -60,6 +60,22 @@ def test_a_stuck_agent_says_it_is_jammed_until_its_conflict_ends():
     assert not step([], m, goal=FAR).jam
 
 
+@pytest.mark.parametrize("age, gx, says", [(0.05, 0.2, True), (0.3, 0.2, False),
+                                           (0.3, 0.5, True)])
+def test_jammed_next_to_its_goal_on_stale_information_an_agent_does_not_say_so(age, gx, says):
+    """Within 0.3 m of its goal (where neighbours parked beside it would step aside)
+    and with some neighbour's information at least robust.plane_age old, a jammed agent
+    keeps its jam to itself: on lossy channels parked neighbours on goals about 1.05 m
+    apart otherwise pushed each other off in turn (bench.scan ring 9405 at 0.3 s / 50 %
+    + bursts: 11 of 18 home at 150 s, 17 with this). On a perfect channel information is
+    one control period old, and nothing changes; farther from its goal, nothing either."""
+    m = Memory(0.05, "a")
+    k = nb(0.95, 0.05)._replace(age=age)
+    flags = [step([k], m, goal=Goal.make(gx, 0.0, 0.0)).jam for _ in range(30)]
+    assert m.jammed  # the jam itself is kept (the swirl and the stall clock read it)
+    assert all(flags[21:]) if says else not any(flags)
+
+
 def test_a_stall_survives_wobbling_across_d_c_but_not_progress_or_time():
     """Stalled at the edge of a neighbour's d_c, an agent crosses it every second or
     so, and its jam restarts each time (8 agents crossing 4 obstacles: the one that
