@@ -69,6 +69,7 @@ def plot_trajectories(
     if unknown:
         raise ValueError(f"plot_trajectories: not_home names agents not in the trajectory: "
                          f"{', '.join(unknown)}")
+    # (every id is known, so a mask exists only with someone in it)
     short = np.isin(np.asarray(traj.ids), list(not_home)) if len(not_home) else None
     is_a = traj.is_class_a
     colors = _agent_colors(is_a)
@@ -128,7 +129,7 @@ def plot_trajectories(
     else:
         ax.scatter(final[:, 0], final[:, 1], s=marker_size * 0.6, c=colors, zorder=3)
 
-    if short is not None and short.any():
+    if short is not None:
         if rho is None:
             ax.scatter(final[short, 0], final[short, 1], s=marker_size * 6.0, marker="o",
                        facecolors="none", edgecolors=_NOT_HOME, linewidths=2.0, zorder=6)
@@ -178,7 +179,7 @@ def plot_trajectories(
     n_a = int(is_a.sum())
     if title is None:
         title = f"Trajectories: {n_a} class-A" + (f", {n - n_a} class-B (black)" if n > n_a else "")
-    if short is not None and short.any():
+    if short is not None:
         title += f"; {int(short.sum())} not home (red rings)"
     ax.set_title(title)
     return _save(fig, path)
