@@ -73,6 +73,7 @@ class MemNp:
     u_eps: float | None = None
     in_conflict: bool = False
     arrived: bool = False
+    returning: bool = False  # pushed off the goal after arriving: homes from d_r (as decide)
     aim: GoalNp | None = None
     band: set = field(default_factory=set)
     heard: dict = field(default_factory=dict)  # sender -> (t, u, b, nc, jam, b_silent)
@@ -399,12 +400,14 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if mem.arrived:
         if dist_g > 2.0 * p.goal_radius:
             mem.arrived = False
+            mem.returning = True
             mem.in_conflict = False
             mem.u_eps = None
             if np.dot(goal.p, delta) > 0.0:
                 mem.aim = make_goal(goal.r[0], goal.r[1], np.arctan2(-delta[1], -delta[0]))
     elif dist_g <= p.goal_radius:
         mem.arrived = True
+        mem.returning = False
         mem.aim = None
     elif mem.aim is None and np.dot(goal.p, delta) > 0.0:
         # ahead of the goal line: re-approach straight where the dipole's loop back is
@@ -635,7 +638,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if esc is None:
         mem.escape = False
         # homing: near a clear goal, the goal term alone (as decide)
-        home = dist_g < 0.3 and not yielding and not true_b and not mem.arrived
+        home = ((dist_g < 0.3 or (mem.returning and dist_g < p.d_r))
+                and not yielding and not true_b and not mem.arrived)
         # ... and past a dead robot, once jammed beside it near the goal (as decide)
         if not dead_seen or mem.arrived:
             mem.home_dead = False

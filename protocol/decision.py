@@ -131,7 +131,8 @@ class Memory:
                  "home_dead", "in_conflict", "jam", "jammed", "n_blocked", "n_detour",
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
                  "n_sat_u", "n_yield", "orbit",
-                 "orbit_best", "owner", "period", "plan", "seen", "stale", "stall", "stall_best",
+                 "orbit_best", "owner", "period", "plan", "returning", "seen", "stale", "stall",
+                 "stall_best",
                  "stall_out", "stuck", "stuck_best", "tracks", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
@@ -145,6 +146,8 @@ class Memory:
         self.in_conflict = False
         self.arrived = False  # latched at the goal (see Params.goal_radius)
         self.aim: Goal | None = None  # re-approach direction after being pushed off the goal
+        # pushed off the goal after arriving, and not back yet: homes from d_r (decide)
+        self.returning = False
         self.band: set[str] = set()  # neighbours inside the safe-speed band (hysteresis only)
         self.n_sat_u = 0  # control periods in which |u| was clipped to u_max
         self.n_sat_omega = 0  # ... |ω| clipped to ω_max
@@ -404,6 +407,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             # the goal the dipole (8) would send it round a loop of diameter
             # ‖δ‖²/|δ⊥|: re-approach along the straight bearing instead.
             memory.arrived = False
+            memory.returning = True
             # u_iε held while parked would be 0 and hold it still for the
             # rest of the conflict: re-enter the conflict afresh instead.
             memory.in_conflict = False
@@ -412,6 +416,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
                 memory.aim = Goal.make(goal.x, goal.y, math.atan2(-dgy, -dgx))
     elif dist_g <= params.goal_radius:
         memory.arrived = True
+        memory.returning = False
         memory.aim = None
     elif memory.aim is None and goal.px * dgx + goal.py * dgy > 0.0:
         # Ahead of the goal line. From there the dipole (8) loops back to the
@@ -942,8 +947,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # reached (20 agents in 10 m, goals 0.9 m apart: 145 of 160 arrived). Near a
         # clear goal, steer by the goal term alone; the speed law (23)-(25) is
         # unchanged, and it is what keeps the distances (docs/protocol.md §8).
-        home = (dist_g < (_home_radius(params) if obstacles else _HOME) and not yielding
-                and not true_b and not memory.arrived)
+        # Pushed off after arriving (stepping aside for a jammed neighbour, say), home
+        # from d_r: between neighbours parked 0.9 m from its goal the blend points away
+        # from it, and the agent stood 0.35-0.7 m off, jammed, until one of them
+        # stepped aside for it and was kept off in turn (bench.scan ring 9458).
+        home = ((dist_g < (_home_radius(params) if obstacles else _HOME)
+                 or (memory.returning and dist_g < params.d_r and not obstacles))
+                and not yielding and not true_b and not memory.arrived)
         # ... and past a dead robot: a goal 0.8-1.1 m from a standing silent body was
         # orbited 1.1 m off that body for good (the goal term is off within d_r of it,
         # and homing's 0.3 m is never reached). Jammed within d_c of such a body that

@@ -388,6 +388,53 @@ def test_a_goal_just_beyond_d_m_of_a_parked_neighbour_is_homed_to():
     assert math.cos(d.phi) > 0.99 and d.u > 0.0
 
 
+def test_an_agent_pushed_off_its_goal_homes_from_d_r():
+    """Once home, an agent pushed off (stepping aside for a jammed neighbour, say) homes
+    from up to d_r (1 m here) when the goal is clear: between two neighbours parked 0.9 m from its
+    goal the blend (19) points it away, and it stood 0.35-0.7 m off, jammed, until one
+    of them stepped aside for it and was kept off in turn (bench.scan ring 9458: 15 of
+    19 home at 150 s; tight 9448: 23 of 24)."""
+    from protocol.decision import field_and_rate
+
+    goal = Goal.make(0.0, 0.0, 0.0)
+    ks = [nb(0.0, 0.9, nid="k1"), nb(0.0, -0.9, nid="k2")]  # parked 0.9 m off the goal
+    x = -0.6
+    blend = field_and_rate(x, 0.0, 0.27, 0.0, goal, ks, P)[2]
+    assert math.cos(blend) < -0.99  # the paper's field: straight away from the goal
+    fresh = step(ks, Memory(0.05, "i"), x=x, goal=goal)  # never home yet: the field
+    assert fresh.phi == pytest.approx(field_and_rate(x, 0.0, fresh.u, 0.0, goal, ks, P)[2])
+    m = parked("i")
+    d = step(ks, m, x=x, goal=goal)  # 0.6 m off: pushed off
+    assert not m.arrived and m.returning
+    assert d.phi == pytest.approx(field_and_rate(x, 0.0, d.u, 0.0, goal, (), P)[2])
+    assert math.cos(d.phi) > 0.99 and d.u > 0.0  # the speed law still applies
+    # farther than d_r, or with a class-B in range, or with the goal taken: the field
+    far = step(ks, m, x=-1.05, goal=goal)
+    assert far.phi == pytest.approx(field_and_rate(-1.05, 0.0, far.u, 0.0, goal, ks, P)[2])
+    b = Neighbour("o", -0.6, 1.15, 0.0, 0.3, 0.0, True, False, False, 0.3)
+    with_b = step([*ks, b], m, x=x, goal=goal)
+    assert math.cos(with_b.phi) < 0.99
+    taken = [*ks, nb(0.5, 0.0, nid="k3")]
+    d = step(taken, m, x=x, goal=goal)
+    assert d.phi == pytest.approx(field_and_rate(x, 0.0, d.u, 0.0, goal, taken, P)[2])
+    # home again: the next push starts from the same rule, nothing left over
+    step(ks, m, x=0.0, goal=goal)
+    assert m.arrived and not m.returning
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family, seed, n", [("ring", 9458, 19), ("tight", 9448, 24)])
+def test_goals_packed_0_9_m_apart_are_all_reached(family, seed, n):
+    from bench import scan
+
+    # ring 9458: goals 0.89-1.08 m apart in a chain of six; tight 9448: four goals
+    # 0.96-1.0 m apart. Parked agents stepped aside for jammed ones and could not
+    # come back through the field between the others (15 of 19, 23 of 24 home).
+    res = scan.run_one((family, seed, "ideal"))
+    assert res["A"] == n and res["collisions"] == 0 and res["violations"] == 0
+    assert res["converged"] == n
+
+
 def _pair(gap: float, later: float, channel: dict | None = None) -> dict:
     """Two class-A whose goals are ``gap`` m apart, the second ``later`` m farther out."""
     link = "".join(f"{k} = {v}\n" for k, v in (channel or {}).items())
