@@ -133,6 +133,10 @@ def _short_line(r: dict) -> str:
     how = "never home" if first is None else f"home at {first:.1f} s, then off"
     near = ("nothing near" if r.get("nearest") is None
             else f"{r['nearest']} {r['nearest_distance']:.2f} m away")
+    taken = r.get("goal_taken_by")
+    if taken is not None:
+        near += (f"; {taken} stands {r['goal_taken_distance']:.2f} m from its goal, "
+                 f"nearer than d_m")
     return f"{r['id']} {r['final_distance_to_goal']:.2f} m off ({how}; {near})"
 
 

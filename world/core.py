@@ -263,7 +263,9 @@ class WorldCore:
         """Each class-A agent not within tolerance of its goal at the end: how far off,
         when it had first got there (None: never), and the body nearest to it then (within
         the safety sweep's cutoff; None beyond): a class-B passing over a parked agent's
-        goal at the end of a run, a neighbour holding it off, or nothing near at all."""
+        goal at the end of a run, a neighbour holding it off, or nothing near at all; and
+        the body nearest the goal within d_m of it, if any (None: the goal is free): while
+        one stands there the goal cannot be reached without a violation."""
         I, J, D = self._pairs
         near: dict[int, tuple[float, int]] = {}
         for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
@@ -271,17 +273,25 @@ class WorldCore:
                 near[i] = (d, j)
             if d < near.get(j, (math.inf, -1))[0]:
                 near[j] = (d, i)
+        d_m = self.scenario.params.d_m
         out = []
         for row, k in enumerate(self.a_idx.tolist()):
             if self.arrivals.inside[row]:
                 continue
             first = self.arrivals.first[row]
             d, j = near.get(k, (math.inf, -1))
+            on_goal = np.hypot(self.poses[:, 0] - self.goals[k, 0],
+                               self.poses[:, 1] - self.goals[k, 1])
+            on_goal[k] = math.inf
+            g = int(np.argmin(on_goal)) if len(on_goal) > 1 else -1
+            taken = g >= 0 and bool(on_goal[g] < d_m)
             out.append({"id": self.ids[k],
                         "final_distance_to_goal": round(float(final[row]), 6),
                         "first_arrival": None if math.isnan(first) else round(float(first), 6),
                         "nearest": self.ids[j] if j >= 0 else None,
-                        "nearest_distance": round(d, 6) if j >= 0 else None})
+                        "nearest_distance": round(d, 6) if j >= 0 else None,
+                        "goal_taken_by": self.ids[g] if taken else None,
+                        "goal_taken_distance": round(float(on_goal[g]), 6) if taken else None})
         return out
 
     # -- results ----------------------------------------------------------------

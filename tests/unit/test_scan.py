@@ -34,7 +34,7 @@ def test_a_field_run_reaches_every_goal_without_touching_an_obstacle():
     res = scan.run_one(("field", 1, "mid"))
     assert res["collisions"] == 0 and res["violations"] == 0
     assert res["converged"] == res["A"] == 1 and res["min_distance"]["obstacle"] > 0.0
-    assert res["short"] == [] and res["pushed"] == []
+    assert res["short"] == [] and res["pushed"] == [] and res["taken"] == []
 
 
 def test_a_circle_swap_with_class_b_leaving_at_the_end_names_who_was_pushed_off():
@@ -44,6 +44,9 @@ def test_a_circle_swap_with_class_b_leaving_at_the_end_names_who_was_pushed_off(
     assert res["violations"] == 0 and res["short"] == ["a00", "a11"]
     assert [(i, b) for i, b, _d in res["pushed"]] == [("a00", "b00"), ("a11", "b02")]
     assert all(0.8 < d < 1.25 for _i, _b, d in res["pushed"])
+    # b02 stands 0.65 m from a11's goal (none could be home there now); a00's is free
+    assert [(i, b) for i, b, _d in res["taken"]] == [("a11", "b02")]
+    assert 0.0 < res["taken"][0][2] < 0.8
 
 
 def test_ring_draws_class_a_circle_swaps_from_sparse_to_tight():

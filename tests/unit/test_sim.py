@@ -121,6 +121,16 @@ def test_agents_not_home_say_how_far_since_when_and_what_is_near():
     assert a01["nearest"] == "b01" and 0.8 < a01["nearest_distance"] < 1.25
     assert a02["first_arrival"] is None and a02["nearest"] is None
     assert a02["nearest_distance"] is None and a02["final_distance_to_goal"] > 5.0
+    # b01 stands nearer than d_m to a01's goal (it passes 5 cm from it): nobody could be
+    # home there now; a02's goal is free
+    assert a01["goal_taken_by"] == "b01" and 0.0 < a01["goal_taken_distance"] < 0.8
+    assert a02["goal_taken_by"] is None and a02["goal_taken_distance"] is None
+    from world.cli import _short_line
+
+    line = _short_line(a01)
+    assert line.startswith("a01 ") and "then off; b01 " in line
+    assert f"b01 stands {a01['goal_taken_distance']:.2f} m from its goal" in line
+    assert "stands" not in _short_line(a02) and "nothing near" in _short_line(a02)
     # the same figures per agent, and first_arrival for every agent of a run
     assert s["per_agent"]["a01"]["first_arrival"] == a01["first_arrival"]
     assert s["per_agent"]["a01"]["final_distance_to_goal"] == a01["final_distance_to_goal"]
