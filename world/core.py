@@ -265,7 +265,8 @@ class WorldCore:
         the safety sweep's cutoff; None beyond): a class-B passing over a parked agent's
         goal at the end of a run, a neighbour holding it off, or nothing near at all; and
         the body nearest the goal within d_m of it, if any (None: the goal is free): while
-        one stands there the goal cannot be reached without a violation."""
+        one stands there nobody can stand on the goal itself without a violation (nor
+        within goal_tolerance of it, if it is nearer than d_m - goal_tolerance)."""
         I, J, D = self._pairs
         near: dict[int, tuple[float, int]] = {}
         for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):

@@ -102,3 +102,38 @@ def test_the_baseline_mirrors_the_busy_gate_on_b_silent():
         speeds[b_silent] = (m1.n_yield, d.u)
     assert speeds[False] == (1, p.yield_speed)  # west, away from k, at yield_speed
     assert speeds[True][0] == 0 and speeds[True][1] < p.yield_speed
+
+
+def test_the_baseline_mirrors_homing_from_d_r_after_a_push():
+    # Arrived, then 0.6 m off between two neighbours parked 0.9 m from the goal: homing
+    # from d_r (the goal term alone, straight at the goal) in both, and the field (19),
+    # pointing away, for an agent never home yet, in both.
+    import math
+
+    import numpy as np
+
+    from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
+    from protocol.decision import Goal, Memory, Neighbour, decide
+    from protocol.fields import AgentBump
+    from protocol.params import Params, Robust
+
+    p, rb = Params(), Robust()
+    bump = AgentBump(p.d_r, p.d_c)
+    coef = bump_coefficients(p.d_r, p.d_c)
+    dcoef = np.polyder(coef)
+    nbs = [Neighbour(k, 0.0, y, math.pi, 0.0, 0.0, False, False, False, p.u_max, 0.0)
+           for k, y in (("k1", 0.9), ("k2", -0.9))]
+    nbis = [NbInfo(k, np.array([0.0, y]), math.pi, 0.0, 0.0, False, False, False, p.u_max,
+                   name=k) for k, y in (("k1", 0.9), ("k2", -0.9))]
+    omegas = {}
+    for was_home in (True, False):
+        m1, m2 = Memory(0.05), MemNp(period=0.05)
+        m1.arrived = m2.arrived = was_home
+        for _ in range(3):
+            d = decide(-0.6, 0.0, 0.3, Goal.make(0.0, 0.0, 0.0), nbs, p, rb, m1, (), bump)
+            u, w, *_ = decide_np(np.array([-0.6, 0.0]), 0.3, make_goal(0.0, 0.0, 0.0), nbis,
+                                 p, rb, m2, coef, dcoef)
+            assert abs(d.u - u) < 1e-9 and abs(d.omega - w) < 1e-9
+        assert m1.returning == m2.returning == was_home
+        omegas[was_home] = d.omega
+    assert omegas[True] < 0.0 < omegas[False]  # turning to the goal (φ = 0), or away (π)

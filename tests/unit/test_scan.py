@@ -44,7 +44,7 @@ def test_a_circle_swap_with_class_b_leaving_at_the_end_names_who_was_pushed_off(
     assert res["violations"] == 0 and res["short"] == ["a00", "a11"]
     assert [(i, b) for i, b, _d in res["pushed"]] == [("a00", "b00"), ("a11", "b02")]
     assert all(0.8 < d < 1.25 for _i, _b, d in res["pushed"])
-    # b02 stands 0.65 m from a11's goal (none could be home there now); a00's is free
+    # b02 stands 0.65 m from a11's goal (nobody could stand on it now); a00's is free
     assert [(i, b) for i, b, _d in res["taken"]] == [("a11", "b02")]
     assert 0.0 < res["taken"][0][2] < 0.8
 

@@ -417,6 +417,12 @@ def test_an_agent_pushed_off_its_goal_homes_from_d_r():
     taken = [*ks, nb(0.5, 0.0, nid="k3")]
     d = step(taken, m, x=x, goal=goal)
     assert d.phi == pytest.approx(field_and_rate(x, 0.0, d.u, 0.0, goal, taken, P)[2])
+    # among obstacles the plan (17) owns the approach: homing keeps its 0.3 m there
+    from protocol.fields import ObstacleGeom
+
+    obs = (ObstacleGeom.make(-3.0, 3.0, 0.3, 0.5, P.rho, P.rho_eps, goal.x, goal.y),)
+    among = decide(x, 0.0, 0.0, goal, ks, P, R, m, obs)
+    assert m.returning and math.cos(among.phi) < 0.0  # the field: away from the goal
     # home again: the next push starts from the same rule, nothing left over
     step(ks, m, x=0.0, goal=goal)
     assert m.arrived and not m.returning
