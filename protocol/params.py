@@ -98,9 +98,9 @@ class Params:
             out.append(("d_m", f"need d_m < d_r < d_c <= R_c, got d_m={self.d_m}, "
                         f"d_r={self.d_r}, d_c={self.d_c}, R_c={self.R_c}"))
         if self.d_m < 2 * self.rho:
-            out.append(("d_m", f"must be >= 2*rho = {2 * self.rho} (bodies would touch)"))
+            out.append(("d_m", f"must be >= 2*rho = {2 * self.rho:.12g} (bodies would touch)"))
         if not self.d_m < self.d_eps:
-            out.append(("epsilon", f"need d_m < d_r - epsilon, got d_r - epsilon = {self.d_eps}"))
+            out.append(("epsilon", f"need d_m < d_r - epsilon, got d_r - epsilon = {self.d_eps:.12g}"))
         if not 0.0 < self.epsilon_i < 1.0:
             out.append(("epsilon_i", f"must be in (0, 1), got {self.epsilon_i}"))
         if self.k_u > self.u_max:

@@ -230,6 +230,9 @@ RULES = [
     ("params-goal_radius", {"params.goal_radius": -0.01}, ["params.goal_radius"], ">= 0"),
     ("params-hysteresis", {"params.hysteresis": -0.05}, ["params.hysteresis"], ">= 0"),
     ("params-epsilon_i", {"params.epsilon_i": 1.0}, ["params.epsilon_i"], "(0, 1)"),
+    # d_r - epsilon is 0.7899999999999999 in floats: the message says 0.79
+    ("params-epsilon", {"params.d_r": 0.84, "params.epsilon": 0.05}, ["params.epsilon"],
+     "d_r - epsilon = 0.79"),
     ("params-d_m-touch", {"params.d_m": 0.7}, ["params.d_m"], "2*rho"),
     ("robust-negative", {"robust.stale_timeout": -1}, ["robust.stale_timeout"], ">= 0"),
     ("robust-plane-gamma", {"robust.plane_gamma": -0.5}, ["robust.plane_gamma"], ">= 0"),
