@@ -100,7 +100,8 @@ class Params:
         if self.d_m < 2 * self.rho:
             out.append(("d_m", f"must be >= 2*rho = {2 * self.rho:.12g} (bodies would touch)"))
         if not self.d_m < self.d_eps:
-            out.append(("epsilon", f"need d_m < d_r - epsilon, got d_r - epsilon = {self.d_eps:.12g}"))
+            out.append(("epsilon", "need d_m < d_r - epsilon, got d_r - epsilon = "
+                        f"{self.d_eps:.12g}"))
         if not 0.0 < self.epsilon_i < 1.0:
             out.append(("epsilon_i", f"must be in (0, 1), got {self.epsilon_i}"))
         if self.k_u > self.u_max:
