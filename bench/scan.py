@@ -373,7 +373,8 @@ def run_one(job: tuple[str, int, str]) -> dict[str, Any]:
             "pushed": [(r["id"], r["nearest"], r["nearest_distance"])
                        for r in s["not_converged"] if r["first_arrival"] is not None],
             # of all short, those whose goal a body stands nearer than d_m to at the end
-            # (unreachable then without a violation), with that body and its distance
+            # (nobody can stand on it then without a violation), with that body and its
+            # distance
             "taken": [(r["id"], r["goal_taken_by"], r["goal_taken_distance"])
                       for r in s["not_converged"] if r["goal_taken_by"] is not None]}
 

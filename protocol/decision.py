@@ -130,10 +130,9 @@ class Memory:
     __slots__ = ("aim", "arrived", "band", "best", "detour", "detour_t", "detours", "escape",
                  "home_dead", "in_conflict", "jam", "jammed", "n_blocked", "n_detour",
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
-                 "n_sat_u", "n_yield", "orbit",
-                 "orbit_best", "owner", "period", "plan", "returning", "seen", "stale", "stall",
-                 "stall_best",
-                 "stall_out", "stuck", "stuck_best", "tracks", "u_eps", "vel", "yield_t")
+                 "n_sat_u", "n_yield", "orbit", "orbit_best", "owner", "period", "plan",
+                 "returning", "seen", "stale", "stall", "stall_best", "stall_out", "stuck",
+                 "stuck_best", "tracks", "u_eps", "vel", "yield_t")
 
     def __init__(self, period: float = 0.05, owner: str = "") -> None:
         if not (isinstance(period, (int, float)) and 0.0 < period < math.inf):
