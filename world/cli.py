@@ -131,6 +131,8 @@ def _short_line(r: dict) -> str:
     """One agent of summary["not_converged"], for the closing lines of a run."""
     first = r.get("first_arrival")
     how = "never home" if first is None else f"home at {first:.1f} s, then off"
+    if r.get("stopped"):
+        how = f"{r['stopped']}, {how}"
     near = ("nothing near" if r.get("nearest") is None
             else f"{r['nearest']} {r['nearest_distance']:.2f} m away")
     taken = r.get("goal_taken_by")

@@ -266,7 +266,8 @@ class WorldCore:
         goal at the end of a run, a neighbour holding it off, or nothing near at all; and
         the body nearest the goal within d_m of it, if any (None: the goal is free): while
         one stands there nobody can stand on the goal itself without a violation (nor
-        within goal_tolerance of it, if it is nearer than d_m - goal_tolerance)."""
+        within goal_tolerance of it, if it is nearer than d_m - goal_tolerance); and
+        whether a fault has its process stopped at the end ("killed", "paused", None)."""
         I, J, D = self._pairs
         near: dict[int, tuple[float, int]] = {}
         for i, j, d in zip(I.tolist(), J.tolist(), D.tolist(), strict=True):
@@ -292,7 +293,9 @@ class WorldCore:
                         "nearest": self.ids[j] if j >= 0 else None,
                         "nearest_distance": round(d, 6) if j >= 0 else None,
                         "goal_taken_by": self.ids[g] if taken else None,
-                        "goal_taken_distance": round(float(on_goal[g]), 6) if taken else None})
+                        "goal_taken_distance": round(float(on_goal[g]), 6) if taken else None,
+                        "stopped": ("killed" if k in self._killed else
+                                    "paused" if k in self._paused else None)})
         return out
 
     # -- results ----------------------------------------------------------------

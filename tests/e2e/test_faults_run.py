@@ -40,7 +40,7 @@ def test_killed_agent_is_avoided_by_the_others(tmp_path):
     assert not short, short
     # and the summary names the dead one, which never got home
     (dead,) = s["not_converged"]
-    assert dead["id"] == "w1" and dead["first_arrival"] is None
+    assert dead["id"] == "w1" and dead["first_arrival"] is None and dead["stopped"] == "killed"
     assert dead["final_distance_to_goal"] == s["per_agent"]["w1"]["final_distance_to_goal"]
     # The world saw w1 go: its liveliness token died with the process. (Whether a
     # control period also went unanswered first is a race with that news.)

@@ -19,6 +19,12 @@ def test_killed_agent_mid_crossing_is_avoided_by_the_others():
     others = {k: v for k, v in s["per_agent"].items() if k != "w1"}
     assert all(v["final_distance_to_goal"] <= 0.1 for v in others.values()), others
     assert s["per_agent"]["w1"]["final_distance_to_goal"] > 0.1  # it stayed where it died
+    # and the summary says why it is not home, and so does the closing line
+    from world.cli import _short_line
+
+    (dead,) = s["not_converged"]
+    assert dead["id"] == "w1" and dead["stopped"] == "killed" and dead["first_arrival"] is None
+    assert _short_line(dead).startswith("w1 ") and "(killed, never home;" in _short_line(dead)
     # silent but sensed: the others treated it as class-B
     assert s["cases"]["b"] + s["cases"]["d"] > 0
 
@@ -46,6 +52,15 @@ def test_pause_then_resume_rejoins_and_the_fleet_stays_safe():
     assert kinds == [("pause", 12.0), ("resume", 16.0)]
     assert s["collisions"] == 0 and s["violations"] == 0
     assert s["converged"] == s["agents"]["A"]
+
+
+def test_an_agent_still_paused_at_the_end_is_named_so():
+    s = simulate(load_scenario("crossing", [
+        "sim.duration=30",
+        'faults=[{at = 5.0, kind = "pause", targets = ["e1"], duration = 100.0}]'])).summary
+    stopped = {r["id"]: r["stopped"] for r in s["not_converged"]}
+    assert stopped["e1"] == "paused"  # the others are only not there yet at 30 s
+    assert all(v is None for k, v in stopped.items() if k != "e1")
 
 
 def test_restart_with_the_same_id_rejoins():

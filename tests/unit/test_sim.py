@@ -125,6 +125,7 @@ def test_agents_not_home_say_how_far_since_when_and_what_is_near():
     # home there now; a02's goal is free
     assert a01["goal_taken_by"] == "b01" and 0.0 < a01["goal_taken_distance"] < 0.8
     assert a02["goal_taken_by"] is None and a02["goal_taken_distance"] is None
+    assert a01["stopped"] is None and a02["stopped"] is None  # no fault stopped either
     from world.cli import _short_line
 
     line = _short_line(a01)
