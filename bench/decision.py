@@ -70,6 +70,62 @@ def _situation(rng: np.random.Generator, n: int, params: Params):
     return theta, goal, nbrs
 
 
+_CROWD_GAP = 0.02  # m beyond d_m between any two bodies of a crowd that can exist
+_CROWD_TRIES = 50  # spots drawn in a band before the band moves out
+_CROWD_STEP = 0.1  # m the band moves out by
+
+
+def _crowd_situation(rng: np.random.Generator, n: int, params: Params):
+    """One agent at the origin and ``n`` neighbours as near to it as bodies can stand:
+    every two of them (the agent too) at least d_m + _CROWD_GAP apart.
+
+    _situation puts every neighbour inside its band at once, and then most of them are
+    nearer than d_m to each other (about seven bodies fit around an agent at d_m). Here
+    the kinds come in a random order (a quarter class-B, as there), and each neighbour
+    takes the first free spot of _CROWD_TRIES drawn in its band (class-B [d_m, d_c],
+    class-A effective distance [d_m, d_ε]); where none is free the band moves out by
+    _CROWD_STEP, and again, until one is. So the nearest neighbours are in their bands,
+    class-B among them as often as class-A, and the rest stand as near as they can."""
+    theta = float(rng.uniform(-math.pi, math.pi))
+    a = float(rng.uniform(-math.pi, math.pi))
+    dist = float(rng.uniform(4.0, 8.0))
+    gx, gy = dist * math.cos(a), dist * math.sin(a)
+    goal = Goal.make(gx, gy, math.atan2(gy, gx))
+    n_b = n // 4
+    kinds = [True] * n_b + [False] * (n - n_b)
+    rng.shuffle(kinds)
+    u_max = params.u_max
+    apart = params.d_m + _CROWD_GAP
+    spots: list[tuple[float, float]] = [(0.0, 0.0)]
+    nbrs = []
+    for k, is_b in enumerate(kinds):
+        lo = params.d_m + _CROWD_GAP
+        hi = params.d_c - 0.02 if is_b else params.d_eps - 0.005 + u_max * AGE
+        spot = None
+        while spot is None:
+            for _ in range(_CROWD_TRIES):
+                d = float(rng.uniform(lo, hi))
+                bearing = float(rng.uniform(-math.pi, math.pi))
+                p = (d * math.cos(bearing), d * math.sin(bearing))
+                if all(math.dist(p, q) >= apart for q in spots):
+                    spot = p
+                    break
+            lo, hi = hi, hi + _CROWD_STEP
+        spots.append(spot)
+        x, y = spot
+        th = float(rng.uniform(-math.pi, math.pi))
+        if is_b:
+            speed = float(rng.uniform(0.1, 0.3))
+            nbrs.append(Neighbour(f"b{k:02d}", x, y, th, speed, 0.0, True, False, False, speed))
+        else:
+            u = float(rng.uniform(0.0, params.k_u))
+            b = bool(rng.random() < 0.2)
+            nc = bool(rng.random() < 0.1)
+            nbrs.append(Neighbour(f"a{k:02d}", x, y, th, u, AGE, False, b, nc, u_max,
+                                  u_max * AGE, busy=nc))
+    return theta, goal, nbrs
+
+
 def _sensing(nbrs: list[Neighbour], now: float):
     """What the simulator hands ``build_neighbours`` for the same situation."""
     sensed = [Sensed(nb.id, nb.x, nb.y, nb.theta, nb.u, nb.is_b, now) for nb in nbrs]
@@ -95,6 +151,8 @@ def measure(quick: bool = False) -> list[dict]:
     params = Params()
     robust = Robust()
     unguarded = Robust(guard_horizon=0.0)
+    # the paper's rules and our cheap ones: without the guard and the planned escape
+    paper = Robust(guard_horizon=0.0, escape_horizon=0.0)
     bump = AgentBump(params.d_r, params.d_c)
     repeat = 3 if quick else 7
     min_time = 0.05 if quick else 0.2
@@ -102,7 +160,7 @@ def measure(quick: bool = False) -> list[dict]:
     rows = []
     for n in COUNTS:
         rng = np.random.default_rng(1000 + n)
-        mix, met, sq, builds, mix_off = [], [], [], [], []
+        mix, met, sq, builds, mix_off, mix_paper = [], [], [], [], [], []
         n_sq = n_bounded = n_guard = 0
         tries = 0
         while (len(mix) < SETS or (n and len(met) < SETS) or (n and len(sq) < SETS)) \
@@ -118,6 +176,8 @@ def measure(quick: bool = False) -> list[dict]:
                 n_guard += guarded
                 mem_off = _classify(theta, goal, nbrs, params, unguarded, bump)[0]
                 mix_off.append((*args[:6], unguarded, mem_off, (), bump))
+                mem_paper = _classify(theta, goal, nbrs, params, paper, bump)[0]
+                mix_paper.append((*args[:6], paper, mem_paper, (), bump))
                 sensed, heard, b_speed = _sensing(nbrs, now)
                 bmem = Memory()
                 bargs = (now, 0.0, 0.0, params, robust, heard, sensed, b_speed, "self", bmem)
@@ -144,7 +204,19 @@ def measure(quick: bool = False) -> list[dict]:
             for a in builds:
                 build_neighbours(*a)
 
+        crowd_rng = np.random.default_rng(5000 + n)
+        crowd = []
+        n_crowd_guard = n_crowd_b = 0
+        for _ in range(SETS):
+            theta, goal, nbrs = _crowd_situation(crowd_rng, n, params)
+            mem, _sq, _bd, guarded = _classify(theta, goal, nbrs, params, robust, bump)
+            n_crowd_guard += guarded
+            n_crowd_b += any(nb.is_b and math.hypot(nb.x, nb.y) < params.d_c for nb in nbrs)
+            crowd.append((0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump))
+
         td = timed(mix)
+        tp = timed(mix_paper)
+        tc = timed(crowd)
         toff = timed(mix_off)
         tm = timed(met) if n else None
         ts = timed(sq) if n else None
@@ -153,6 +225,8 @@ def measure(quick: bool = False) -> list[dict]:
                      "met_us": tm.median * 1e6 if tm else None,
                      "squeezed_us": ts.median * 1e6 if ts else None,
                      "build_us": tb.median * 1e6, "unguarded_us": toff.median * 1e6,
+                     "paper_us": tp.median * 1e6, "crowd_us": tc.median * 1e6,
+                     "crowd_b_near": n_crowd_b / SETS, "crowd_guarded": n_crowd_guard / SETS,
                      "bounded": n_bounded / len(mix), "squeezed": n_sq / len(mix),
                      "guarded": n_guard / len(mix),
                      "n_met": len(met), "n_squeezed": len(sq)})
@@ -172,17 +246,19 @@ def _few(k: int, n: int) -> str:
 def section(rows: list[dict], quick: bool) -> str:
     lines = [
         "| neighbours | `decide()` µs/call, random mix (median) | best | bounds met | squeezed "
-        "| squeezed share of the mix | the mix without the guard | guard changed the command "
+        "| squeezed share of the mix | the mix without the guard | … nor the planned escape "
+        "| guard changed the command | a crowd that can exist | its class-B within d_c "
         "| `build_neighbours()` µs/call | build + decide |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['n']} | {r['decide_us']:.2f} | {r['decide_best_us']:.2f} | "
             f"{_us(r['met_us'])}{_few(r['n_met'], r['n'])} | "
             f"{_us(r['squeezed_us'])}{_few(r['n_squeezed'], r['n'])} | "
-            f"{r['squeezed'] * 100:.0f} % | {r['unguarded_us']:.2f} | "
-            f"{r['guarded'] * 100:.0f} % | {r['build_us']:.2f} | "
+            f"{r['squeezed'] * 100:.0f} % | {r['unguarded_us']:.2f} | {r['paper_us']:.2f} | "
+            f"{r['guarded'] * 100:.0f} % | {r['crowd_us']:.2f} | "
+            f"{r['crowd_b_near'] * 100:.0f} % | {r['build_us']:.2f} | "
             f"{r['decide_us'] + r['build_us']:.2f} |")
     at = next(r for r in rows if r["n"] == TARGET_N)
     ok = at["decide_us"] <= TARGET_US
@@ -197,7 +273,9 @@ def section(rows: list[dict], quick: bool) -> str:
         f"below — {verdict} "
         f"({at['decide_us']:.2f} µs on the random mix; {_us(at['met_us'])} µs where the bounds "
         f"can all be met, {_us(at['squeezed_us'])} µs where they are squeezed; "
-        f"{at['unguarded_us']:.2f} µs with `robust.guard_horizon = 0`).",
+        f"{at['unguarded_us']:.2f} µs with `robust.guard_horizon = 0`, "
+        f"{at['paper_us']:.2f} µs with `escape_horizon = 0` as well; "
+        f"{at['crowd_us']:.2f} µs on a crowd that can exist).",
         "",
         *lines,
         "",
@@ -220,11 +298,19 @@ def section(rows: list[dict], quick: bool) -> str:
         "\"The mix without the guard\": the same situations with `robust.guard_horizon = 0`. "
         "Every situation with a class-B has it within d_c and neighbours closing inside their "
         "bands, so the guard predicts the command in all of them and searches its grid in "
-        "most; \"guard changed the command\" is the share where it replaced it.",
+        "most; \"guard changed the command\" is the share where it replaced it. \"… nor the "
+        "planned escape\": `escape_horizon = 0` too (a pincer is escaped along the "
+        "opening-rate heading instead of a planned way out), which leaves the paper's rules "
+        "and the cheap ones of ours.",
         "",
-        "Note that 8 or 16 neighbours all inside [d_m, d_ε] is a stress case rather than a "
-        "likely one: with the default R_c = 1.25 m and d_m = 0.8 m, at most about seven "
-        "class-A bodies fit around an agent at mutual distances ≥ d_m.",
+        "8 or 16 neighbours all inside [d_m, d_ε] is more than can stand there: at d_m = 0.8 m "
+        "about seven bodies fit around an agent, so in the random mix most neighbours are "
+        "nearer than d_m to each other. \"A crowd that can exist\" is the same count of "
+        f"neighbours ({SETS} situations, a quarter class-B) with every two bodies at least "
+        f"d_m + {_CROWD_GAP:g} m apart: in a random order of kinds each neighbour takes the "
+        "first free spot drawn in its band, and where the band is full it moves out "
+        f"{_CROWD_STEP:g} m at a time. \"Its class-B within d_c\" is the share of those "
+        "situations with a class-B inside d_c, where the guard runs.",
     ]
     return "\n".join(out)
 

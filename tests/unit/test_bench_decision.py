@@ -27,3 +27,33 @@ def test_reservoir_is_seeded():
     # the same seed, the same sample; another seed, another sample (so the seed is used)
     assert kept(5) == kept(5)
     assert kept(5) != kept(6)
+
+
+def test_a_crowd_that_can_exist_keeps_every_two_bodies_d_m_apart():
+    import math
+
+    import numpy as np
+
+    from protocol.params import Params
+
+    params = Params()
+    rng = np.random.default_rng(3)
+    b_near = 0
+    for _ in range(40):
+        _theta, _goal, nbrs = decision._crowd_situation(rng, 8, params)
+        assert len(nbrs) == 8 and sum(nb.is_b for nb in nbrs) == 2
+        bodies = [(0.0, 0.0)] + [(nb.x, nb.y) for nb in nbrs]
+        least = min(math.dist(p, q) for i, p in enumerate(bodies) for q in bodies[i + 1:])
+        assert least >= params.d_m + decision._CROWD_GAP
+        # as near as they can stand: the nearest in its band, the farthest in the second
+        # ring (the first holds about six at d_m)
+        near = sorted(math.hypot(nb.x, nb.y) for nb in nbrs)
+        assert near[0] < params.d_c and near[-1] < 2 * params.d_m + 0.1
+        b_near += any(nb.is_b and math.hypot(nb.x, nb.y) < params.d_c for nb in nbrs)
+    # class-B come in a random order, so a class-B is within d_c in most situations
+    # (where the guard runs), not in all
+    assert 20 <= b_near < 40
+    # seeded
+    a = decision._crowd_situation(np.random.default_rng(9), 8, params)
+    b = decision._crowd_situation(np.random.default_rng(9), 8, params)
+    assert a == b
