@@ -52,6 +52,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SimConfig",
+    "advisories",
     "apply_overrides",
     "bundled_scenarios",
     "check_scenario",
@@ -969,3 +970,26 @@ def check_scenario(spec: str | Path | None, overrides: Sequence[str] = ()) -> li
     except ScenarioError as exc:
         return list(exc.problems)
     return []
+
+
+# The turn rate the rules near class-B were validated at (Params' default). Perturbed
+# paper-20-classB, 48 variants on the ideal channel, 2026-12-25: runs breaking d_m at
+# omega_max = 10, 5, 3 and 2 rad/s: 0, 1, 4 and 8 (docs/reliability.md §4.5).
+_TURN_VALIDATED = 10.0  # rad/s
+_TURN_MEASURED = "10, 5, 3 and 2 rad/s: 0, 1, 4 and 8 of 48 perturbed paper-20-classB runs"
+
+
+def advisories(sc: Scenario) -> list[tuple[str, str]]:
+    """What a valid scenario asks of the protocol beyond what it was validated for, as
+    (field path, message): nothing is wrong with the file, but the run may break d_m
+    where the defaults do not. Printed as notes by `zfleet validate`, `sim` and `run`;
+    the exit code is not changed."""
+    out: list[tuple[str, str]] = []
+    om = sc.params.omega_max
+    if sc.class_b and om < _TURN_VALIDATED:
+        out.append(("params.omega_max",
+                    f"{om:.12g} rad/s with class-B agents: a robot that turns slower than "
+                    f"{_TURN_VALIDATED:g} rad/s may not turn away from a class-B in the "
+                    f"time between sensing it at R_c and its reaching d_m (runs breaking "
+                    f"d_m at {_TURN_MEASURED}; README, known limits)"))
+    return out

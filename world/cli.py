@@ -124,7 +124,17 @@ def _add_scenario_args(p: argparse.ArgumentParser, out: bool = True) -> None:
 def _load(args: argparse.Namespace):
     from protocol.scenario import load_scenario
 
-    return load_scenario(args.scenario, args.overrides)
+    sc = load_scenario(args.scenario, args.overrides)
+    print_advisories(sc)
+    return sc
+
+
+def print_advisories(sc) -> None:
+    """A valid scenario's notes (protocol.scenario.advisories) on stderr."""
+    from protocol.scenario import advisories
+
+    for path, msg in advisories(sc):
+        print(f"note: {path}: {msg}", file=sys.stderr)
 
 
 def _short_line(r: dict) -> str:
@@ -209,14 +219,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from protocol.scenario import check_scenario
+    from protocol.scenario import ScenarioError, load_scenario
 
-    problems = check_scenario(args.scenario, args.overrides)
-    if problems:
-        for path, msg in problems:
+    try:
+        sc = load_scenario(args.scenario, args.overrides)
+    except ScenarioError as exc:
+        for path, msg in exc.problems:
             print(f"error: {path}: {msg}", file=sys.stderr)
-        print(f"{len(problems)} problem(s) found", file=sys.stderr)
+        print(f"{len(exc.problems)} problem(s) found", file=sys.stderr)
         return EXIT_BAD_INPUT
+    print_advisories(sc)
     print(f"{args.scenario or 'default scenario'}: ok")
     return EXIT_OK
 

@@ -230,10 +230,11 @@ def _cores() -> int:
 
 
 def run_fleet(args: argparse.Namespace) -> int:
-    from world.cli import default_out, prepare_out
+    from world.cli import default_out, prepare_out, print_advisories
     from world.faults import expand
 
     sc = load_scenario(args.scenario, args.overrides)  # ScenarioError → exit 2 in main()
+    print_advisories(sc)
     out = args.out or default_out(sc.name, "run")
     for folder in (out, out / "logs"):
         bad = prepare_out(folder)

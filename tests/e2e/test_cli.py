@@ -56,6 +56,18 @@ def test_validate_good_and_bad(tmp_path):
     assert "agents[0].goal" in r.stderr
 
 
+def test_validate_and_sim_note_a_turn_rate_below_the_validated_one(tmp_path):
+    # valid, so exit 0, but the note names the field and says what was measured
+    r = run("validate", "paper-20-classB", "--set", "params.omega_max=2.0")
+    assert r.returncode == 0 and "ok" in r.stdout
+    assert "note: params.omega_max: 2 rad/s with class-B agents" in r.stderr
+    assert "8 of 48" in r.stderr
+    assert "note:" not in run("validate", "paper-20-classB").stderr
+    r = run("sim", "paper-20-classB", "--set", "params.omega_max=2.0", "--set",
+            "sim.duration=0.5", "--no-plots", "--out", str(tmp_path / "o"))
+    assert r.returncode == 0 and "note: params.omega_max" in r.stderr
+
+
 def test_bad_input_exits_2_naming_the_field(tmp_path):
     r = run("sim", "circle", "--set", "channel.loss=1.5", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "channel.loss" in r.stderr

@@ -656,6 +656,19 @@ def test_unknown_bundled_name_lists_the_bundled_ones():
     assert all(name in msg for name in BUNDLED)
 
 
+def test_advisories_name_a_turn_rate_below_the_validated_one_near_class_b():
+    from protocol.scenario import advisories
+
+    for name in bundled_scenarios():
+        assert advisories(load_scenario(name)) == [], name
+    notes = advisories(load_scenario("paper-20-classB", ["params.omega_max=2.5"]))
+    assert [p for p, _ in notes] == ["params.omega_max"]
+    assert notes[0][1].startswith("2.5 rad/s with class-B agents")
+    # without class-B there is nothing to turn away from: class-A crowds arrive at 2 rad/s
+    assert advisories(load_scenario("paper-20", ["params.omega_max=2.0"])) == []
+    assert advisories(load_scenario("paper-20-classB", ["params.omega_max=10.0"])) == []
+
+
 def test_check_scenario(tmp_path):
     assert check_scenario("circle") == []
     assert [p for p, _ in check_scenario("circle", ["sim.duration=-1"])] == ["sim.duration"]
