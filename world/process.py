@@ -47,6 +47,10 @@ END_REPEAT = 0.2
 
 
 _SETTLE = 0.3  # s of wall time between "all agents present" and the first period
+# spans kept per agent in summary "brakes" (a robot braked on and off for a whole lossy
+# run would otherwise grow the summary without bound); later ones are counted in
+# late_controls only
+_MAX_BRAKE_SPANS = 200
 
 
 class WorldError(Exception):
@@ -103,6 +107,12 @@ class WorldProcess:
         self.late = [0, 0, 0]
         self.past_hold = 0  # of them, periods past the 0.2 s hold: braked without a plan
         self.lag_max = 0  # periods, the longest a command was late
+        # per live agent, the spans of simulated time [t0, t1] (s) in which the world
+        # braked its robot for want of a control (summary "brakes"): a fault-injection
+        # test can then tell a robot that chose to stand from one that was stopped
+        self.brakes: dict[str, list[list[float]]] = {}
+        self._braking: dict[str, float] = {}  # open spans: agent → t0
+        self._t_applied = 0.0  # s, the end of the last period whose controls were applied
         self.absent: dict[str, int] = {}  # consecutive lock-step misses per agent
         self.faults = FaultClock([f for f in scenario.faults if f.kind not in PROCESS_FAULTS])
         # zfleet run's launcher signals the processes at these simulated times; then
@@ -440,20 +450,21 @@ class WorldProcess:
 
     def _apply_controls(self, k: int) -> None:
         core = self.core
+        t = k * self.period
+        self._t_applied = t + self.period
         for aid in self.a_ids:
             i = core.index[aid]
             c = self.controls.get(aid)
+            braked = False
             if aid in self.alive and c is not None and c.step == k:
                 core.set_control(i, c.u, c.omega)
                 self.applied += 1
                 self.absent.pop(aid, None)
                 for a in c.ages:
                     self.ages.add(a)
-                continue
-            if aid in self.alive:
-                self.misses += 1
-            if aid in self.alive and c is not None:
+            elif aid in self.alive and c is not None:
                 # Late: the robot's watchdog plays the agent's plan, holds, or brakes.
+                self.misses += 1
                 lag = k - c.step
                 u, omega, how = late_command(c.u, c.omega, c.plan, lag, self.hold_periods)
                 core.set_control(i, u, omega)
@@ -461,10 +472,23 @@ class WorldProcess:
                 if lag > self.hold_periods:
                     self.past_hold += 1
                 self.lag_max = max(self.lag_max, lag)
+                braked = how == BRAKED
             else:
                 if aid in self.alive:
+                    self.misses += 1
                     self.late[BRAKED] += 1
+                    braked = True
                 core.set_control(i, 0.0, 0.0)  # silent, dead or frozen: the robot brakes
+            if braked:
+                self._braking.setdefault(aid, t)
+            elif aid in self._braking:  # (a stopped process is not braked for lateness)
+                self._close_brake(aid, t)
+
+    def _close_brake(self, aid: str, t: float) -> None:
+        spans = self.brakes.setdefault(aid, [])
+        t0 = self._braking.pop(aid)
+        if len(spans) < _MAX_BRAKE_SPANS:
+            spans.append([round(t0, 6), round(t, 6)])
 
     def _relay(self, k: int, t: float) -> None:
         """Play the radio channel for this period's broadcasts."""
@@ -505,6 +529,15 @@ class WorldProcess:
         elif ev.kind == "restore":
             self.link.set_override(ev.targets, None)
 
+    def _brake_spans(self) -> dict[str, list[list[float]]]:
+        """self.brakes with the spans still open ended where the run's controls did."""
+        out = {aid: [list(p) for p in spans] for aid, spans in self.brakes.items()}
+        for aid, t0 in self._braking.items():
+            spans = out.setdefault(aid, [])
+            if len(spans) < _MAX_BRAKE_SPANS:
+                spans.append([round(t0, 6), round(self._t_applied, 6)])
+        return dict(sorted(out.items()))
+
     def _summary(self, wall: float) -> dict[str, Any]:
         rejected = (self.ctrl_gate.rejects.total + self.tx_gate.rejects.total
                     + sum(self.agent_rejected.values()))
@@ -521,6 +554,7 @@ class WorldProcess:
         extra = {"faults": self.faults.applied,
                  "rejected_by_reason": by_reason,
                  "agent_deadline_misses": sum(self.agent_misses.values()),
+                 "brakes": self._brake_spans(),
                  "late_controls": {"planned": self.late[PLANNED], "held": self.late[HELD],
                                    "braked": self.late[BRAKED], "past_hold": self.past_hold,
                                    "longest": self.lag_max},

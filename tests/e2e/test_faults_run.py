@@ -63,6 +63,8 @@ def test_pause_then_resume_rejoins(small_scenario, tmp_path):
     # (its session outlives the pause)
     late = s["late_controls"]
     assert late["held"] >= 4 and late["braked"] >= 40 and late["longest"] >= 50, late
+    # and when: braked from the end of the hold until about the resume
+    assert any(3.0 < t0 < 3.8 and t1 - t0 > 2.0 for t0, t1 in s["brakes"]["a02"]), s["brakes"]
 
 
 

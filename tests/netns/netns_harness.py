@@ -477,6 +477,17 @@ class BrakedAgentHit(KnownRuntimeIssue):
     (the world brakes a robot whose control is late), no class-A pair too close."""
 
 
+class StalledAgentHit(KnownRuntimeIssue):
+    """Class-B ran into a class-A robot that the world had braked because its controls
+    stalled past its plan (summary "brakes" holds the breach), the robot standing."""
+
+
+def braked_at(s: dict, a_id: str, t: float, slack: float = 0.1) -> bool:
+    """Did the world have ``a_id`` braked for want of a control at simulated time ``t``
+    (or within ``slack`` s before it: the trajectory is sampled)?"""
+    return any(t0 <= t <= t1 + slack for t0, t1 in (s.get("brakes") or {}).get(a_id, []))
+
+
 @dataclass
 class Fleet:
     """Router, world and agents of the crossing scenario, each in its own namespace."""
@@ -742,6 +753,15 @@ def check_run(fleet: Fleet, s: dict) -> None:
                 raise BrakedAgentHit(
                     f"first breach of d_m: {pair} at t={t:g} s, {a_id} standing still, "
                     f"braked by the world while cut off by the test's partition; all "
+                    f"pairs: {s.get('violation_pairs')} (min AA {s['min_distance']['AA']} m)")
+            if v_a == 0.0 and braked_at(s, a_id, t):
+                # Its controls stalled past the plan (TCP's retransmission backoff
+                # under loss): the world brakes it where it is, and the class-B drives
+                # into it (docs/multihost.md, "Contingency plans").
+                raise StalledAgentHit(
+                    f"first breach of d_m: {pair} at t={t:g} s, {a_id} standing still, "
+                    f"braked by the world: its controls stalled past its plan (brakes "
+                    f"{s['brakes'][a_id]}; late_controls {s.get('late_controls')}); all "
                     f"pairs: {s.get('violation_pairs')} (min AA {s['min_distance']['AA']} m)")
         if breach and miss > 0.25 and set(breach[1].split("-")) & CLASS_B:
             raise BrakedAgentHit(

@@ -251,14 +251,28 @@ def test_the_world_plays_a_late_agents_plan_then_brakes():
     assert seen[:20] == [plan[2 * j:2 * j + 2] for j in range(20)]
     assert seen[20:] == [(0.0, 0.0), (0.0, 0.0)]
     others = len(w.a_ids) - 1  # no control at all from them: braked every period
-    assert w._summary(1.0)["late_controls"] == {"planned": 20, "held": 0,
-                                                "braked": 2 + 22 * others,
-                                                "past_hold": 22 - 4, "longest": 22}
+    summary = w._summary(1.0)
+    assert summary["late_controls"] == {"planned": 20, "held": 0,
+                                        "braked": 2 + 22 * others,
+                                        "past_hold": 22 - 4, "longest": 22}
+    # when: a01 braked from period 30 on (0.05 s periods), still at the last one; the
+    # others from the first period applied
+    period = w.period
+    assert summary["brakes"]["a01"] == [[round(30 * period, 6), round(32 * period, 6)]]
+    assert all(summary["brakes"][a] == [[round(10 * period, 6), round(32 * period, 6)]]
+               for a in w.a_ids if a != "a01")
     # without a plan: held for 0.2 s, then braked
     w.controls["a01"] = wire.Control("a01", 1, 10, 0.5, 0.3, 0.1, step=40)
     for k, want in ((41, (0.3, 0.1)), (44, (0.3, 0.1)), (45, (0.0, 0.0))):
         w._apply_controls(k)
         assert tuple(w.core.controls[i]) == want
+    # a control on time ends the span; held (not braked) 0.2 s, then a second one opens
+    w.controls["a01"] = wire.Control("a01", 1, 11, 0.5, 0.3, 0.1, step=46)
+    for k in (46, 48, 50, 51):
+        w._apply_controls(k)
+    spans = w._summary(1.0)["brakes"]["a01"]
+    assert spans[1:] == [[round(45 * period, 6), round(46 * period, 6)],
+                         [round(51 * period, 6), round(52 * period, 6)]]
 
 
 
