@@ -99,7 +99,9 @@ def _crowd_situation(rng: np.random.Generator, n: int, params: Params):
     spots: list[tuple[float, float]] = [(0.0, 0.0)]
     nbrs = []
     for k, is_b in enumerate(kinds):
-        lo = params.d_m + _CROWD_GAP
+        # (class-A: effective distance d − u_max × age in [d_m + 1 cm, d_ε − 5 mm], as in
+        # _situation)
+        lo = params.d_m + _CROWD_GAP if is_b else params.d_m + 0.01 + u_max * AGE
         hi = params.d_c - 0.02 if is_b else params.d_eps - 0.005 + u_max * AGE
         spot = None
         while spot is None:
@@ -206,11 +208,10 @@ def measure(quick: bool = False) -> list[dict]:
 
         crowd_rng = np.random.default_rng(5000 + n)
         crowd = []
-        n_crowd_guard = n_crowd_b = 0
+        n_crowd_b = 0
         for _ in range(SETS):
             theta, goal, nbrs = _crowd_situation(crowd_rng, n, params)
-            mem, _sq, _bd, guarded = _classify(theta, goal, nbrs, params, robust, bump)
-            n_crowd_guard += guarded
+            mem = _classify(theta, goal, nbrs, params, robust, bump)[0]
             n_crowd_b += any(nb.is_b and math.hypot(nb.x, nb.y) < params.d_c for nb in nbrs)
             crowd.append((0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump))
 
@@ -226,7 +227,7 @@ def measure(quick: bool = False) -> list[dict]:
                      "squeezed_us": ts.median * 1e6 if ts else None,
                      "build_us": tb.median * 1e6, "unguarded_us": toff.median * 1e6,
                      "paper_us": tp.median * 1e6, "crowd_us": tc.median * 1e6,
-                     "crowd_b_near": n_crowd_b / SETS, "crowd_guarded": n_crowd_guard / SETS,
+                     "crowd_b_near": n_crowd_b / SETS,
                      "bounded": n_bounded / len(mix), "squeezed": n_sq / len(mix),
                      "guarded": n_guard / len(mix),
                      "n_met": len(met), "n_squeezed": len(sq)})

@@ -482,10 +482,14 @@ class StalledAgentHit(KnownRuntimeIssue):
     stalled past its plan (summary "brakes" holds the breach), the robot standing."""
 
 
-def braked_at(s: dict, a_id: str, t: float, slack: float = 0.1) -> bool:
-    """Did the world have ``a_id`` braked for want of a control at simulated time ``t``
-    (or within ``slack`` s before it: the trajectory is sampled)?"""
-    return any(t0 <= t <= t1 + slack for t0, t1 in (s.get("brakes") or {}).get(a_id, []))
+def braked_at(s: dict, a_id: str, t: float, sample: float = 0.05) -> bool:
+    """Did the world have ``a_id`` braked for want of a control over the whole sample
+    [t − ``sample``, t] before simulated time ``t`` (the trajectory's spacing, over which
+    first_breach measures its speed)? Then its standing still was the brake's, not its
+    own decision's."""
+    eps = 1e-6
+    return any(t0 - eps <= t - sample and t <= t1 + eps
+               for t0, t1 in (s.get("brakes") or {}).get(a_id, []))
 
 
 @dataclass
