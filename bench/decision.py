@@ -36,11 +36,7 @@ AGE = 0.05  # s, age of class-A information (one control period of the default s
 
 def _situation(rng: np.random.Generator, n: int, params: Params):
     """One agent at the origin and ``n`` neighbours inside the conflict band."""
-    theta = float(rng.uniform(-math.pi, math.pi))
-    a = float(rng.uniform(-math.pi, math.pi))
-    dist = float(rng.uniform(4.0, 8.0))
-    gx, gy = dist * math.cos(a), dist * math.sin(a)
-    goal = Goal.make(gx, gy, math.atan2(gy, gx))
+    theta, goal = _start(rng)
     n_b = n // 4
     u_max = params.u_max
     d_eps = params.d_eps
@@ -49,25 +45,38 @@ def _situation(rng: np.random.Generator, n: int, params: Params):
         is_b = k >= n - n_b
         if is_b:
             d = float(rng.uniform(params.d_m + 0.02, params.d_c - 0.02))
-            age = 0.0
         else:
             # effective distance d - u_max * age within [d_m, d_eps]
             d = float(rng.uniform(params.d_m + 0.01, d_eps - 0.005)) + u_max * AGE
-            age = AGE
         bearing = float(rng.uniform(-math.pi, math.pi))
-        x, y = d * math.cos(bearing), d * math.sin(bearing)
-        th = float(rng.uniform(-math.pi, math.pi))
-        if is_b:
-            speed = float(rng.uniform(0.1, 0.3))
-            nbrs.append(Neighbour(f"b{k:02d}", x, y, th, speed, age, True, False, False, speed))
-        else:
-            u = float(rng.uniform(0.0, params.k_u))
-            b = bool(rng.random() < 0.2)
-            nc = bool(rng.random() < 0.1)
-            # infl as build_neighbours gives it (field mode: u_max × age)
-            nbrs.append(Neighbour(f"a{k:02d}", x, y, th, u, age, False, b, nc, u_max,
-                                  u_max * age, busy=nc))
+        nbrs.append(_neighbour(rng, k, d * math.cos(bearing), d * math.sin(bearing), is_b,
+                               params))
     return theta, goal, nbrs
+
+
+def _start(rng: np.random.Generator) -> tuple[float, Goal]:
+    """The agent's heading and a goal 4-8 m off at a random bearing."""
+    theta = float(rng.uniform(-math.pi, math.pi))
+    a = float(rng.uniform(-math.pi, math.pi))
+    dist = float(rng.uniform(4.0, 8.0))
+    gx, gy = dist * math.cos(a), dist * math.sin(a)
+    return theta, Goal.make(gx, gy, math.atan2(gy, gx))
+
+
+def _neighbour(rng: np.random.Generator, k: int, x: float, y: float, is_b: bool,
+               params: Params) -> Neighbour:
+    """A neighbour at (x, y): a class-B at 0.1-0.3 m/s sensed now, or a class-A at up to
+    k_u heard AGE ago (b set with probability 0.2, nc 0.1), heading anywhere."""
+    th = float(rng.uniform(-math.pi, math.pi))
+    if is_b:
+        speed = float(rng.uniform(0.1, 0.3))
+        return Neighbour(f"b{k:02d}", x, y, th, speed, 0.0, True, False, False, speed)
+    u = float(rng.uniform(0.0, params.k_u))
+    b = bool(rng.random() < 0.2)
+    nc = bool(rng.random() < 0.1)
+    # infl as build_neighbours gives it (field mode: u_max × age)
+    return Neighbour(f"a{k:02d}", x, y, th, u, AGE, False, b, nc, params.u_max,
+                     params.u_max * AGE, busy=nc)
 
 
 _CROWD_GAP = 0.02  # m beyond d_m between any two bodies of a crowd that can exist
@@ -86,11 +95,7 @@ def _crowd_situation(rng: np.random.Generator, n: int, params: Params):
     class-A effective distance [d_m, d_ε]); where none is free the band moves out by
     _CROWD_STEP, and again, until one is. So the nearest neighbours are in their bands,
     class-B among them as often as class-A, and the rest stand as near as they can."""
-    theta = float(rng.uniform(-math.pi, math.pi))
-    a = float(rng.uniform(-math.pi, math.pi))
-    dist = float(rng.uniform(4.0, 8.0))
-    gx, gy = dist * math.cos(a), dist * math.sin(a)
-    goal = Goal.make(gx, gy, math.atan2(gy, gx))
+    theta, goal = _start(rng)
     n_b = n // 4
     kinds = [True] * n_b + [False] * (n - n_b)
     rng.shuffle(kinds)
@@ -114,17 +119,7 @@ def _crowd_situation(rng: np.random.Generator, n: int, params: Params):
                     break
             lo, hi = hi, hi + _CROWD_STEP
         spots.append(spot)
-        x, y = spot
-        th = float(rng.uniform(-math.pi, math.pi))
-        if is_b:
-            speed = float(rng.uniform(0.1, 0.3))
-            nbrs.append(Neighbour(f"b{k:02d}", x, y, th, speed, 0.0, True, False, False, speed))
-        else:
-            u = float(rng.uniform(0.0, params.k_u))
-            b = bool(rng.random() < 0.2)
-            nc = bool(rng.random() < 0.1)
-            nbrs.append(Neighbour(f"a{k:02d}", x, y, th, u, AGE, False, b, nc, u_max,
-                                  u_max * AGE, busy=nc))
+        nbrs.append(_neighbour(rng, k, spot[0], spot[1], is_b, params))
     return theta, goal, nbrs
 
 
