@@ -10,7 +10,8 @@ ARGS   ?=
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+# (setup.py builds protocol._fast: a changed C source is rebuilt by the next make)
+$(STAMP): pyproject.toml setup.py protocol/_fast.c
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'

@@ -27,7 +27,16 @@ from typing import Any
 
 from protocol import wire
 from protocol.contingency import contingency, needs_plan, plan_steps
-from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
+from protocol.decision import (
+    Goal,
+    Heard,
+    Memory,
+    Neighbour,
+    Sensed,
+    build_neighbours,
+    decide,
+    kernel_from_env,
+)
 from protocol.fields import AgentBump, ObstacleGeom
 from protocol.scenario import Scenario, ScenarioError, load_scenario
 
@@ -463,5 +472,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
                         format="%(asctime)s agent %(levelname)s %(message)s")
+    try:
+        log.debug("decide()'s searches on the %s kernel", kernel_from_env(os.environ))
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     zenoh.init_log_from_env_or("error")
     return run_agent(args)

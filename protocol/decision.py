@@ -35,6 +35,7 @@ from protocol.params import Params, Robust
 
 __all__ = [
     "CASES",
+    "KERNELS",
     "Decision",
     "Goal",
     "Heard",
@@ -45,6 +46,9 @@ __all__ = [
     "build_neighbours",
     "decide",
     "field_and_rate",
+    "kernel",
+    "kernel_from_env",
+    "set_kernel",
 ]
 
 # Names of the branches of (23), plus the two regimes outside any conflict.
@@ -878,7 +882,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             # Squeezed: no u meets every bound. Take the best compromise
             # (_max_min), and tell class-A neighbours whose bound is not met
             # that i is not cooperating with them.
-            low = high = _max_min_split(ups, los, -u_max, u_max)
+            low = high = _max_min_search(ups, los, -u_max, u_max)
             memory.n_dropped += 1
             if low > a_high + 1e-9 or low < a_low - 1e-9:
                 nc = True
@@ -932,8 +936,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if not going:
             esc = None
         elif planning:
-            esc, plan = _escape_plan(seen_b, theta, u_max, params.omega_max, d_m + margin,
-                                     robust.escape_horizon, memory.plan)
+            esc, plan = _escape_search(seen_b, theta, u_max, params.omega_max, d_m + margin,
+                                       robust.escape_horizon, memory.plan)
             memory.plan = (esc, plan)
         else:
             esc = _escape_heading(geo, d_c, d_eps, u_max)
@@ -1170,7 +1174,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # clearance. Never without a class-B within d_c: class-A-only runs are exactly
         # the protocol's.
         seen = _unreversed(neighbours, geo, memory) if robust.guard_reversals else geo
-        g = _guard(theta, u, omega, seen, params, margin, memory.period, horizon)
+        g = _guard_search(theta, u, omega, seen, params, margin, memory.period, horizon)
         if g is not None:
             u, omega = g
             memory.n_guard += 1
@@ -1523,8 +1527,15 @@ def _way_closes(geo: Sequence[tuple], x: float, y: float, theta: float, goal: Go
     a = math.atan2(goal.y - y, goal.x - x)
     e = abs(wrap(a - theta))
     turn = (e if e < math.pi - e else math.pi - e) / omega_max
-    return _plan_clear(_plan_threats(geo, u_max, d_m, horizon), turn, u_max * math.cos(a),
-                       u_max * math.sin(a), d_m, 0.0) < 0.0
+    return _plan_clearance(geo, turn, u_max * math.cos(a), u_max * math.sin(a), u_max, d_m,
+                           horizon) < 0.0
+
+
+def _plan_clearance_py(geo: Sequence[tuple], turn: float, vx: float, vy: float, u_max: float,
+                       d_m: float, horizon: float) -> float:
+    """_plan_clear of one move against ``geo``'s threats, no stop (what _way_closes
+    scores; protocol._fast.plan_clearance is its compiled twin)."""
+    return _plan_clear(_plan_threats(geo, u_max, d_m, horizon), turn, vx, vy, d_m, 0.0)
 
 
 def _plan_clear(threats: Sequence[tuple], turn: float, vx: float, vy: float, d_m: float,
@@ -2296,3 +2307,72 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     Fdx = pdot * fx + prod * fdx + rep_dx
     Fdy = pdot * fy + prod * fdy + rep_dy
     return Fx, Fy, math.atan2(Fy, Fx), (Fx * Fdy - Fy * Fdx) / n2
+
+
+# --- the searches' kernel ---------------------------------------------------------------
+# _guard and _escape_plan above are the reference; protocol/_fast.c is their compiled
+# transcription (the same float operations in the same order, so the same results bit for
+# bit: tests/unit/test_fast.py), built at install where a C compiler is found. They are
+# two thirds of decide()'s cost in a crowd with a class-B, and interpreted Python cannot
+# bring them within its budget (docs/benchmarks.md). decide calls whichever is bound here.
+KERNELS = ("c", "python")
+
+try:
+    from protocol import _fast
+except ImportError:  # built without a C compiler: the reference alone
+    _fast = None
+else:
+    _fast.configure(_GUARD_OK, _GUARD_ENOUGH, _PLAN_ENOUGH, _PLAN_A_HORIZON, _TWO_PI,
+                    _GRID36)
+
+
+def _guard_c(theta: float, u: float, omega: float, geo: Sequence[tuple], params: Params,
+             margin: float, period: float, horizon: float) -> tuple[float, float] | None:
+    step = period if period < horizon else horizon
+    return _fast.guard(theta, u, omega, geo, params.d_m + margin, step, horizon - step,
+                       params.u_max, params.omega_max)
+
+
+_KERNEL = {
+    "python": (_guard, _escape_plan, _plan_clearance_py, _max_min_split),
+    "c": None if _fast is None else (_guard_c, _fast.escape_plan, _fast.plan_clearance,
+                                     _fast.max_min),
+}
+_guard_search, _escape_search, _plan_clearance, _max_min_search = _KERNEL["python"]
+_kernel = "python"
+
+
+def set_kernel(name: str) -> None:
+    """Run decide()'s two searches on ``name``: "c" (protocol._fast, the default where it
+    was built) or "python" (the reference). Both give the same decisions; "c" is faster.
+    Raises ValueError for another name, or "c" where the install built no protocol._fast."""
+    global _guard_search, _escape_search, _plan_clearance, _max_min_search, _kernel
+    if name not in _KERNEL:
+        raise ValueError(f"kernel {name!r} is not one of {', '.join(KERNELS)}")
+    fns = _KERNEL[name]
+    if fns is None:
+        raise ValueError("kernel 'c' was not built at install (no C compiler found then); "
+                         "reinstall with one, or use 'python'")
+    _guard_search, _escape_search, _plan_clearance, _max_min_search = fns
+    _kernel = name
+
+
+def kernel() -> str:
+    """The kernel decide()'s searches run on: "c" or "python"."""
+    return _kernel
+
+
+def kernel_from_env(env: Mapping[str, str]) -> str:
+    """Apply ``env["ZFLEET_KERNEL"]`` (the CLIs pass os.environ) when it is set and not
+    empty; return the kernel in use. Raises ValueError naming the variable."""
+    name = env.get("ZFLEET_KERNEL", "")
+    if name:
+        try:
+            set_kernel(name)
+        except ValueError as e:
+            raise ValueError(f"ZFLEET_KERNEL: {e}") from None
+    return _kernel
+
+
+if _fast is not None:
+    set_kernel("c")

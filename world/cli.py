@@ -264,12 +264,19 @@ def _add_runtime_commands(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from protocol.decision import kernel_from_env
     from protocol.scenario import ScenarioError
 
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        logging.getLogger(__name__).debug("decide()'s searches on the %s kernel",
+                                          kernel_from_env(os.environ))
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         return int(args.func(args) or 0)
     except ScenarioError as e:

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import time
 
+import numpy as np
 import pytest
 
 from tests.e2e.conftest import ENV, ZFLEET
@@ -97,3 +98,30 @@ def test_an_interrupted_sim_exits_1(sig, tmp_path):
         raise
     assert p.returncode == 1, stderr
     assert "interrupted" in stderr
+
+
+def test_sim_is_the_same_on_either_kernel_and_a_bad_kernel_is_refused(tmp_path):
+    """ZFLEET_KERNEL=python runs decide()'s searches on the pure-Python reference: the
+    trajectory is the compiled kernel's, byte for byte."""
+    import os
+
+    from protocol.decision import _fast
+
+    outs = {}
+    for kernel in ("c", "python") if _fast is not None else ("python",):
+        out = tmp_path / kernel
+        r = subprocess.run([ZFLEET, "sim", "paper-20-classB", "--set", "sim.duration=25",
+                            "--no-plots", "--out", str(out)], capture_output=True,
+                           text=True, env={**ENV, "ZFLEET_KERNEL": kernel}, timeout=300)
+        assert r.returncode == 0, r.stderr
+        with np.load(out / "trajectory.npz") as z:
+            outs[kernel] = {k: z[k] for k in z.files}
+    first = next(iter(outs.values()))
+    for got in outs.values():
+        assert got.keys() == first.keys()
+        for k in first:  # (class-B have no goal: NaN)
+            assert np.array_equal(got[k], first[k], equal_nan=got[k].dtype.kind == "f"), k
+    r = subprocess.run([ZFLEET, "validate", "paper-20"], capture_output=True, text=True,
+                       env={**os.environ, **ENV, "ZFLEET_KERNEL": "fast"}, timeout=60)
+    assert r.returncode == 2
+    assert "error: ZFLEET_KERNEL: kernel 'fast' is not one of c, python" in r.stderr

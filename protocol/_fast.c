@@ -1,0 +1,755 @@
+/* protocol._fast: the two predictive searches of protocol.decision, compiled.
+
+   decide()'s guard (_guard) and the pincer escape's plan (_escape_plan) predict every
+   neighbour's closest approach for up to 31 and 72 candidate moves per call; in
+   interpreted Python they are two thirds of a call's cost in a crowd with a class-B
+   (docs/benchmarks.md). This file is an exact transcription of those Python functions,
+   which stay in protocol/decision.py as the reference and the fallback where no C
+   compiler was found at install time: the same IEEE double operations in the same
+   order (built with -ffp-contract=off, so no fused multiply-adds; cos, sin and sqrt
+   from the same libm as Python's math module), the same tie breaks, so the same
+   choice, bit for bit. tests/unit/test_fast.py holds the two to that.
+
+   No I/O, no state but the constants configure() is given once at import. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* set by configure(): protocol.decision's constants, so that there is one copy */
+static double GUARD_OK = NAN, GUARD_ENOUGH = NAN;
+static double PLAN_ENOUGH = NAN, PLAN_A_HORIZON = NAN, TWO_PI = NAN;
+static double GRID_A[36], GRID_C[36], GRID_S[36];
+static int configured = 0;
+
+typedef struct {
+    double rx, ry, d, kvx, kvy;
+    int is_b;
+} Nb;
+
+typedef struct {
+    double d, rx, ry, kvx, kvy, ww, t_end;
+} Threat;
+
+static double
+item_double(PyObject *o, Py_ssize_t k, int *err)
+{
+    PyObject *v = PySequence_Fast_GET_ITEM(o, k);
+    if (PyFloat_CheckExact(v)) {
+        return PyFloat_AS_DOUBLE(v);
+    }
+    double x = PyFloat_AsDouble(v);
+    if (x == -1.0 && PyErr_Occurred()) {
+        *err = 1;
+    }
+    return x;
+}
+
+/* geo's items, (rx, ry, d, d_eff, kvx, kvy, heavy, is_b, s) as decide builds them,
+   into a C array (caller frees *out when it is not buf). Returns the count or -1. */
+static Py_ssize_t
+read_geo(PyObject *geo, Nb *buf, Py_ssize_t cap, Nb **out)
+{
+    PyObject *seq = PySequence_Fast(geo, "geo must be a sequence");
+    if (seq == NULL) {
+        return -1;
+    }
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    Nb *a = buf;
+    if (n > cap) {
+        a = (Nb *)PyMem_Malloc((size_t)n * sizeof(Nb));
+        if (a == NULL) {
+            Py_DECREF(seq);
+            PyErr_NoMemory();
+            return -1;
+        }
+    }
+    for (Py_ssize_t j = 0; j < n; j++) {
+        PyObject *it = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, j),
+                                       "geo items must be sequences");
+        if (it == NULL) {
+            goto fail;
+        }
+        if (PySequence_Fast_GET_SIZE(it) < 8) {
+            Py_DECREF(it);
+            PyErr_SetString(PyExc_ValueError, "geo items need at least 8 fields");
+            goto fail;
+        }
+        int err = 0;
+        a[j].rx = item_double(it, 0, &err);
+        a[j].ry = item_double(it, 1, &err);
+        a[j].d = item_double(it, 2, &err);
+        a[j].kvx = item_double(it, 4, &err);
+        a[j].kvy = item_double(it, 5, &err);
+        int b = err ? 0 : PyObject_IsTrue(PySequence_Fast_GET_ITEM(it, 7));
+        Py_DECREF(it);
+        if (err || b < 0) {
+            goto fail;
+        }
+        a[j].is_b = b;
+    }
+    Py_DECREF(seq);
+    *out = a;
+    return n;
+fail:
+    Py_DECREF(seq);
+    if (a != buf) {
+        PyMem_Free(a);
+    }
+    return -1;
+}
+
+/* protocol.fields.wrap */
+static double
+wrap(double a)
+{
+    a = fmod(a + M_PI, 2.0 * M_PI);
+    if (a <= 0.0) {
+        a += 2.0 * M_PI;
+    }
+    return a - M_PI;
+}
+
+/* decision._clearance over nb[0..n), moving a neighbour that shows the stop to the
+   front as the Python one does with its list */
+static double
+clearance(double v1x, double v1y, double v2x, double v2y, Nb *nb, Py_ssize_t n,
+          double floor_, double step, double rest, double stop)
+{
+    double least = GUARD_ENOUGH;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double rx = nb[j].rx, ry = nb[j].ry, kvx = nb[j].kvx, kvy = nb[j].kvy;
+        double wx = v1x - kvx;
+        double wy = v1y - kvy;
+        double ww = wx * wx + wy * wy;
+        double t = 0.0;
+        if (ww > 1e-12) {
+            t = -(rx * wx + ry * wy) / ww;
+            t = t < 0.0 ? 0.0 : (t > step ? step : t);
+        }
+        double ax = rx + wx * t;
+        double ay = ry + wy * t;
+        double m = ax * ax + ay * ay;
+        double bx = rx + wx * step;
+        double by = ry + wy * step;
+        wx = v2x - kvx;
+        wy = v2y - kvy;
+        ww = wx * wx + wy * wy;
+        t = 0.0;
+        if (ww > 1e-12) {
+            t = -(bx * wx + by * wy) / ww;
+            t = t < 0.0 ? 0.0 : (t > rest ? rest : t);
+        }
+        ax = bx + wx * t;
+        ay = by + wy * t;
+        double m2 = ax * ax + ay * ay;
+        double c = sqrt(m2 < m ? m2 : m) - floor_;
+        if (c < least) {
+            least = c;
+            if (c <= stop) {
+                if (j) {
+                    Nb keep = nb[j];
+                    memmove(nb + 1, nb, (size_t)j * sizeof(Nb));
+                    nb[0] = keep;
+                }
+                break;
+            }
+        }
+    }
+    return least;
+}
+
+typedef struct {
+    double cost;
+    int idx;
+} Cand;
+
+static int
+cand_less(const Cand *a, const Cand *b)
+{
+    /* Python's tuple order on (float cost, int idx) */
+    if (a->cost != b->cost) {
+        return a->cost < b->cost;
+    }
+    return a->idx < b->idx;
+}
+
+PyDoc_STRVAR(guard_doc,
+"guard(theta, u, omega, geo, floor, step, rest, u_max, omega_max) -> (u, omega) | None\n\n"
+"protocol.decision._guard after its floor, step and rest: the same result.");
+
+static PyObject *
+py_guard(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
+        return NULL;
+    }
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "guard takes 9 arguments");
+        return NULL;
+    }
+    double v[9];
+    for (int k = 0; k < 9; k++) {
+        if (k == 3) {
+            continue;
+        }
+        v[k] = PyFloat_AsDouble(args[k]);
+        if (v[k] == -1.0 && PyErr_Occurred()) {
+            return NULL;
+        }
+    }
+    double theta = v[0], u = v[1], omega = v[2], floor_ = v[4], step = v[5], rest = v[6];
+    double um = v[7], om = v[8];
+    Nb buf[32];
+    Nb *nb;
+    Py_ssize_t n = read_geo(args[3], buf, 32, &nb);
+    if (n < 0) {
+        return NULL;
+    }
+    double h = theta + 0.5 * omega * step;
+    double g = theta + omega * step;
+    double c0 = clearance(u * cos(h), u * sin(h), u * cos(g), u * sin(g), nb, n, floor_,
+                          step, rest, -INFINITY);
+    PyObject *result = NULL;
+    if (c0 >= GUARD_OK) {
+        result = Py_None;
+        Py_INCREF(result);
+        goto done;
+    }
+    if (um == 0.0 || om == 0.0) {  /* Python's costs divide by them */
+        PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+        goto done;
+    }
+    double us[6] = {-um, -0.5 * um, 0.0, 0.5 * um, um, u};
+    double ws[6] = {-om, -0.5 * om, 0.0, 0.5 * om, om, omega};
+    double tc1[6], ts1[6], tc2[6], ts2[6];
+    for (int k = 0; k < 6; k++) {
+        double hk = theta + 0.5 * ws[k] * step;
+        double gk = theta + ws[k] * step;
+        tc1[k] = cos(hk);
+        ts1[k] = sin(hk);
+        tc2[k] = cos(gk);
+        ts2[k] = sin(gk);
+    }
+    int nk = 6, nrows = 6;
+    for (int k = 0; k < 5; k++) {
+        if (ws[k] == omega) {
+            nk = 5;
+        }
+        if (us[k] == u) {
+            nrows = 5;
+        }
+    }
+    Cand cands[37];
+    int nc = 0;
+    for (int r = 0; r < nrows; r++) {
+        if (r == 2) {
+            continue;
+        }
+        for (int k = 0; k < nk; k++) {
+            cands[nc].cost = fabs(us[r] - u) / um + fabs(ws[k] - omega) / om;
+            cands[nc].idx = 6 * r + k;
+            nc++;
+        }
+    }
+    Cand still = {0.0, -1};
+    for (int k = 0; k < nk; k++) {
+        Cand c = {fabs(0.0 - u) / um + fabs(ws[k] - omega) / om, 12 + k};
+        if (still.idx < 0 || cand_less(&c, &still)) {
+            still = c;
+        }
+    }
+    cands[nc++] = still;
+    /* insertion sort: the order is total on (cost, idx) but for NaN costs, which
+       finite inputs do not give */
+    for (int i = 1; i < nc; i++) {
+        Cand x = cands[i];
+        int j = i;
+        while (j > 0 && cand_less(&x, &cands[j - 1])) {
+            cands[j] = cands[j - 1];
+            j--;
+        }
+        cands[j] = x;
+    }
+    /* near = sorted(geo, key=d): stable, as Python's */
+    for (Py_ssize_t i = 1; i < n; i++) {
+        Nb x = nb[i];
+        Py_ssize_t j = i;
+        while (j > 0 && x.d < nb[j - 1].d) {
+            nb[j] = nb[j - 1];
+            j--;
+        }
+        nb[j] = x;
+    }
+    double best_c = c0;
+    int best = -1;
+    for (int i = 0; i < nc; i++) {
+        int idx = cands[i].idx;
+        double uc = us[idx / 6];
+        int k = idx % 6;
+        double c = clearance(uc * tc1[k], uc * ts1[k], uc * tc2[k], uc * ts2[k], nb, n,
+                             floor_, step, rest, best_c);
+        if (c > best_c) {
+            best_c = c;
+            best = idx;
+            if (c >= GUARD_ENOUGH) {
+                break;
+            }
+        }
+    }
+    if (best < 0) {
+        result = Py_None;
+        Py_INCREF(result);
+    }
+    else {
+        result = Py_BuildValue("(dd)", us[best / 6], ws[best % 6]);
+    }
+done:
+    if (nb != buf) {
+        PyMem_Free(nb);
+    }
+    return result;
+}
+
+/* decision._plan_threats: the neighbours that can limit a plan's move, in Python's
+   tuple order (d, rx, ry, kvx, kvy, ww, t_end). Returns the count or -1. */
+static int
+threat_less(const Threat *a, const Threat *b)
+{
+    const double *x = &a->d, *y = &b->d;
+    for (int k = 0; k < 7; k++) {
+        if (x[k] != y[k]) {
+            return x[k] < y[k];
+        }
+    }
+    return 0;
+}
+
+static Py_ssize_t
+plan_threats(PyObject *geo, double u_max, double d_m, double horizon, Threat **out)
+{
+    Nb buf[32];
+    Nb *nb;
+    Py_ssize_t n = read_geo(geo, buf, 32, &nb);
+    if (n < 0) {
+        return -1;
+    }
+    Threat *th = (Threat *)PyMem_Malloc((size_t)(n ? n : 1) * sizeof(Threat));
+    if (th == NULL) {
+        if (nb != buf) {
+            PyMem_Free(nb);
+        }
+        PyErr_NoMemory();
+        return -1;
+    }
+    double lim = d_m + PLAN_ENOUGH + 1e-6;
+    Py_ssize_t m = 0;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double t_end = nb[j].is_b ? horizon : PLAN_A_HORIZON;
+        double kvx = nb[j].kvx, kvy = nb[j].kvy;
+        double ww = kvx * kvx + kvy * kvy;
+        if (nb[j].d - (u_max + sqrt(ww)) * t_end >= lim) {
+            continue;
+        }
+        Threat t = {nb[j].d, nb[j].rx, nb[j].ry, kvx, kvy, ww, t_end};
+        Py_ssize_t i = m++;
+        while (i > 0 && threat_less(&t, &th[i - 1])) {
+            th[i] = th[i - 1];
+            i--;
+        }
+        th[i] = t;
+    }
+    if (nb != buf) {
+        PyMem_Free(nb);
+    }
+    *out = th;
+    return m;
+}
+
+/* decision._plan_clear */
+static double
+plan_clear(Threat *th, Py_ssize_t n, double turn, double vx, double vy, double d_m,
+           double stop)
+{
+    double least = PLAN_ENOUGH;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double rx = th[j].rx, ry = th[j].ry, kvx = th[j].kvx, kvy = th[j].kvy;
+        double ww = th[j].ww, t_end = th[j].t_end;
+        double t1 = turn < t_end ? turn : t_end;
+        double t = 0.0;
+        if (ww > 1e-12) {
+            t = (rx * kvx + ry * kvy) / ww;
+            t = t < 0.0 ? 0.0 : (t > t1 ? t1 : t);
+        }
+        double ax = rx - kvx * t;
+        double ay = ry - kvy * t;
+        double m = ax * ax + ay * ay;
+        if (t_end > t1) {
+            double bx = rx - kvx * t1;
+            double by = ry - kvy * t1;
+            double wx = vx - kvx;
+            double wy = vy - kvy;
+            double w2 = wx * wx + wy * wy;
+            t = 0.0;
+            if (w2 > 1e-12) {
+                t = -(bx * wx + by * wy) / w2;
+                double rest = t_end - t1;
+                t = t < 0.0 ? 0.0 : (t > rest ? rest : t);
+            }
+            ax = bx + wx * t;
+            ay = by + wy * t;
+            double m2 = ax * ax + ay * ay;
+            if (m2 < m) {
+                m = m2;
+            }
+        }
+        double c = sqrt(m) - d_m;
+        if (c < least) {
+            least = c;
+            if (least < stop) {
+                if (j) {
+                    Threat keep = th[j];
+                    memmove(th + 1, th, (size_t)j * sizeof(Threat));
+                    th[0] = keep;
+                }
+                break;
+            }
+        }
+    }
+    return least;
+}
+
+/* Python's tuple order on (least, sp, -turn): whether a > b */
+static int
+key_greater(const double *a, const double *b)
+{
+    for (int k = 0; k < 3; k++) {
+        if (a[k] != b[k]) {
+            return a[k] > b[k];
+        }
+    }
+    return 0;
+}
+
+static double
+turn_to(double a, double theta, double omega_max)
+{
+    double e = fabs(wrap(a - theta));
+    return (e < M_PI - e ? e : M_PI - e) / omega_max;
+}
+
+PyDoc_STRVAR(escape_plan_doc,
+"escape_plan(geo, theta, u_max, omega_max, d_m, horizon, seed) -> (a, sp)\n\n"
+"protocol.decision._escape_plan: the same result.");
+
+static PyObject *
+py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
+        return NULL;
+    }
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "escape_plan takes 7 arguments");
+        return NULL;
+    }
+    double v[6];
+    for (int k = 1; k < 6; k++) {
+        v[k] = PyFloat_AsDouble(args[k]);
+        if (v[k] == -1.0 && PyErr_Occurred()) {
+            return NULL;
+        }
+    }
+    double theta = v[1], u_max = v[2], omega_max = v[3], d_m = v[4], horizon = v[5];
+    if (omega_max == 0.0) {
+        PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+        return NULL;
+    }
+    int has_seed = args[6] != Py_None;
+    double sa_ = 0.0, ssp = 0.0;
+    if (has_seed) {
+        if (!PyArg_ParseTuple(args[6], "dd", &sa_, &ssp)) {
+            return NULL;
+        }
+    }
+    Threat *th;
+    Py_ssize_t n = plan_threats(args[0], u_max, d_m, horizon, &th);
+    if (n < 0) {
+        return NULL;
+    }
+    double best_key[3] = {-INFINITY, 0.0, 0.0};
+    double best_a = theta, best_sp = 0.0;
+    double bound = -INFINITY;
+    int have_seed_key = 0;
+    double seed_key[3] = {0.0, 0.0, 0.0};
+    if (has_seed && isfinite(sa_) && fabs(sa_) < 1e12) {
+        /* round(sa_ / 2π * 36) % 36, Python's round half to even and its modulo */
+        double r = nearbyint(sa_ / TWO_PI * 36);
+        long long k = ((long long)r) % 36;
+        if (k < 0) {
+            k += 36;
+        }
+        if (GRID_A[k] == sa_ && (ssp == u_max || ssp == 0.5 * u_max)) {
+            double turn = turn_to(sa_, theta, omega_max);
+            bound = plan_clear(th, n, turn, ssp * GRID_C[k], ssp * GRID_S[k], d_m,
+                               -INFINITY);
+            seed_key[0] = bound;
+            seed_key[1] = ssp;
+            seed_key[2] = -turn;
+            have_seed_key = 1;
+        }
+    }
+    double sps[2] = {u_max, 0.5 * u_max};
+    for (int k = 0; k < 36; k++) {
+        double a = GRID_A[k];
+        double turn = turn_to(a, theta, omega_max);
+        for (int s = 0; s < 2; s++) {
+            double sp = sps[s];
+            if (best_key[0] >= PLAN_ENOUGH && (sp < best_key[1] || (
+                    sp == best_key[1] && -turn <= best_key[2]))) {
+                continue;
+            }
+            if (have_seed_key && bound >= PLAN_ENOUGH && (
+                    sp < seed_key[1] || (sp == seed_key[1] && -turn < seed_key[2]))) {
+                continue;
+            }
+            double stop = best_key[0] > bound ? best_key[0] : bound;
+            double least = plan_clear(th, n, turn, sp * GRID_C[k], sp * GRID_S[k], d_m,
+                                      stop);
+            double key[3] = {least, sp, -turn};
+            if (key_greater(key, best_key)) {
+                memcpy(best_key, key, sizeof(key));
+                best_a = a;
+                best_sp = sp;
+            }
+        }
+    }
+    PyMem_Free(th);
+    return Py_BuildValue("(dd)", best_a, best_sp);
+}
+
+PyDoc_STRVAR(plan_clearance_doc,
+"plan_clearance(geo, turn, vx, vy, u_max, d_m, horizon) -> float\n\n"
+"protocol.decision._plan_clear(_plan_threats(geo, u_max, d_m, horizon), turn, vx, vy,\n"
+"d_m, 0.0): the same result.");
+
+static PyObject *
+py_plan_clearance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
+        return NULL;
+    }
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "plan_clearance takes 7 arguments");
+        return NULL;
+    }
+    double v[7];
+    for (int k = 1; k < 7; k++) {
+        v[k] = PyFloat_AsDouble(args[k]);
+        if (v[k] == -1.0 && PyErr_Occurred()) {
+            return NULL;
+        }
+    }
+    Threat *th;
+    Py_ssize_t n = plan_threats(args[0], v[4], v[5], v[6], &th);
+    if (n < 0) {
+        return NULL;
+    }
+    double c = plan_clear(th, n, v[1], v[2], v[3], v[5], 0.0);
+    PyMem_Free(th);
+    return PyFloat_FromDouble(c);
+}
+
+/* (v, w) pairs of a list into a C array; returns the count or -1 */
+static Py_ssize_t
+read_pairs(PyObject *lst, double *buf, Py_ssize_t cap, double **out)
+{
+    PyObject *seq = PySequence_Fast(lst, "bounds must be a sequence");
+    if (seq == NULL) {
+        return -1;
+    }
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    double *a = buf;
+    if (n > cap) {
+        a = (double *)PyMem_Malloc((size_t)n * 2 * sizeof(double));
+        if (a == NULL) {
+            Py_DECREF(seq);
+            PyErr_NoMemory();
+            return -1;
+        }
+    }
+    for (Py_ssize_t j = 0; j < n; j++) {
+        PyObject *it = PySequence_Fast_GET_ITEM(seq, j);
+        if (PyTuple_CheckExact(it) && PyTuple_GET_SIZE(it) == 2
+                && PyFloat_CheckExact(PyTuple_GET_ITEM(it, 0))
+                && PyFloat_CheckExact(PyTuple_GET_ITEM(it, 1))) {
+            a[2 * j] = PyFloat_AS_DOUBLE(PyTuple_GET_ITEM(it, 0));
+            a[2 * j + 1] = PyFloat_AS_DOUBLE(PyTuple_GET_ITEM(it, 1));
+        }
+        else if (!PyArg_ParseTuple(it, "dd", &a[2 * j], &a[2 * j + 1])) {
+            Py_DECREF(seq);
+            if (a != buf) {
+                PyMem_Free(a);
+            }
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    *out = a;
+    return n;
+}
+
+PyDoc_STRVAR(max_min_doc,
+"max_min(ups, los, low, high) -> float\n\n"
+"protocol.decision._max_min_all (and so _max_min_split): the same result.");
+
+static PyObject *
+py_max_min(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "max_min takes 4 arguments");
+        return NULL;
+    }
+    double low = PyFloat_AsDouble(args[2]);
+    if (low == -1.0 && PyErr_Occurred()) {
+        return NULL;
+    }
+    double high = PyFloat_AsDouble(args[3]);
+    if (high == -1.0 && PyErr_Occurred()) {
+        return NULL;
+    }
+    double ubuf[64], lbuf[64];
+    double *up, *lo;
+    Py_ssize_t nu = read_pairs(args[0], ubuf, 32, &up);
+    if (nu < 0) {
+        return NULL;
+    }
+    Py_ssize_t nl = read_pairs(args[1], lbuf, 32, &lo);
+    if (nl < 0) {
+        if (up != ubuf) {
+            PyMem_Free(up);
+        }
+        return NULL;
+    }
+    /* the candidates in _max_min_all's order: low, high, then each crossing inside,
+       each scored as it comes (the first strictly best wins, as there) */
+    double best_u = low;
+    double best = -INFINITY;
+    for (Py_ssize_t c = -2; c < nu * nl; c++) {
+        double u;
+        if (c == -2) {
+            u = low;
+        }
+        else if (c == -1) {
+            u = high;
+        }
+        else {
+            double va = up[2 * (c / nl)], wa = up[2 * (c / nl) + 1];
+            double vb = lo[2 * (c % nl)], wb = lo[2 * (c % nl) + 1];
+            if (wa + wb == 0.0) {
+                PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+                u = NAN;
+                break;
+            }
+            u = (wa * va + wb * vb) / (wa + wb);
+            if (!(low < u && u < high)) {
+                continue;
+            }
+        }
+        double worst = INFINITY;
+        for (Py_ssize_t k = 0; k < nu; k++) {
+            double sl = up[2 * k + 1] * (up[2 * k] - u);
+            if (sl < worst) {
+                worst = sl;
+            }
+        }
+        for (Py_ssize_t k = 0; k < nl; k++) {
+            double sl = lo[2 * k + 1] * (u - lo[2 * k]);
+            if (sl < worst) {
+                worst = sl;
+            }
+        }
+        if (worst > best) {
+            best = worst;
+            best_u = u;
+        }
+    }
+    if (up != ubuf) {
+        PyMem_Free(up);
+    }
+    if (lo != lbuf) {
+        PyMem_Free(lo);
+    }
+    if (PyErr_Occurred()) {
+        return NULL;
+    }
+    return PyFloat_FromDouble(best_u);
+}
+
+PyDoc_STRVAR(configure_doc,
+"configure(guard_ok, guard_enough, plan_enough, plan_a_horizon, two_pi, grid36)\n\n"
+"protocol.decision's constants; grid36 is its _GRID36, 36 (a, cos a, sin a).");
+
+static PyObject *
+py_configure(PyObject *self, PyObject *args)
+{
+    PyObject *grid;
+    double go, ge, pe, ph, tp;
+    if (!PyArg_ParseTuple(args, "dddddO", &go, &ge, &pe, &ph, &tp, &grid)) {
+        return NULL;
+    }
+    PyObject *seq = PySequence_Fast(grid, "grid36 must be a sequence");
+    if (seq == NULL) {
+        return NULL;
+    }
+    if (PySequence_Fast_GET_SIZE(seq) != 36) {
+        Py_DECREF(seq);
+        PyErr_SetString(PyExc_ValueError, "grid36 needs 36 items");
+        return NULL;
+    }
+    double a[36], c[36], s[36];
+    for (int k = 0; k < 36; k++) {
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, k), "ddd", &a[k], &c[k], &s[k])) {
+            Py_DECREF(seq);
+            return NULL;
+        }
+    }
+    Py_DECREF(seq);
+    memcpy(GRID_A, a, sizeof(a));
+    memcpy(GRID_C, c, sizeof(c));
+    memcpy(GRID_S, s, sizeof(s));
+    GUARD_OK = go;
+    GUARD_ENOUGH = ge;
+    PLAN_ENOUGH = pe;
+    PLAN_A_HORIZON = ph;
+    TWO_PI = tp;
+    configured = 1;
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"guard", (PyCFunction)(void (*)(void))py_guard, METH_FASTCALL, guard_doc},
+    {"escape_plan", (PyCFunction)(void (*)(void))py_escape_plan, METH_FASTCALL,
+     escape_plan_doc},
+    {"plan_clearance", (PyCFunction)(void (*)(void))py_plan_clearance, METH_FASTCALL,
+     plan_clearance_doc},
+    {"max_min", (PyCFunction)(void (*)(void))py_max_min, METH_FASTCALL, max_min_doc},
+    {"configure", py_configure, METH_VARARGS, configure_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "protocol._fast",
+    "protocol.decision's guard and escape-plan searches, compiled (see the source).",
+    -1, methods,
+};
+
+PyMODINIT_FUNC
+PyInit__fast(void)
+{
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,212 @@
+"""protocol._fast, the compiled searches, give the pure-Python reference's results bit
+for bit: the guard, the pincer escape's plan, the plan's clearance of one move and the
+squeeze's max-min, on random inputs and on inputs built to tie; and whole simulations
+are identical on either kernel. The simulations are chaotic (a last-bit change once
+changed outcomes in multi-host tests), so "close" would not do.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import struct
+import sysconfig
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import protocol.decision as dec
+from protocol.params import Params
+
+pytestmark = pytest.mark.skipif(dec._fast is None, reason="protocol._fast was not built")
+
+P = Params()
+
+
+def _bits(v):
+    """A result as bytes: floats by their bits (so -0.0 != 0.0, and NaN == NaN)."""
+    if isinstance(v, float | int) and not isinstance(v, bool):
+        return struct.pack("<d", float(v))
+    if isinstance(v, tuple):
+        return tuple(_bits(x) for x in v)
+    return v
+
+
+def _outcome(fn, *args):
+    try:
+        return _bits(fn(*args))
+    except ZeroDivisionError:
+        return "ZeroDivisionError"
+
+
+def test_the_compiled_kernel_is_built_and_in_use_where_a_compiler_is():
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(cc) is None:
+        pytest.skip(f"no C compiler ({cc}) on this machine")
+    assert dec._fast is not None, "a C compiler is here but protocol._fast was not built"
+    assert dec.kernel() == "c"
+
+
+def test_set_kernel_names_what_is_wrong(monkeypatch):
+    with pytest.raises(ValueError, match="'fortran' is not one of c, python"):
+        dec.set_kernel("fortran")
+    assert dec.kernel() == "c"
+    monkeypatch.setitem(dec._KERNEL, "c", None)
+    with pytest.raises(ValueError, match="'c' was not built at install"):
+        dec.set_kernel("c")
+    dec.set_kernel("python")
+    try:
+        assert dec.kernel() == "python"
+        assert dec._guard_search is dec._guard
+        assert dec._max_min_search is dec._max_min_split
+    finally:
+        monkeypatch.undo()
+        dec.set_kernel("c")
+    assert dec._escape_search is dec._fast.escape_plan
+
+
+# --- neighbours as decide builds them: (rx, ry, d, d_eff, vx, vy, heavy, is_b, s) ---
+
+_coord = st.one_of(st.floats(-3.0, 3.0), st.sampled_from([0.0, -0.0, 0.5, -0.5, 1.0, 0.3]))
+_vel = st.one_of(st.floats(-1.5, 1.5), st.sampled_from([0.0, 0.5, -0.5, 1e-7]))
+
+
+@st.composite
+def _geo_item(draw):
+    rx = draw(_coord)
+    ry = draw(_coord)
+    d = math.sqrt(rx * rx + ry * ry)
+    is_b = draw(st.booleans())
+    return (rx, ry, d, d - 0.05, draw(_vel), draw(_vel), is_b or draw(st.booleans()), is_b,
+            0.5)
+
+
+@st.composite
+def _geo(draw):
+    items = draw(st.lists(_geo_item(), max_size=20))
+    if items and draw(st.booleans()):
+        items.append(items[draw(st.integers(0, len(items) - 1))])  # a duplicate: ties
+    return items
+
+
+_u = st.one_of(st.floats(-P.u_max, P.u_max),
+               st.sampled_from([-P.u_max, -0.5 * P.u_max, 0.0, -0.0, 0.5 * P.u_max, P.u_max]))
+_omega = st.one_of(st.floats(-P.omega_max, P.omega_max),
+                   st.sampled_from([-P.omega_max, -0.5 * P.omega_max, 0.0,
+                                    0.5 * P.omega_max, P.omega_max]))
+_theta = st.one_of(st.floats(-4.0, 4.0), st.sampled_from([0.0, math.pi, -math.pi, 1.5]))
+
+
+@settings(max_examples=1500, deadline=None)
+@given(theta=_theta, u=_u, omega=_omega, geo=_geo(),
+       margin=st.sampled_from([0.0, 0.05, 0.1]),
+       period=st.sampled_from([0.01, 0.05, 0.1, 0.5]),
+       horizon=st.sampled_from([0.2, 0.4, 0.8, 0.05]),
+       limits=st.sampled_from([(P.u_max, P.omega_max), (0.5, 2.0), (1.0, 10.0)]))
+def test_guard_is_the_reference_bit_for_bit(theta, u, omega, geo, margin, period, horizon,
+                                            limits):
+    params = P if limits == (P.u_max, P.omega_max) else Params(u_max=limits[0],
+                                                                 omega_max=limits[1])
+    args = (theta, u, omega, geo, params, margin, period, horizon)
+    before = list(geo)
+    ref = _outcome(dec._guard, *args)
+    assert geo == before  # neither search reorders its caller's list
+    assert _outcome(dec._guard_c, *args) == ref
+    assert geo == before
+
+
+@settings(max_examples=1000, deadline=None)
+@given(geo=_geo(), theta=_theta, d_m=st.sampled_from([0.3, 0.35, 0.4]),
+       horizon=st.sampled_from([0.0, 1.0, 3.0, 5.0]),
+       limits=st.sampled_from([(1.0, 10.0), (0.5, 2.0), (0.25, 3.0)]),
+       seed=st.one_of(st.none(), st.tuples(st.integers(0, 35), st.sampled_from([1.0, 0.5])),
+                      st.tuples(st.floats(-7.0, 7.0), st.floats(0.0, 1.0))))
+def test_escape_plan_is_the_reference_bit_for_bit(geo, theta, d_m, horizon, limits, seed):
+    u_max, omega_max = limits
+    if seed is not None and isinstance(seed[0], int):
+        # a grid direction at a grid speed: the warm start is taken
+        seed = (dec._GRID36[seed[0]][0], seed[1] * u_max)
+    args = (geo, theta, u_max, omega_max, d_m, horizon)
+    ref = _outcome(dec._escape_plan, *args, seed)
+    assert _outcome(dec._fast.escape_plan, *args, seed) == ref
+    # and warm-started from its own answer, as decide does the next period
+    nxt = dec._escape_plan(*args, seed)
+    assert _outcome(dec._fast.escape_plan, *args, nxt) == _outcome(dec._escape_plan, *args,
+                                                                    nxt)
+
+
+@settings(max_examples=800, deadline=None)
+@given(geo=_geo(), turn=st.floats(0.0, 2.0), a=_theta, sp=st.sampled_from([1.0, 0.5, 0.0]),
+       d_m=st.sampled_from([0.3, 0.4]), horizon=st.sampled_from([0.0, 1.0, 3.0]))
+def test_plan_clearance_is_the_reference_bit_for_bit(geo, turn, a, sp, d_m, horizon):
+    args = (geo, turn, sp * math.cos(a), sp * math.sin(a), 1.0, d_m, horizon)
+    assert _outcome(dec._fast.plan_clearance, *args) == _outcome(dec._plan_clearance_py,
+                                                                  *args)
+
+
+_values = st.one_of(st.floats(-1.0, 1.0),
+                    st.sampled_from([1.0, -1.0, 0.0, -0.0, 0.5, -0.5, 0.25, 0.1, 0.2, 0.3,
+                                     1 / 3, -1 / 3]))
+_weights = st.one_of(st.floats(0.05, 20.0),
+                     st.sampled_from([1.0, 2.0, 3.0, 0.5, 0.05, 20.0, 1e-9, 0.0]))
+_pairs = st.lists(st.tuples(_values, _weights), max_size=12)
+_wild = st.one_of(st.floats(allow_nan=True, allow_infinity=True), _values)
+_wild_pairs = st.lists(st.tuples(_wild, st.one_of(_weights, _wild)), max_size=6)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(ups=_pairs, los=_pairs,
+       ends=st.sampled_from([(-1.0, 1.0), (-0.5, 0.75), (-1.0, -1.0), (0.5, -0.5)]))
+def test_max_min_is_the_reference_bit_for_bit(ups, los, ends):
+    ref = _outcome(dec._max_min_split, ups, los, *ends)
+    assert _outcome(dec._fast.max_min, ups, los, *ends) == ref
+
+
+@settings(max_examples=800, deadline=None)
+@given(ups=_wild_pairs, los=_wild_pairs,
+       ends=st.sampled_from([(-1.0, 1.0), (-math.inf, math.inf), (math.nan, 1.0)]))
+def test_max_min_matches_the_reference_on_values_that_are_not_numbers(ups, los, ends):
+    ref = _outcome(dec._max_min_split, ups, los, *ends)
+    assert _outcome(dec._fast.max_min, ups, los, *ends) == ref
+
+
+def test_bad_arguments_are_errors_not_crashes():
+    with pytest.raises(TypeError):
+        dec._fast.guard(0.0, 0.0, 0.0, [], 0.3)
+    with pytest.raises(TypeError):
+        dec._fast.guard(0.0, 0.0, 0.0, [(1.0,) * 9], 0.3, 0.05, 0.3, "fast", 10.0)
+    with pytest.raises(ValueError, match="8 fields"):
+        dec._fast.escape_plan([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None)
+    with pytest.raises(TypeError):
+        dec._fast.escape_plan(5, 0.0, 1.0, 10.0, 0.3, 1.0, None)
+    with pytest.raises(TypeError):
+        dec._fast.max_min([(1.0, "w")], [], -1.0, 1.0)
+    with pytest.raises(ZeroDivisionError):
+        dec._fast.max_min([(1.0, 0.0)], [(0.5, 0.0)], -1.0, 1.0)
+
+
+def _run(name, kernel):
+    from protocol.scenario import load_scenario
+    from world.sim import simulate
+
+    dec.set_kernel(kernel)
+    try:
+        res = simulate(load_scenario(name, ["sim.duration=40"]))
+    finally:
+        dec.set_kernel("c")
+    summary = dict(res.summary)
+    del summary["runtime"]  # wall time
+    return res.world.poses, summary
+
+
+@pytest.mark.parametrize("name", ["paper-20-classB", "circle"])
+def test_a_simulation_is_identical_on_either_kernel(name):
+    poses_c, summary_c = _run(name, "c")
+    poses_py, summary_py = _run(name, "python")
+    assert np.array_equal(poses_c, poses_py)
+    assert summary_c == summary_py
+    if name == "paper-20-classB":  # both searches ran
+        assert summary_c["rules"]["guard"] > 0
+        assert summary_c["rules"]["escape"] > 0
