@@ -2,16 +2,28 @@
 pyproject.toml). The extension is optional: where no C compiler is found the install
 goes on and protocol.decision runs its pure-Python reference of the same searches."""
 
+import hashlib
+from pathlib import Path
+
 from setuptools import Extension, setup
+
+SOURCE = "protocol/_fast.c"
+# The module carries its source's hash (protocol._fast.SOURCE_SHA256), so that a build
+# older than the source is caught (tests/unit/test_fast.py) instead of silently run.
+DIGEST = hashlib.sha256((Path(__file__).parent / SOURCE).read_bytes()).hexdigest()
 
 setup(
     ext_modules=[
         Extension(
             "protocol._fast",
-            ["protocol/_fast.c"],
-            # no fused multiply-adds (aarch64 contracts by default): the compiled searches
-            # must give Python's results bit for bit
-            extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math"],
+            [SOURCE],
+            define_macros=[("ZFLEET_FAST_SOURCE_SHA256", f'"{DIGEST}"')],
+            # The compiled searches must give Python's results bit for bit: no fused
+            # multiply-adds (aarch64 contracts by default), and sin and cos called as
+            # Python's math module calls them (GCC would fuse a pair into sincos, which
+            # a libm need not round the same)
+            extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math",
+                                "-fno-builtin-sin", "-fno-builtin-cos"],
             optional=True,
         )
     ]

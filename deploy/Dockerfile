@@ -6,6 +6,21 @@
 #
 # Compose files run it as `zfleet world ...` / `zfleet agent ...` next to the
 # official eclipse/zenoh router image (deploy/docker-compose.yml, docs/deploy.md).
+
+# Build stage: the wheel, with protocol._fast compiled (decide()'s searches; without a
+# compiler the install falls back to the pure-Python reference, 3-4x slower in a crowd
+# with a class-B). The compiler stays in this stage.
+FROM python:3.11-slim AS build
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends gcc libc6-dev \
+    && rm -rf /var/lib/apt/lists/*
+COPY pyproject.toml setup.py README.md /src/
+COPY protocol /src/protocol
+COPY agent /src/agent
+COPY world /src/world
+RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels /src \
+    && python -m zipfile -l /wheels/zfleet-*.whl | grep 'protocol/_fast\..*\.so' > /dev/null
+
 FROM python:3.11-slim
 
 # No .pyc files written at run time, unbuffered logs for `docker logs`, and no
@@ -16,14 +31,11 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     MPLBACKEND=Agg
 
-# Only what the package is built from (not tests, runs/ or a .venv), so the
-# context stays small and code changes do not invalidate more than this layer.
-# Every dependency ships manylinux wheels: no compiler in the image.
-COPY pyproject.toml README.md /src/
-COPY protocol /src/protocol
-COPY agent /src/agent
-COPY world /src/world
-RUN pip install /src && rm -rf /src
+# The wheel built above (only what the package is built from: not tests, runs/ or a
+# .venv, so the context stays small); every dependency ships manylinux wheels.
+COPY --from=build /wheels /wheels
+RUN pip install /wheels/zfleet-*.whl && rm -rf /wheels \
+    && python -c "import protocol.decision as d; assert d.kernel() == 'c'"
 
 # An unprivileged user. /scenarios is where compose mounts scenario files
 # (read-only); /runs is owned by the user so a named volume mounted there is

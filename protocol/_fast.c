@@ -22,11 +22,12 @@
 static double GUARD_OK = NAN, GUARD_ENOUGH = NAN;
 static double PLAN_ENOUGH = NAN, PLAN_A_HORIZON = NAN, TWO_PI = NAN;
 static double GRID_A[36], GRID_C[36], GRID_S[36];
+static double TINY_ = NAN; /* protocol.fields.TINY */
 static int configured = 0;
 
 typedef struct {
     double rx, ry, d, kvx, kvy;
-    int is_b;
+    int heavy, is_b;
 } Nb;
 
 typedef struct {
@@ -83,11 +84,13 @@ read_geo(PyObject *geo, Nb *buf, Py_ssize_t cap, Nb **out)
         a[j].d = item_double(it, 2, &err);
         a[j].kvx = item_double(it, 4, &err);
         a[j].kvy = item_double(it, 5, &err);
-        int b = err ? 0 : PyObject_IsTrue(PySequence_Fast_GET_ITEM(it, 7));
+        int h = err ? 0 : PyObject_IsTrue(PySequence_Fast_GET_ITEM(it, 6));
+        int b = err || h < 0 ? 0 : PyObject_IsTrue(PySequence_Fast_GET_ITEM(it, 7));
         Py_DECREF(it);
-        if (err || b < 0) {
+        if (err || h < 0 || b < 0) {
             goto fail;
         }
+        a[j].heavy = h;
         a[j].is_b = b;
     }
     Py_DECREF(seq);
@@ -690,16 +693,231 @@ py_max_min(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     return PyFloat_FromDouble(best_u);
 }
 
+PyDoc_STRVAR(repulsion_doc,
+"repulsion(geo, vx, vy, d_r, d_c, a, b, c, e, k_b, swirl)\n"
+"    -> (prod, prod_dot_sum, saturated, rep_x, rep_y, rep_dx, rep_dy)\n\n"
+"The neighbour terms of protocol.decision.field_and_rate ((19)-(21) with geo given):\n"
+"the same values.");
+
+static PyObject *
+py_repulsion(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
+        return NULL;
+    }
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "repulsion takes 11 arguments");
+        return NULL;
+    }
+    double v[11];
+    for (int k = 1; k < 11; k++) {
+        v[k] = PyFloat_AsDouble(args[k]);
+        if (v[k] == -1.0 && PyErr_Occurred()) {
+            return NULL;
+        }
+    }
+    double vx = v[1], vy = v[2], d_r = v[3], d_c = v[4], ba = v[5], bb = v[6], bc = v[7];
+    double be = v[8], k_b = v[9], swirl = v[10];
+    Nb buf[32];
+    Nb *nb;
+    Py_ssize_t n = read_geo(args[0], buf, 32, &nb);
+    if (n < 0) {
+        return NULL;
+    }
+    double prod = 1.0, prod_dot_sum = 0.0;
+    int saturated = 0;
+    double rep_x = 0.0, rep_y = 0.0, rep_dx = 0.0, rep_dy = 0.0;
+    int swirling = swirl != 0.0;
+    double sw_c = 0.0, sw_s = 0.0;
+    if (swirling) {
+        sw_c = cos(swirl);
+        sw_s = sin(swirl);
+    }
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double rx = nb[j].rx, ry = nb[j].ry, d = nb[j].d;
+        if (d > d_c || d < TINY_) {
+            continue;
+        }
+        double nx = rx / d;
+        double ny = ry / d;
+        double wx = vx - nb[j].kvx;
+        double wy = vy - nb[j].kvy;
+        double ddot = nx * wx + ny * wy;
+        double s, sdot;
+        if (d < d_r) {
+            s = 1.0;
+            sdot = 0.0;
+            saturated = 1;
+        }
+        else {
+            s = ((ba * d + bb) * d + bc) * d + be;
+            sdot = ((3.0 * ba * d + 2.0 * bb) * d + bc) * ddot;
+            double free_ = 1.0 - s;
+            prod *= free_;
+            if (s < 1.0) {
+                prod_dot_sum += sdot / free_;
+            }
+        }
+        if (nb[j].heavy) {
+            s *= k_b;
+            sdot *= k_b;
+        }
+        if (swirling && !nb[j].is_b) {
+            double tx = (wx - nx * ddot) / d;
+            double ty = (wy - ny * ddot) / d;
+            double mx = sw_c * nx - sw_s * ny;
+            double my = sw_s * nx + sw_c * ny;
+            rep_x += s * mx;
+            rep_y += s * my;
+            rep_dx += sdot * mx + s * (sw_c * tx - sw_s * ty);
+            rep_dy += sdot * my + s * (sw_s * tx + sw_c * ty);
+            continue;
+        }
+        rep_x += s * nx;
+        rep_y += s * ny;
+        rep_dx += sdot * nx + s * (wx - nx * ddot) / d;
+        rep_dy += sdot * ny + s * (wy - ny * ddot) / d;
+    }
+    if (nb != buf) {
+        PyMem_Free(nb);
+    }
+    return Py_BuildValue("(ddNdddd)", prod, prod_dot_sum, PyBool_FromLong(saturated), rep_x,
+                         rep_y, rep_dx, rep_dy);
+}
+
+PyDoc_STRVAR(unreversed_doc,
+"unreversed(neighbours, geo, prev) -> (geo', vel)\n\n"
+"protocol.decision._unreversed with memory.vel as prev: the same geo' (geo itself when\n"
+"nothing reversed) and the vel to store.");
+
+static PyObject *
+py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "unreversed takes 3 arguments");
+        return NULL;
+    }
+    PyObject *prev = args[2];
+    if (!PyDict_Check(prev)) {
+        PyErr_SetString(PyExc_TypeError, "prev must be a dict");
+        return NULL;
+    }
+    PyObject *nbs = PySequence_Fast(args[0], "neighbours must be a sequence");
+    if (nbs == NULL) {
+        return NULL;
+    }
+    PyObject *geo = PySequence_Fast(args[1], "geo must be a sequence");
+    if (geo == NULL) {
+        Py_DECREF(nbs);
+        return NULL;
+    }
+    PyObject *vel = PyDict_New();
+    PyObject *out = NULL;  /* a new list once something reversed */
+    if (vel == NULL) {
+        goto fail;
+    }
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(geo);
+    for (Py_ssize_t k = 0; k < n; k++) {
+        PyObject *item = PySequence_Fast_GET_ITEM(geo, k);
+        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) < 9) {
+            PyErr_SetString(PyExc_ValueError, "geo items must be tuples of 9");
+            goto fail;
+        }
+        int b = PyObject_IsTrue(PyTuple_GET_ITEM(item, 7));
+        if (b < 0) {
+            goto fail;
+        }
+        if (b) {
+            continue;
+        }
+        if (k >= PySequence_Fast_GET_SIZE(nbs)) {
+            PyErr_SetString(PyExc_IndexError, "list index out of range");
+            goto fail;
+        }
+        PyObject *ovx = PyTuple_GET_ITEM(item, 4), *ovy = PyTuple_GET_ITEM(item, 5);
+        double kvx = PyFloat_AsDouble(ovx), kvy = PyFloat_AsDouble(ovy);
+        if (PyErr_Occurred()) {
+            goto fail;
+        }
+        PyObject *nid = PySequence_GetItem(PySequence_Fast_GET_ITEM(nbs, k), 0);
+        if (nid == NULL) {
+            goto fail;
+        }
+        PyObject *pair = PyTuple_Pack(2, ovx, ovy);
+        if (pair == NULL || PyDict_SetItem(vel, nid, pair) < 0) {
+            Py_XDECREF(pair);
+            Py_DECREF(nid);
+            goto fail;
+        }
+        Py_DECREF(pair);
+        PyObject *pv = PyDict_GetItemWithError(prev, nid);  /* borrowed */
+        Py_DECREF(nid);
+        if (pv == NULL) {
+            if (PyErr_Occurred()) {
+                goto fail;
+            }
+            continue;
+        }
+        double px, py;
+        if (!PyArg_ParseTuple(pv, "dd", &px, &py)) {
+            goto fail;
+        }
+        if (kvx * px + kvy * py < 0.0) {
+            if (out == NULL) {
+                out = PyList_New(n);
+                if (out == NULL) {
+                    goto fail;
+                }
+                for (Py_ssize_t i = 0; i < n; i++) {
+                    PyObject *o = PySequence_Fast_GET_ITEM(geo, i);
+                    Py_INCREF(o);
+                    PyList_SET_ITEM(out, i, o);
+                }
+            }
+            PyObject *nv = Py_BuildValue(
+                "(OOOOddOOO)", PyTuple_GET_ITEM(item, 0), PyTuple_GET_ITEM(item, 1),
+                PyTuple_GET_ITEM(item, 2), PyTuple_GET_ITEM(item, 3), 0.5 * (kvx + px),
+                0.5 * (kvy + py), PyTuple_GET_ITEM(item, 6), PyTuple_GET_ITEM(item, 7),
+                PyTuple_GET_ITEM(item, 8));
+            if (nv == NULL) {
+                goto fail;
+            }
+            PyObject *old = PyList_GET_ITEM(out, k);
+            PyList_SET_ITEM(out, k, nv);
+            Py_DECREF(old);
+        }
+    }
+    PyObject *res;
+    if (out == NULL) {
+        res = PyTuple_Pack(2, args[1], vel);
+    }
+    else {
+        res = PyTuple_Pack(2, out, vel);
+        Py_DECREF(out);
+    }
+    Py_DECREF(vel);
+    Py_DECREF(nbs);
+    Py_DECREF(geo);
+    return res;
+fail:
+    Py_XDECREF(out);
+    Py_XDECREF(vel);
+    Py_DECREF(nbs);
+    Py_DECREF(geo);
+    return NULL;
+}
+
 PyDoc_STRVAR(configure_doc,
-"configure(guard_ok, guard_enough, plan_enough, plan_a_horizon, two_pi, grid36)\n\n"
+"configure(guard_ok, guard_enough, plan_enough, plan_a_horizon, two_pi, tiny, grid36)\n\n"
 "protocol.decision's constants; grid36 is its _GRID36, 36 (a, cos a, sin a).");
 
 static PyObject *
 py_configure(PyObject *self, PyObject *args)
 {
     PyObject *grid;
-    double go, ge, pe, ph, tp;
-    if (!PyArg_ParseTuple(args, "dddddO", &go, &ge, &pe, &ph, &tp, &grid)) {
+    double go, ge, pe, ph, tp, tiny;
+    if (!PyArg_ParseTuple(args, "ddddddO", &go, &ge, &pe, &ph, &tp, &tiny, &grid)) {
         return NULL;
     }
     PyObject *seq = PySequence_Fast(grid, "grid36 must be a sequence");
@@ -727,6 +945,7 @@ py_configure(PyObject *self, PyObject *args)
     PLAN_ENOUGH = pe;
     PLAN_A_HORIZON = ph;
     TWO_PI = tp;
+    TINY_ = tiny;
     configured = 1;
     Py_RETURN_NONE;
 }
@@ -738,6 +957,9 @@ static PyMethodDef methods[] = {
     {"plan_clearance", (PyCFunction)(void (*)(void))py_plan_clearance, METH_FASTCALL,
      plan_clearance_doc},
     {"max_min", (PyCFunction)(void (*)(void))py_max_min, METH_FASTCALL, max_min_doc},
+    {"repulsion", (PyCFunction)(void (*)(void))py_repulsion, METH_FASTCALL, repulsion_doc},
+    {"unreversed", (PyCFunction)(void (*)(void))py_unreversed, METH_FASTCALL,
+     unreversed_doc},
     {"configure", py_configure, METH_VARARGS, configure_doc},
     {NULL, NULL, 0, NULL},
 };
@@ -748,8 +970,18 @@ static struct PyModuleDef module = {
     -1, methods,
 };
 
+#ifndef ZFLEET_FAST_SOURCE_SHA256
+#define ZFLEET_FAST_SOURCE_SHA256 "unknown"
+#endif
+
 PyMODINIT_FUNC
 PyInit__fast(void)
 {
-    return PyModule_Create(&module);
+    PyObject *m = PyModule_Create(&module);
+    if (m != NULL && PyModule_AddStringConstant(m, "SOURCE_SHA256",
+                                                ZFLEET_FAST_SOURCE_SHA256) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }

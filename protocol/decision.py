@@ -1173,7 +1173,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # within the horizon, take the (u, ω) of a small grid that keeps the most
         # clearance. Never without a class-B within d_c: class-A-only runs are exactly
         # the protocol's.
-        seen = _unreversed(neighbours, geo, memory) if robust.guard_reversals else geo
+        seen = _unreversed_search(neighbours, geo, memory) if robust.guard_reversals else geo
         g = _guard_search(theta, u, omega, seen, params, margin, memory.period, horizon)
         if g is not None:
             u, omega = g
@@ -1419,7 +1419,10 @@ def _escape_plan(geo: Sequence[tuple], theta: float, u_max: float, omega_max: fl
     of the 5 pile-ups of 778 crowd runs traced (docs/reliability.md §2) had straight
     ways out at u_max that kept d_m from every class-B for 5 s until 1-1.8 s before the
     hit, while the agent backed off at the law's 0.17-0.5 m/s. ``d_m`` here includes
-    Robust.margin."""
+    Robust.margin.
+
+    The reference of protocol._fast.escape_plan (with _plan_threats and _plan_clear): a
+    change here is a change there, or tests/unit/test_fast.py fails."""
     threats = _plan_threats(geo, u_max, d_m, horizon)
     best_key = (-math.inf, 0.0, 0.0)
     best = (theta, 0.0)
@@ -1747,7 +1750,10 @@ def _guard(theta: float, u: float, omega: float, geo: Sequence[tuple], params: P
     channel: 4 of the 7 violating runs had an A-A pair). The prediction uses what decide
     knows, without the shrink for the age of the information: with it, on 0.2 s
     delay every class-A neighbour looked nearer than d_m and the guard fought the
-    speed law (47 of 288 runs violating, against 5 without the guard)."""
+    speed law (47 of 288 runs violating, against 5 without the guard).
+
+    The reference of protocol._fast.guard (with _clearance): a change here is a change
+    there, or tests/unit/test_fast.py fails."""
     floor = params.d_m + margin
     step = period if period < horizon else horizon
     rest = horizon - step
@@ -2057,6 +2063,9 @@ def _max_min_split(ups: Sequence[tuple[float, float]], los: Sequence[tuple[float
     prefix and fails on the rest; the objective min(A, B) is B on the prefix
     and A on the rest, so its maximum is at the boundary, found by bisection,
     and the candidates that tie with it are those around it.
+
+    protocol._fast.max_min returns the same, by trying every candidate (as
+    _max_min_all); tests/unit/test_fast.py holds the two equal.
     """
     if len(ups) * len(los) <= _FEW or not -_BIG < low <= high < _BIG:
         return _max_min_all(ups, los, low, high)
@@ -2195,7 +2204,6 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
         d_r = bump.d_r
         d_c = bump.d_c
         ba, bb, bc, be = bump.a, bump.b, bump.c, bump.e
-        k_b = params.k_b
         if geo is None:
             geo = []
             for nb in neighbours:
@@ -2203,54 +2211,8 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
                 ry = y - nb.y
                 geo.append((rx, ry, math.sqrt(rx * rx + ry * ry), 0.0, nb.u * math.cos(nb.theta),
                             nb.u * math.sin(nb.theta), nb.is_b or nb.busy, nb.is_b, 0.0))
-        if swirl:
-            sw_c = math.cos(swirl)
-            sw_s = math.sin(swirl)
-        for rx, ry, d, _de, kvx, kvy, heavy, is_b, _s in geo:
-            if d > d_c or d < TINY:
-                continue
-            nx = rx / d
-            ny = ry / d
-            wx = vx - kvx  # relative velocity ṙ_i − ṙ_j
-            wy = vy - kvy
-            ddot = nx * wx + ny * wy
-            if d < d_r:
-                s = 1.0
-                sdot = 0.0
-                saturated = True
-            else:
-                s = ((ba * d + bb) * d + bc) * d + be
-                sdot = ((3.0 * ba * d + 2.0 * bb) * d + bc) * ddot
-                free = 1.0 - s
-                prod *= free
-                if s < 1.0:
-                    prod_dot_sum += sdot / free
-            if heavy:
-                # A class-B will not turn away: its repelling node weighs k_b. Nor will
-                # a class-A whose own message said nc (busy with a class-B, or
-                # squeezed): it weighs the same. Measured on paper-20-classB, 144
-                # ideal-channel variants with perturbed starts plus 80 impaired runs:
-                # 40 + 24 violating runs without this, 22 + 14 with it
-                # (docs/reliability.md §4.2). Only the message's own flag counts, not
-                # the nc we assume for an old message or a class-B near it: with
-                # every assumed nc too it was 27 + 31.
-                s *= k_b
-                sdot *= k_b
-            if swirl and not is_b:
-                # Turned by the swirl angle (the same for both of a pair, so they circle)
-                tx = (wx - nx * ddot) / d
-                ty = (wy - ny * ddot) / d
-                mx = sw_c * nx - sw_s * ny
-                my = sw_s * nx + sw_c * ny
-                rep_x += s * mx
-                rep_y += s * my
-                rep_dx += sdot * mx + s * (sw_c * tx - sw_s * ty)
-                rep_dy += sdot * my + s * (sw_s * tx + sw_c * ty)
-                continue
-            rep_x += s * nx
-            rep_y += s * ny
-            rep_dx += sdot * nx + s * (wx - nx * ddot) / d
-            rep_dy += sdot * ny + s * (wy - ny * ddot) / d
+        prod, prod_dot_sum, saturated, rep_x, rep_y, rep_dx, rep_dy = _repulsion(
+            geo, vx, vy, d_r, d_c, ba, bb, bc, be, params.k_b, swirl)
     if saturated or not attract:
         # Within d_r of a neighbour the blend (19) weighs the goal term by
         # Π(1 − σ_j) = 0: it is not computed (the static plan is the costly part).
@@ -2309,6 +2271,68 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     return Fx, Fy, math.atan2(Fy, Fx), (Fx * Fdy - Fy * Fdx) / n2
 
 
+def _repulsion_py(geo: Sequence[tuple], vx: float, vy: float, d_r: float, d_c: float,
+                  ba: float, bb: float, bc: float, be: float, k_b: float,
+                  swirl: float) -> tuple[float, float, bool, float, float, float, float]:
+    """field_and_rate's neighbour terms of (19)-(21): (Π(1 − σ_j), Σ σ̇_j / (1 − σ_j),
+    whether some neighbour is within d_r, the repulsion and its rate, x and y).
+    The reference of protocol._fast.repulsion: a change here is a change there, or
+    tests/unit/test_fast.py fails."""
+    prod = 1.0
+    prod_dot_sum = 0.0
+    saturated = False
+    rep_x = rep_y = rep_dx = rep_dy = 0.0
+    if swirl:
+        sw_c = math.cos(swirl)
+        sw_s = math.sin(swirl)
+    for rx, ry, d, _de, kvx, kvy, heavy, is_b, _s in geo:
+        if d > d_c or d < TINY:
+            continue
+        nx = rx / d
+        ny = ry / d
+        wx = vx - kvx  # relative velocity ṙ_i − ṙ_j
+        wy = vy - kvy
+        ddot = nx * wx + ny * wy
+        if d < d_r:
+            s = 1.0
+            sdot = 0.0
+            saturated = True
+        else:
+            s = ((ba * d + bb) * d + bc) * d + be
+            sdot = ((3.0 * ba * d + 2.0 * bb) * d + bc) * ddot
+            free = 1.0 - s
+            prod *= free
+            if s < 1.0:
+                prod_dot_sum += sdot / free
+        if heavy:
+            # A class-B will not turn away: its repelling node weighs k_b. Nor will
+            # a class-A whose own message said nc (busy with a class-B, or
+            # squeezed): it weighs the same. Measured on paper-20-classB, 144
+            # ideal-channel variants with perturbed starts plus 80 impaired runs:
+            # 40 + 24 violating runs without this, 22 + 14 with it
+            # (docs/reliability.md §4.2). Only the message's own flag counts, not
+            # the nc we assume for an old message or a class-B near it: with
+            # every assumed nc too it was 27 + 31.
+            s *= k_b
+            sdot *= k_b
+        if swirl and not is_b:
+            # Turned by the swirl angle (the same for both of a pair, so they circle)
+            tx = (wx - nx * ddot) / d
+            ty = (wy - ny * ddot) / d
+            mx = sw_c * nx - sw_s * ny
+            my = sw_s * nx + sw_c * ny
+            rep_x += s * mx
+            rep_y += s * my
+            rep_dx += sdot * mx + s * (sw_c * tx - sw_s * ty)
+            rep_dy += sdot * my + s * (sw_s * tx + sw_c * ty)
+            continue
+        rep_x += s * nx
+        rep_y += s * ny
+        rep_dx += sdot * nx + s * (wx - nx * ddot) / d
+        rep_dy += sdot * ny + s * (wy - ny * ddot) / d
+    return prod, prod_dot_sum, saturated, rep_x, rep_y, rep_dx, rep_dy
+
+
 # --- the searches' kernel ---------------------------------------------------------------
 # _guard and _escape_plan above are the reference; protocol/_fast.c is their compiled
 # transcription (the same float operations in the same order, so the same results bit for
@@ -2322,7 +2346,7 @@ try:
 except ImportError:  # built without a C compiler: the reference alone
     _fast = None
 else:
-    _fast.configure(_GUARD_OK, _GUARD_ENOUGH, _PLAN_ENOUGH, _PLAN_A_HORIZON, _TWO_PI,
+    _fast.configure(_GUARD_OK, _GUARD_ENOUGH, _PLAN_ENOUGH, _PLAN_A_HORIZON, _TWO_PI, TINY,
                     _GRID36)
 
 
@@ -2333,12 +2357,22 @@ def _guard_c(theta: float, u: float, omega: float, geo: Sequence[tuple], params:
                        params.u_max, params.omega_max)
 
 
+def _unreversed_c(neighbours: Sequence[Neighbour], geo: list[tuple],
+                  memory: Memory) -> list[tuple]:
+    out, memory.vel = _fast.unreversed(neighbours, geo, memory.vel)
+    return out
+
+
+# what decide calls, per kernel: the guard, the escape plan, one move's plan clearance,
+# the squeeze's max-min, the field's neighbour terms, the guard's view of reversals
 _KERNEL = {
-    "python": (_guard, _escape_plan, _plan_clearance_py, _max_min_split),
+    "python": (_guard, _escape_plan, _plan_clearance_py, _max_min_split, _repulsion_py,
+               _unreversed),
     "c": None if _fast is None else (_guard_c, _fast.escape_plan, _fast.plan_clearance,
-                                     _fast.max_min),
+                                     _fast.max_min, _fast.repulsion, _unreversed_c),
 }
-_guard_search, _escape_search, _plan_clearance, _max_min_search = _KERNEL["python"]
+(_guard_search, _escape_search, _plan_clearance, _max_min_search, _repulsion,
+ _unreversed_search) = _KERNEL["python"]
 _kernel = "python"
 
 
@@ -2346,14 +2380,16 @@ def set_kernel(name: str) -> None:
     """Run decide()'s two searches on ``name``: "c" (protocol._fast, the default where it
     was built) or "python" (the reference). Both give the same decisions; "c" is faster.
     Raises ValueError for another name, or "c" where the install built no protocol._fast."""
-    global _guard_search, _escape_search, _plan_clearance, _max_min_search, _kernel
+    global _guard_search, _escape_search, _plan_clearance, _max_min_search, _repulsion
+    global _unreversed_search, _kernel
     if name not in _KERNEL:
         raise ValueError(f"kernel {name!r} is not one of {', '.join(KERNELS)}")
     fns = _KERNEL[name]
     if fns is None:
         raise ValueError("kernel 'c' was not built at install (no C compiler found then); "
                          "reinstall with one, or use 'python'")
-    _guard_search, _escape_search, _plan_clearance, _max_min_search = fns
+    (_guard_search, _escape_search, _plan_clearance, _max_min_search, _repulsion,
+     _unreversed_search) = fns
     _kernel = name
 
 

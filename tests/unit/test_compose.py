@@ -443,7 +443,13 @@ def test_hand_written_compose_file_has_the_same_shape():
 def test_dockerfile_essentials():
     text = (DEPLOY / "Dockerfile").read_text()
     assert re.search(r"^FROM python:3\.11-slim\b", text, re.M)
-    assert re.search(r"^RUN pip install /src\b", text, re.M)
+    # the wheel is built with a compiler (protocol._fast) in a stage of its own, and the
+    # image installs it and checks that the compiled kernel is the one in use
+    assert re.search(r"^COPY pyproject\.toml setup\.py README\.md /src/", text, re.M)
+    assert re.search(r"^RUN pip wheel .*--no-deps .*/src", text, re.M)
+    assert re.search(r"^COPY --from=build /wheels /wheels", text, re.M)
+    assert re.search(r"^RUN pip install /wheels/zfleet-\*\.whl\b", text, re.M)
+    assert "d.kernel() == 'c'" in text
     assert re.search(r"^USER (?!root)\w+", text, re.M)
     assert 'ENTRYPOINT ["zfleet"]' in text
     assert "/scenarios" in text

@@ -49,6 +49,17 @@ def test_the_compiled_kernel_is_built_and_in_use_where_a_compiler_is():
     assert dec.kernel() == "c"
 
 
+def test_the_built_module_is_of_the_source_there_is():
+    import hashlib
+    from pathlib import Path
+
+    src = Path(dec.__file__).with_name("_fast.c")
+    if not src.is_file():
+        pytest.skip("installed without its source")
+    assert dec._fast.SOURCE_SHA256 == hashlib.sha256(src.read_bytes()).hexdigest(), (
+        "protocol._fast was built from another protocol/_fast.c: run `make install`")
+
+
 def test_set_kernel_names_what_is_wrong(monkeypatch):
     with pytest.raises(ValueError, match="'fortran' is not one of c, python"):
         dec.set_kernel("fortran")
@@ -146,6 +157,60 @@ def test_plan_clearance_is_the_reference_bit_for_bit(geo, turn, a, sp, d_m, hori
                                                                   *args)
 
 
+@settings(max_examples=1500, deadline=None)
+@given(geo=_geo(), v=st.tuples(_vel, _vel), d_r=st.sampled_from([P.d_r, 0.0, 0.9]),
+       d_c=st.sampled_from([P.d_c, 3.0, 0.5]), k_b=st.sampled_from([P.k_b, 1.0, 0.0]),
+       swirl=st.one_of(st.sampled_from([0.0, P.swirl, -0.0]), st.floats(-3.2, 3.2)))
+def test_the_field_s_neighbour_terms_are_the_reference_bit_for_bit(geo, v, d_r, d_c, k_b,
+                                                                   swirl):
+    from protocol.fields import AgentBump
+
+    if d_c <= d_r:
+        d_c = d_r + 0.5
+    bump = AgentBump(d_r, d_c)
+    args = (geo, *v, d_r, d_c, bump.a, bump.b, bump.c, bump.e, k_b, swirl)
+    ref = _outcome(dec._repulsion_py, *args)
+    assert _outcome(dec._fast.repulsion, *args) == ref
+
+
+@st.composite
+def _reversals(draw):
+    """neighbours, their geo items and last period's velocities (dec.Memory.vel), some
+    of them reversed, some ids new, some class-B"""
+    geo = draw(st.lists(_geo_item(), max_size=12))
+    ids = [f"a{k:02d}" for k in range(len(geo))]
+    nbs = [(nid,) for nid in ids]
+    prev = {}
+    for nid, item in zip(ids, geo, strict=True):
+        kind = draw(st.sampled_from(["none", "same", "reversed", "free", "zero"]))
+        if kind == "same":
+            prev[nid] = (item[4], item[5])
+        elif kind == "reversed":
+            prev[nid] = (-item[4] * 0.7, -item[5] * 1.3)
+        elif kind == "free":
+            prev[nid] = (draw(_vel), draw(_vel))
+        elif kind == "zero":
+            prev[nid] = (0.0, -0.0)
+    if draw(st.booleans()):
+        prev["gone"] = (1.0, 1.0)
+    return nbs, geo, prev
+
+
+@settings(max_examples=1000, deadline=None)
+@given(case=_reversals())
+def test_the_guard_s_view_of_reversals_is_the_reference_bit_for_bit(case):
+    nbs, geo, prev = case
+    before = list(geo)
+    mem = dec.Memory()
+    mem.vel = dict(prev)
+    ref = dec._unreversed(nbs, geo, mem)
+    out, vel = dec._fast.unreversed(nbs, geo, dict(prev))
+    assert geo == before
+    assert (out is geo) == (ref is geo)  # the caller's list itself when nothing reversed
+    assert [_bits(tuple(x)) for x in out] == [_bits(tuple(x)) for x in ref]
+    assert {k: _bits(v) for k, v in vel.items()} == {k: _bits(v) for k, v in mem.vel.items()}
+
+
 _values = st.one_of(st.floats(-1.0, 1.0),
                     st.sampled_from([1.0, -1.0, 0.0, -0.0, 0.5, -0.5, 0.25, 0.1, 0.2, 0.3,
                                      1 / 3, -1 / 3]))
@@ -185,6 +250,14 @@ def test_bad_arguments_are_errors_not_crashes():
         dec._fast.max_min([(1.0, "w")], [], -1.0, 1.0)
     with pytest.raises(ZeroDivisionError):
         dec._fast.max_min([(1.0, 0.0)], [(0.5, 0.0)], -1.0, 1.0)
+    with pytest.raises(TypeError, match="prev must be a dict"):
+        dec._fast.unreversed([], [], None)
+    with pytest.raises(ValueError, match="tuples of 9"):
+        dec._fast.unreversed([("a",)], [(1.0, 2.0)], {})
+    with pytest.raises(IndexError):
+        dec._fast.unreversed([], [(0.0,) * 7 + (False, 0.0)], {})
+    with pytest.raises(TypeError):
+        dec._fast.repulsion([], 0.0)
 
 
 def _run(name, kernel):

@@ -330,7 +330,7 @@ def test_a_planned_escape_drives_at_the_plans_speed_bounds_or_not(monkeypatch):
     (The guard is off here: it is a separate layer, and has the last word.)"""
     p, rb = Params(), Robust(guard_horizon=0.0)
     goal = Goal.make(10.0, 0.0, 0.0)
-    monkeypatch.setattr(dec, "_escape_plan", lambda geo, theta, *a: (wrap(theta + math.pi),
+    monkeypatch.setattr(dec, "_escape_search", lambda geo, theta, *a: (wrap(theta + math.pi),
                                                                       p.u_max))
     mem = Memory()
     mem.escape = True
@@ -341,7 +341,7 @@ def test_a_planned_escape_drives_at_the_plans_speed_bounds_or_not(monkeypatch):
     d0 = decide(0.0, 0.0, 0.0, goal, _behind_pair(), p, rb, Memory())
     assert d0.u > 0.0
     # not yet aligned: u = 0 clipped into the bounds, so forwards here
-    monkeypatch.setattr(dec, "_escape_plan", lambda geo, theta, *a: (wrap(theta + 2.0),
+    monkeypatch.setattr(dec, "_escape_search", lambda geo, theta, *a: (wrap(theta + 2.0),
                                                                       p.u_max))
     mem = Memory()
     mem.escape = True
@@ -360,7 +360,7 @@ def test_a_planned_escape_turns_as_planned(monkeypatch, period):
     p, rb = Params(), Robust(guard_horizon=0.0)
     goal = Goal.make(10.0, 0.0, 0.0)
     for turn in (0.4, -0.4, 0.6, 1.5, -1.5, 0.3, -0.1, 0.02):
-        monkeypatch.setattr(dec, "_escape_plan",
+        monkeypatch.setattr(dec, "_escape_search",
                             lambda geo, theta, *a, turn=turn: (wrap(theta + turn), p.u_max))
         mem = Memory(period)
         mem.escape = True
@@ -382,7 +382,7 @@ def test_the_plane_choice_leaves_a_planned_escape_alone(monkeypatch):
     p, rb = Params(), Robust(guard_horizon=0.0)
     goal = Goal.make(10.0, 0.0, 0.0)
     plan_dir = wrap(math.pi + 0.1)
-    monkeypatch.setattr(dec, "_escape_plan", lambda geo, theta, *a: (plan_dir, p.u_max))
+    monkeypatch.setattr(dec, "_escape_search", lambda geo, theta, *a: (plan_dir, p.u_max))
     mem = Memory()
     mem.escape = True
     mem.stale = True
