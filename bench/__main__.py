@@ -88,8 +88,11 @@ def machine() -> str:
         load = f"; load average {os.getloadavg()[0]:.2f} when it started"
     except OSError:
         load = ""
+    from protocol.decision import kernel
+
     return (f"Measured {date} on {model}, `nproc` = {cores}{load}; Python "
-            f"{platform.python_version()}, numpy {np.__version__}; commit {rev}.")
+            f"{platform.python_version()}, numpy {np.__version__}; commit {rev}; "
+            f"`decide()`'s searches on the `{kernel()}` kernel.")
 
 
 def _markers(name: str) -> tuple[str, str]:
@@ -122,6 +125,9 @@ def render(text: str | None, sections: dict[str, str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from protocol.decision import kernel_from_env
+
+    kernel_from_env(os.environ)  # ZFLEET_KERNEL=python: the figures of the reference
     ap = argparse.ArgumentParser(
         prog="python -m bench",
         description="Run the benchmarks and rewrite their sections of docs/benchmarks.md.")

@@ -22,7 +22,17 @@ import numpy as np
 
 from bench.timing import time_calls
 from protocol.contingency import contingency, plan_steps
-from protocol.decision import Goal, Heard, Memory, Neighbour, Sensed, build_neighbours, decide
+from protocol.decision import (
+    Goal,
+    Heard,
+    Memory,
+    Neighbour,
+    Sensed,
+    build_neighbours,
+    decide,
+    kernel,
+    set_kernel,
+)
 from protocol.fields import AgentBump
 from protocol.params import Params, Robust
 
@@ -211,6 +221,13 @@ def measure(quick: bool = False) -> list[dict]:
             crowd.append((0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump))
 
         td = timed(mix)
+        # the same calls on the pure-Python reference of the compiled searches
+        kern = kernel()
+        set_kernel("python")
+        try:
+            tpy = timed(mix)
+        finally:
+            set_kernel(kern)
         tp = timed(mix_paper)
         tc = timed(crowd)
         toff = timed(mix_off)
@@ -222,6 +239,7 @@ def measure(quick: bool = False) -> list[dict]:
                      "squeezed_us": ts.median * 1e6 if ts else None,
                      "build_us": tb.median * 1e6, "unguarded_us": toff.median * 1e6,
                      "paper_us": tp.median * 1e6, "crowd_us": tc.median * 1e6,
+                     "python_us": tpy.median * 1e6,
                      "crowd_b_near": n_crowd_b / SETS,
                      "bounded": n_bounded / len(mix), "squeezed": n_sq / len(mix),
                      "guarded": n_guard / len(mix),
@@ -244,8 +262,8 @@ def section(rows: list[dict], quick: bool) -> str:
         "| neighbours | `decide()` µs/call, random mix (median) | best | bounds met | squeezed "
         "| squeezed share of the mix | the mix without the guard | … nor the planned escape "
         "| guard changed the command | a crowd that can exist | its class-B within d_c "
-        "| `build_neighbours()` µs/call | build + decide |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| `build_neighbours()` µs/call | build + decide | the random mix, pure Python |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
@@ -255,7 +273,7 @@ def section(rows: list[dict], quick: bool) -> str:
             f"{r['squeezed'] * 100:.0f} % | {r['unguarded_us']:.2f} | {r['paper_us']:.2f} | "
             f"{r['guarded'] * 100:.0f} % | {r['crowd_us']:.2f} | "
             f"{r['crowd_b_near'] * 100:.0f} % | {r['build_us']:.2f} | "
-            f"{r['decide_us'] + r['build_us']:.2f} |")
+            f"{r['decide_us'] + r['build_us']:.2f} | {r['python_us']:.2f} |")
     at = next(r for r in rows if r["n"] == TARGET_N)
     ok = at["decide_us"] <= TARGET_US
     least = min(r["bounded"] for r in rows if r["n"])
@@ -271,7 +289,8 @@ def section(rows: list[dict], quick: bool) -> str:
         f"can all be met, {_us(at['squeezed_us'])} µs where they are squeezed; "
         f"{at['unguarded_us']:.2f} µs with `robust.guard_horizon = 0`, "
         f"{at['paper_us']:.2f} µs with `escape_horizon = 0` as well; "
-        f"{at['crowd_us']:.2f} µs on a crowd that can exist).",
+        f"{at['crowd_us']:.2f} µs on a crowd that can exist; "
+        f"{at['python_us']:.2f} µs on the random mix with the searches in pure Python).",
         "",
         *lines,
         "",
@@ -307,6 +326,13 @@ def section(rows: list[dict], quick: bool) -> str:
         "first free spot drawn in its band, and where the band is full it moves out "
         f"{_CROWD_STEP:g} m at a time. \"Its class-B within d_c\" is the share of those "
         "situations with a class-B inside d_c, where the guard runs.",
+        "",
+        f"The figures are of the `{kernel()}` kernel (`protocol.decision.kernel()`): the "
+        "guard, the planned escape, the squeeze's max-min, the field's neighbour terms and "
+        "the guard's view of reversals compiled (`protocol/_fast.c`) or, with "
+        "`ZFLEET_KERNEL=python`, their pure-Python reference; both give the same decisions "
+        "bit for bit (tests/unit/test_fast.py). \"The random mix, pure Python\" is the "
+        "first column's calls on the reference.",
     ]
     return "\n".join(out)
 

@@ -835,22 +835,14 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             PyErr_SetString(PyExc_IndexError, "list index out of range");
             goto fail;
         }
-        PyObject *ovx = PyTuple_GET_ITEM(item, 4), *ovy = PyTuple_GET_ITEM(item, 5);
-        double kvx = PyFloat_AsDouble(ovx), kvy = PyFloat_AsDouble(ovy);
-        if (PyErr_Occurred()) {
-            goto fail;
-        }
         PyObject *nid = PySequence_GetItem(PySequence_Fast_GET_ITEM(nbs, k), 0);
         if (nid == NULL) {
             goto fail;
         }
-        PyObject *pair = PyTuple_Pack(2, ovx, ovy);
-        if (pair == NULL || PyDict_SetItem(vel, nid, pair) < 0) {
-            Py_XDECREF(pair);
+        if (PyDict_SetItem(vel, nid, item) < 0) {
             Py_DECREF(nid);
             goto fail;
         }
-        Py_DECREF(pair);
         PyObject *pv = PyDict_GetItemWithError(prev, nid);  /* borrowed */
         Py_DECREF(nid);
         if (pv == NULL) {
@@ -859,8 +851,15 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             }
             continue;
         }
-        double px, py;
-        if (!PyArg_ParseTuple(pv, "dd", &px, &py)) {
+        if (!PyTuple_Check(pv) || PyTuple_GET_SIZE(pv) < 6) {
+            PyErr_SetString(PyExc_ValueError, "prev's values must be geo items");
+            goto fail;
+        }
+        double kvx = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 4));
+        double kvy = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 5));
+        double px = PyFloat_AsDouble(PyTuple_GET_ITEM(pv, 4));
+        double py = PyFloat_AsDouble(PyTuple_GET_ITEM(pv, 5));
+        if (PyErr_Occurred()) {
             goto fail;
         }
         if (kvx * px + kvy * py < 0.0) {

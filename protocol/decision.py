@@ -198,9 +198,9 @@ class Memory:
         self.detour_t = 0.0
         self.detours = 0
         self.n_detour = 0
-        # m/s, each class-A neighbour's velocity in the last period, if the guard looked
-        # (Robust.guard_reversals)
-        self.vel: dict[str, tuple[float, float]] = {}
+        # each class-A neighbour's geo item of the last period (decide's per-neighbour
+        # tuple: its velocity, m/s, at [4:6]), if the guard looked (Robust.guard_reversals)
+        self.vel: dict[str, tuple] = {}
         # every class-B sensed in the last Robust.escape_horizon s (the pincer escape's plan
         # scores its ways out against those out of view too): where it was (m), its
         # velocity then (m/s), and how long ago that was (s)
@@ -1824,16 +1824,19 @@ def _unreversed(neighbours: Sequence[Neighbour], geo: list[tuple],
     for k, item in enumerate(geo):
         if item[7]:
             continue  # class-B (or silent class-A): its sensed motion, as it is
-        kvx = item[4]
-        kvy = item[5]
         nid = neighbours[k][0]
-        vel[nid] = (kvx, kvy)
+        vel[nid] = item  # (its geo item: no tuple of its own to build)
         pv = prev.get(nid)
-        if pv is not None and kvx * pv[0] + kvy * pv[1] < 0.0:
-            if out is geo:
-                out = list(geo)
-            out[k] = (item[0], item[1], item[2], item[3], 0.5 * (kvx + pv[0]),
-                      0.5 * (kvy + pv[1]), item[6], item[7], item[8])
+        if pv is not None:
+            kvx = item[4]
+            kvy = item[5]
+            px = pv[4]
+            py = pv[5]
+            if kvx * px + kvy * py < 0.0:
+                if out is geo:
+                    out = list(geo)
+                out[k] = (item[0], item[1], item[2], item[3], 0.5 * (kvx + px),
+                          0.5 * (kvy + py), item[6], item[7], item[8])
     memory.vel = vel
     return out
 

@@ -183,16 +183,12 @@ def _reversals(draw):
     prev = {}
     for nid, item in zip(ids, geo, strict=True):
         kind = draw(st.sampled_from(["none", "same", "reversed", "free", "zero"]))
-        if kind == "same":
-            prev[nid] = (item[4], item[5])
-        elif kind == "reversed":
-            prev[nid] = (-item[4] * 0.7, -item[5] * 1.3)
-        elif kind == "free":
-            prev[nid] = (draw(_vel), draw(_vel))
-        elif kind == "zero":
-            prev[nid] = (0.0, -0.0)
+        v = {"same": (item[4], item[5]), "reversed": (-item[4] * 0.7, -item[5] * 1.3),
+             "free": (draw(_vel), draw(_vel)), "zero": (0.0, -0.0)}.get(kind)
+        if v is not None:
+            prev[nid] = (*item[:4], *v, *item[6:])
     if draw(st.booleans()):
-        prev["gone"] = (1.0, 1.0)
+        prev["gone"] = (0.0,) * 4 + (1.0, 1.0, False, False, 0.5)
     return nbs, geo, prev
 
 
@@ -256,6 +252,8 @@ def test_bad_arguments_are_errors_not_crashes():
         dec._fast.unreversed([("a",)], [(1.0, 2.0)], {})
     with pytest.raises(IndexError):
         dec._fast.unreversed([], [(0.0,) * 7 + (False, 0.0)], {})
+    with pytest.raises(ValueError, match="geo items"):
+        dec._fast.unreversed([("a",)], [(0.0,) * 7 + (False, 0.0)], {"a": (1.0, 2.0)})
     with pytest.raises(TypeError):
         dec._fast.repulsion([], 0.0)
 

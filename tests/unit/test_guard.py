@@ -233,7 +233,8 @@ def test_a_neighbour_that_reversed_is_predicted_at_the_mean_of_its_two_velocitie
     # a neighbour that goes on as it went is predicted as it is
     geo3 = _geo([away, b])
     assert dec._unreversed([away, b], geo3, mem) is geo3
-    assert mem.vel == {"a1": (pytest.approx(1.0), pytest.approx(0.0, abs=1e-12))}
+    assert set(mem.vel) == {"a1"}
+    assert mem.vel["a1"][4:6] == (pytest.approx(1.0), pytest.approx(0.0, abs=1e-12))
 
 
 def test_decide_forgets_the_velocities_once_no_class_b_is_near():
