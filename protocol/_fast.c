@@ -855,10 +855,12 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             PyErr_SetString(PyExc_ValueError, "prev's values must be geo items");
             goto fail;
         }
+        Py_INCREF(pv);  /* (a __float__ below could change prev) */
         double kvx = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 4));
         double kvy = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 5));
         double px = PyFloat_AsDouble(PyTuple_GET_ITEM(pv, 4));
         double py = PyFloat_AsDouble(PyTuple_GET_ITEM(pv, 5));
+        Py_DECREF(pv);
         if (PyErr_Occurred()) {
             goto fail;
         }

@@ -281,3 +281,48 @@ def test_a_simulation_is_identical_on_either_kernel(name):
     if name == "paper-20-classB":  # both searches ran
         assert summary_c["rules"]["guard"] > 0
         assert summary_c["rules"]["escape"] > 0
+
+
+def test_no_call_leaks_what_it_makes():
+    """Reference counts done right: thousands of calls, on success and error paths,
+    leave the traced memory where it was (a leaked tuple or float per call would be
+    hundreds of kB here)."""
+    import tracemalloc
+
+    geo = [(0.5, 0.2, 0.54, 0.5, -0.3, 0.1, False, False, 0.5),
+           (-0.6, 0.4, 0.72, 0.7, 0.2, 0.0, True, True, 0.2)]
+    nbs = [("a1",), ("b1",)]
+    rev = {"a1": (0.5, 0.2, 0.54, 0.5, 0.3, -0.1, False, False, 0.5)}
+    f = dec._fast
+    # (called bare, not under pytest.raises, which keeps what it caught)
+    bad = ((f.unreversed, (nbs, [(1.0,)], rev)),
+           (f.max_min, ([(1.0, 0.0)], [(0.5, 0.0)], -1.0, 1.0)),
+           (f.escape_plan, ([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None)))
+
+    def calls():
+        f.guard(0.0, 0.5, 0.1, geo, 0.8, 0.05, 0.35, P.u_max, P.omega_max)
+        f.escape_plan(geo, 0.0, 1.0, 10.0, 0.8, 5.0, (dec._GRID36[3][0], 1.0))
+        f.plan_clearance(geo, 0.1, 1.0, 0.0, 1.0, 0.8, 5.0)
+        f.max_min([(0.2, 1.0), (0.5, 2.0)], [(0.3, 1.0), (-0.1, 0.5)], -1.0, 1.0)
+        f.repulsion(geo, 0.1, 0.0, 0.3, 1.25, 1.0, -2.0, 1.0, 0.5, 2.0, 0.3)
+        f.unreversed(nbs, geo, rev)
+        for fn, args in bad:
+            try:
+                fn(*args)
+            except (ValueError, ZeroDivisionError):
+                pass
+            else:
+                raise AssertionError(f"{fn.__name__}{args}: no error")
+
+    calls()
+    tracemalloc.start()
+    try:
+        for _ in range(200):
+            calls()
+        before = tracemalloc.get_traced_memory()[0]
+        for _ in range(5000):
+            calls()
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 4_000, f"{grown} bytes more after 5000 rounds"
