@@ -15,14 +15,23 @@ conflict (held u_iε).
 
 from __future__ import annotations
 
+import collections
+import gc
+import itertools
 import math
+import os
+import re
+import shutil
+import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from bench.timing import time_calls
 from protocol.contingency import contingency, plan_steps
 from protocol.decision import (
+    KERNELS,
     Goal,
     Heard,
     Memory,
@@ -570,13 +579,98 @@ def plan_section(pc: dict) -> str:
     ])
 
 
+# Instruction counts: wall-clock figures on a shared machine scatter by a quarter between
+# runs, and machines differ from session to session; callgrind's count of the same loop
+# does neither (the same to a few instructions in 10 or 50 passes).
+COUNT_PASSES = 20
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def counted_passes(passes: int) -> None:
+    """The random mix at TARGET_N neighbours (the table's first column), five passes to
+    warm, then ``passes`` more inside itertools.starmap, so that callgrind's
+    --toggle-collect=starmap_next counts those alone."""
+    params = Params()
+    robust = Robust()
+    bump = AgentBump(params.d_r, params.d_c)
+    rng = np.random.default_rng(1000 + TARGET_N)
+    mix = []
+    for _ in range(SETS):
+        theta, goal, nbrs = _situation(rng, TARGET_N, params)
+        mem = _classify(theta, goal, nbrs, params, robust, bump)[0]
+        mix.append((0.0, 0.0, theta, goal, nbrs, params, robust, mem, (), bump))
+    gc.collect()
+    gc.disable()
+
+    def one_pass():
+        for a in mix:
+            decide(*a)
+
+    for _ in range(5):
+        one_pass()
+    collections.deque(itertools.starmap(one_pass, [()] * passes), maxlen=0)
+
+
+def instruction_counts() -> dict[str, float] | None:
+    """Instructions per decide() call on the random mix at TARGET_N neighbours, per
+    kernel built here, counted by valgrind's callgrind; None without valgrind."""
+    vg = shutil.which("valgrind")
+    if vg is None:
+        return None
+    out = {}
+    for kern in KERNELS:
+        if kern == "c" and kernel() != "c":
+            continue  # not built here
+        r = subprocess.run(
+            [vg, "--tool=callgrind", "--callgrind-out-file=/dev/null",
+             "--toggle-collect=starmap_next", sys.executable, "-m", "bench.decision",
+             "count", str(COUNT_PASSES)],
+            cwd=_ROOT, capture_output=True, text=True, timeout=1800,
+            env={**os.environ, "PYTHONHASHSEED": "0", "ZFLEET_KERNEL": kern})
+        m = re.search(r"Collected : (\d+)", r.stderr)
+        if r.returncode or m is None:
+            print(f"  callgrind ({kern}) failed: {r.stderr[-300:]}", file=sys.stderr)
+            return None
+        out[kern] = int(m.group(1)) / (COUNT_PASSES * SETS)
+        print(f"  callgrind {kern}: {out[kern]:,.0f} instructions per call", file=sys.stderr)
+    return out
+
+
+def counts_paragraph(counts: dict[str, float] | None) -> str:
+    if counts is None:
+        return ("Instruction counts: not measured (no valgrind here; `apt install "
+                "valgrind` adds them).")
+    cells = "; ".join(f"`{k}` kernel {v / 1000:,.1f} k" for k, v in counts.items())
+    ratio = (f" ({counts['python'] / counts['c']:.1f}× fewer on the compiled kernel)"
+             if {"c", "python"} <= counts.keys() else "")
+    return (f"Instructions per `decide()` call at {TARGET_N} neighbours, the random mix "
+            f"(valgrind's callgrind, {COUNT_PASSES} passes of its {SETS} situations after "
+            f"five warm ones, the garbage collector off): {cells}{ratio}. Unlike the "
+            "times, these do not move with the machine's load, nor between machines of one "
+            "architecture with the same Python build: the figure to compare across sessions.")
+
+
 def run(quick: bool = False) -> str:
     rows = measure(quick)
+    print("  instruction counts (callgrind) ...", file=sys.stderr)
+    counts = instruction_counts()
     print("  neighbour profile of the reference scenario ...", file=sys.stderr)
     prof = in_sim_profile(quick)
     print("  decide() on calls recorded from runs ...", file=sys.stderr)
     rep = replayed(quick)
     print("  the contingency plan per period ...", file=sys.stderr)
     pc = plan_cost(quick)
-    return (section(rows, quick) + "\n\n" + replay_section(rep, quick) + "\n\n"
-            + plan_section(pc) + "\n\n" + profile_section(prof))
+    return (section(rows, quick) + "\n\n" + counts_paragraph(counts) + "\n\n"
+            + replay_section(rep, quick) + "\n\n" + plan_section(pc) + "\n\n"
+            + profile_section(prof))
+
+
+if __name__ == "__main__":
+    # python -m bench.decision count PASSES: the loop instruction_counts() runs under
+    # callgrind (ZFLEET_KERNEL picks the kernel)
+    from protocol.decision import kernel_from_env
+
+    if sys.argv[1:2] != ["count"] or len(sys.argv) != 3:
+        sys.exit("usage: python -m bench.decision count PASSES")
+    kernel_from_env(os.environ)
+    counted_passes(int(sys.argv[2]))

@@ -57,3 +57,23 @@ def test_a_crowd_that_can_exist_keeps_every_two_bodies_d_m_apart():
     a = decision._crowd_situation(np.random.default_rng(9), 8, params)
     b = decision._crowd_situation(np.random.default_rng(9), 8, params)
     assert a == b
+
+
+def test_the_counted_loop_runs_and_the_counts_read_as_a_sentence():
+    from bench.decision import COUNT_PASSES, counted_passes, counts_paragraph
+
+    counted_passes(1)  # what callgrind runs (python -m bench.decision count N)
+    assert "not measured (no valgrind here" in counts_paragraph(None)
+    text = counts_paragraph({"c": 137_600.0, "python": 778_500.0})
+    assert "`c` kernel 137.6 k; `python` kernel 778.5 k (5.7× fewer on the compiled" in text
+    assert f"{COUNT_PASSES} passes" in text
+    assert "5.7×" not in counts_paragraph({"python": 778_500.0})
+
+
+def test_the_counted_loop_s_command_line_says_how_to_use_it():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "bench.decision"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 1 and "usage: python -m bench.decision count PASSES" in r.stderr
