@@ -22,8 +22,10 @@ setup(
             # multiply-adds (aarch64 contracts by default), and sin and cos called as
             # Python's math module calls them (GCC would fuse a pair into sincos, which
             # a libm need not round the same)
+            # (and no x87 excess precision, where a 32-bit build would use it)
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math",
-                                "-fno-builtin-sin", "-fno-builtin-cos"],
+                                "-fexcess-precision=standard", "-fno-builtin-sin",
+                                "-fno-builtin-cos"],
             optional=True,
         )
     ]

@@ -34,18 +34,70 @@ typedef struct {
     double d, rx, ry, kvx, kvy, ww, t_end;
 } Threat;
 
-static double
-item_double(PyObject *o, Py_ssize_t k, int *err)
+/* A number as decide passes them: an exact float, or an int (bool included). Nothing
+   else: a type whose __float__ runs Python code could change what is being read. */
+static int
+as_double(PyObject *o, double *out)
 {
-    PyObject *v = PySequence_Fast_GET_ITEM(o, k);
-    if (PyFloat_CheckExact(v)) {
-        return PyFloat_AS_DOUBLE(v);
+    if (PyFloat_CheckExact(o)) {
+        *out = PyFloat_AS_DOUBLE(o);
+        return 0;
     }
-    double x = PyFloat_AsDouble(v);
-    if (x == -1.0 && PyErr_Occurred()) {
-        *err = 1;
+    if (PyLong_Check(o)) {
+        double x = PyLong_AsDouble(o);
+        if (x == -1.0 && PyErr_Occurred()) {
+            return -1;
+        }
+        *out = x;
+        return 0;
     }
-    return x;
+    PyErr_Format(PyExc_TypeError, "expected a float, got %.100s", Py_TYPE(o)->tp_name);
+    return -1;
+}
+
+/* A flag as decide passes them: True, False, None or an exact int. Returns 0/1, -1. */
+static int
+as_flag(PyObject *o)
+{
+    if (o == Py_True) {
+        return 1;
+    }
+    if (o == Py_False || o == Py_None) {
+        return 0;
+    }
+    if (PyLong_CheckExact(o)) {
+        return PyObject_IsTrue(o);
+    }
+    PyErr_Format(PyExc_TypeError, "expected a bool, got %.100s", Py_TYPE(o)->tp_name);
+    return -1;
+}
+
+/* the arguments from..to-1 of a call, as doubles (v indexed by argument) */
+static int
+args_double(PyObject *const *args, int from, int to, double *v)
+{
+    for (int k = from; k < to; k++) {
+        if (as_double(args[k], &v[k]) < 0) {
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* the checks every entry point starts with */
+static int
+entry(const char *name, Py_ssize_t nargs, Py_ssize_t want)
+{
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
+        return -1;
+    }
+    if (nargs != want) {
+        PyErr_Format(PyExc_TypeError, "%s takes %zd arguments (%zd given)", name, want,
+                     nargs);
+        return -1;
+    }
+    return 0;
 }
 
 /* geo's items, (rx, ry, d, d_eff, kvx, kvy, heavy, is_b, s) as decide builds them,
@@ -53,55 +105,55 @@ item_double(PyObject *o, Py_ssize_t k, int *err)
 static Py_ssize_t
 read_geo(PyObject *geo, Nb *buf, Py_ssize_t cap, Nb **out)
 {
-    PyObject *seq = PySequence_Fast(geo, "geo must be a sequence");
-    if (seq == NULL) {
+    /* (no Python code runs below: the container cannot change while it is read) */
+    if (!PyList_Check(geo) && !PyTuple_Check(geo)) {
+        PyErr_Format(PyExc_TypeError, "geo must be a list, got %.100s",
+                     Py_TYPE(geo)->tp_name);
         return -1;
     }
-    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(geo);
     Nb *a = buf;
     if (n > cap) {
         a = (Nb *)PyMem_Malloc((size_t)n * sizeof(Nb));
         if (a == NULL) {
-            Py_DECREF(seq);
             PyErr_NoMemory();
             return -1;
         }
     }
     for (Py_ssize_t j = 0; j < n; j++) {
-        PyObject *it = PySequence_Fast(PySequence_Fast_GET_ITEM(seq, j),
-                                       "geo items must be sequences");
-        if (it == NULL) {
+        PyObject *it = PySequence_Fast_GET_ITEM(geo, j);
+        if (!PyTuple_Check(it) || PyTuple_GET_SIZE(it) != 9) {
+            PyErr_SetString(PyExc_ValueError, "geo items must be tuples of 9 fields");
             goto fail;
         }
-        if (PySequence_Fast_GET_SIZE(it) < 8) {
-            Py_DECREF(it);
-            PyErr_SetString(PyExc_ValueError, "geo items need at least 8 fields");
+        if (as_double(PyTuple_GET_ITEM(it, 0), &a[j].rx) < 0
+                || as_double(PyTuple_GET_ITEM(it, 1), &a[j].ry) < 0
+                || as_double(PyTuple_GET_ITEM(it, 2), &a[j].d) < 0
+                || as_double(PyTuple_GET_ITEM(it, 4), &a[j].kvx) < 0
+                || as_double(PyTuple_GET_ITEM(it, 5), &a[j].kvy) < 0
+                || (a[j].heavy = as_flag(PyTuple_GET_ITEM(it, 6))) < 0
+                || (a[j].is_b = as_flag(PyTuple_GET_ITEM(it, 7))) < 0) {
             goto fail;
         }
-        int err = 0;
-        a[j].rx = item_double(it, 0, &err);
-        a[j].ry = item_double(it, 1, &err);
-        a[j].d = item_double(it, 2, &err);
-        a[j].kvx = item_double(it, 4, &err);
-        a[j].kvy = item_double(it, 5, &err);
-        int h = err ? 0 : PyObject_IsTrue(PySequence_Fast_GET_ITEM(it, 6));
-        int b = err || h < 0 ? 0 : PyObject_IsTrue(PySequence_Fast_GET_ITEM(it, 7));
-        Py_DECREF(it);
-        if (err || h < 0 || b < 0) {
-            goto fail;
-        }
-        a[j].heavy = h;
-        a[j].is_b = b;
     }
-    Py_DECREF(seq);
     *out = a;
     return n;
 fail:
-    Py_DECREF(seq);
     if (a != buf) {
         PyMem_Free(a);
     }
     return -1;
+}
+
+/* Python's math.cos / math.sin / math.fmod refuse an infinite argument */
+static int
+domain_ok(double x)
+{
+    if (isinf(x)) {
+        PyErr_SetString(PyExc_ValueError, "math domain error");
+        return 0;
+    }
+    return 1;
 }
 
 /* protocol.fields.wrap */
@@ -186,23 +238,10 @@ PyDoc_STRVAR(guard_doc,
 static PyObject *
 py_guard(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured) {
-        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
-        return NULL;
-    }
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError, "guard takes 9 arguments");
-        return NULL;
-    }
     double v[9];
-    for (int k = 0; k < 9; k++) {
-        if (k == 3) {
-            continue;
-        }
-        v[k] = PyFloat_AsDouble(args[k]);
-        if (v[k] == -1.0 && PyErr_Occurred()) {
-            return NULL;
-        }
+    if (entry("guard", nargs, 9) < 0 || args_double(args, 0, 3, v) < 0
+            || args_double(args, 4, 9, v) < 0) {
+        return NULL;
     }
     double theta = v[0], u = v[1], omega = v[2], floor_ = v[4], step = v[5], rest = v[6];
     double um = v[7], om = v[8];
@@ -214,9 +253,12 @@ py_guard(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     }
     double h = theta + 0.5 * omega * step;
     double g = theta + omega * step;
+    PyObject *result = NULL;
+    if (!domain_ok(h) || !domain_ok(g)) {
+        goto done;
+    }
     double c0 = clearance(u * cos(h), u * sin(h), u * cos(g), u * sin(g), nb, n, floor_,
                           step, rest, -INFINITY);
-    PyObject *result = NULL;
     if (c0 >= GUARD_OK) {
         result = Py_None;
         Py_INCREF(result);
@@ -232,6 +274,9 @@ py_guard(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     for (int k = 0; k < 6; k++) {
         double hk = theta + 0.5 * ws[k] * step;
         double gk = theta + ws[k] * step;
+        if (!domain_ok(hk) || !domain_ok(gk)) {
+            goto done;
+        }
         tc1[k] = cos(hk);
         ts1[k] = sin(hk);
         tc2[k] = cos(gk);
@@ -437,9 +482,14 @@ key_greater(const double *a, const double *b)
     return 0;
 }
 
+/* the turn of _escape_plan and _way_closes; NaN with ValueError set where Python's
+   wrap (math.fmod) refuses */
 static double
 turn_to(double a, double theta, double omega_max)
 {
+    if (!domain_ok(a - theta + M_PI)) {
+        return NAN;
+    }
     double e = fabs(wrap(a - theta));
     return (e < M_PI - e ? e : M_PI - e) / omega_max;
 }
@@ -451,20 +501,9 @@ PyDoc_STRVAR(escape_plan_doc,
 static PyObject *
 py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured) {
-        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
-        return NULL;
-    }
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "escape_plan takes 7 arguments");
-        return NULL;
-    }
     double v[6];
-    for (int k = 1; k < 6; k++) {
-        v[k] = PyFloat_AsDouble(args[k]);
-        if (v[k] == -1.0 && PyErr_Occurred()) {
-            return NULL;
-        }
+    if (entry("escape_plan", nargs, 7) < 0 || args_double(args, 1, 6, v) < 0) {
+        return NULL;
     }
     double theta = v[1], u_max = v[2], omega_max = v[3], d_m = v[4], horizon = v[5];
     if (omega_max == 0.0) {
@@ -474,7 +513,23 @@ py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     int has_seed = args[6] != Py_None;
     double sa_ = 0.0, ssp = 0.0;
     if (has_seed) {
-        if (!PyArg_ParseTuple(args[6], "dd", &sa_, &ssp)) {
+        PyObject *sd = args[6];
+        if (!(PyTuple_Check(sd) || PyList_Check(sd)) || PySequence_Fast_GET_SIZE(sd) != 2) {
+            PyErr_SetString(PyExc_TypeError, "seed must be None or (direction, speed)");
+            return NULL;
+        }
+        if (as_double(PySequence_Fast_GET_ITEM(sd, 0), &sa_) < 0
+                || as_double(PySequence_Fast_GET_ITEM(sd, 1), &ssp) < 0) {
+            return NULL;
+        }
+        /* Python's round() of the grid index refuses what has no integer */
+        double r = sa_ / TWO_PI * 36;
+        if (isnan(r)) {
+            PyErr_SetString(PyExc_ValueError, "cannot convert float NaN to integer");
+            return NULL;
+        }
+        if (isinf(r)) {
+            PyErr_SetString(PyExc_OverflowError, "cannot convert float infinity to integer");
             return NULL;
         }
     }
@@ -497,6 +552,10 @@ py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         }
         if (GRID_A[k] == sa_ && (ssp == u_max || ssp == 0.5 * u_max)) {
             double turn = turn_to(sa_, theta, omega_max);
+            if (PyErr_Occurred()) {
+                PyMem_Free(th);
+                return NULL;
+            }
             bound = plan_clear(th, n, turn, ssp * GRID_C[k], ssp * GRID_S[k], d_m,
                                -INFINITY);
             seed_key[0] = bound;
@@ -509,6 +568,10 @@ py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     for (int k = 0; k < 36; k++) {
         double a = GRID_A[k];
         double turn = turn_to(a, theta, omega_max);
+        if (PyErr_Occurred()) {
+            PyMem_Free(th);
+            return NULL;
+        }
         for (int s = 0; s < 2; s++) {
             double sp = sps[s];
             if (best_key[0] >= PLAN_ENOUGH && (sp < best_key[1] || (
@@ -542,20 +605,9 @@ PyDoc_STRVAR(plan_clearance_doc,
 static PyObject *
 py_plan_clearance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured) {
-        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
-        return NULL;
-    }
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "plan_clearance takes 7 arguments");
-        return NULL;
-    }
     double v[7];
-    for (int k = 1; k < 7; k++) {
-        v[k] = PyFloat_AsDouble(args[k]);
-        if (v[k] == -1.0 && PyErr_Occurred()) {
-            return NULL;
-        }
+    if (entry("plan_clearance", nargs, 7) < 0 || args_double(args, 1, 7, v) < 0) {
+        return NULL;
     }
     Threat *th;
     Py_ssize_t n = plan_threats(args[0], v[4], v[5], v[6], &th);
@@ -571,39 +623,39 @@ py_plan_clearance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 static Py_ssize_t
 read_pairs(PyObject *lst, double *buf, Py_ssize_t cap, double **out)
 {
-    PyObject *seq = PySequence_Fast(lst, "bounds must be a sequence");
-    if (seq == NULL) {
+    /* (no Python code runs below: the list cannot change while it is read) */
+    if (!PyList_Check(lst) && !PyTuple_Check(lst)) {
+        PyErr_Format(PyExc_TypeError, "bounds must be a list, got %.100s",
+                     Py_TYPE(lst)->tp_name);
         return -1;
     }
-    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(lst);
     double *a = buf;
     if (n > cap) {
         a = (double *)PyMem_Malloc((size_t)n * 2 * sizeof(double));
         if (a == NULL) {
-            Py_DECREF(seq);
             PyErr_NoMemory();
             return -1;
         }
     }
     for (Py_ssize_t j = 0; j < n; j++) {
-        PyObject *it = PySequence_Fast_GET_ITEM(seq, j);
-        if (PyTuple_CheckExact(it) && PyTuple_GET_SIZE(it) == 2
-                && PyFloat_CheckExact(PyTuple_GET_ITEM(it, 0))
-                && PyFloat_CheckExact(PyTuple_GET_ITEM(it, 1))) {
-            a[2 * j] = PyFloat_AS_DOUBLE(PyTuple_GET_ITEM(it, 0));
-            a[2 * j + 1] = PyFloat_AS_DOUBLE(PyTuple_GET_ITEM(it, 1));
+        PyObject *it = PySequence_Fast_GET_ITEM(lst, j);
+        if (!PyTuple_Check(it) || PyTuple_GET_SIZE(it) != 2) {
+            PyErr_SetString(PyExc_ValueError, "bounds must be (value, weight) tuples");
+            goto fail;
         }
-        else if (!PyArg_ParseTuple(it, "dd", &a[2 * j], &a[2 * j + 1])) {
-            Py_DECREF(seq);
-            if (a != buf) {
-                PyMem_Free(a);
-            }
-            return -1;
+        if (as_double(PyTuple_GET_ITEM(it, 0), &a[2 * j]) < 0
+                || as_double(PyTuple_GET_ITEM(it, 1), &a[2 * j + 1]) < 0) {
+            goto fail;
         }
     }
-    Py_DECREF(seq);
     *out = a;
     return n;
+fail:
+    if (a != buf) {
+        PyMem_Free(a);
+    }
+    return -1;
 }
 
 PyDoc_STRVAR(max_min_doc,
@@ -613,18 +665,11 @@ PyDoc_STRVAR(max_min_doc,
 static PyObject *
 py_max_min(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "max_min takes 4 arguments");
+    double v[4];
+    if (entry("max_min", nargs, 4) < 0 || args_double(args, 2, 4, v) < 0) {
         return NULL;
     }
-    double low = PyFloat_AsDouble(args[2]);
-    if (low == -1.0 && PyErr_Occurred()) {
-        return NULL;
-    }
-    double high = PyFloat_AsDouble(args[3]);
-    if (high == -1.0 && PyErr_Occurred()) {
-        return NULL;
-    }
+    double low = v[2], high = v[3];
     double ubuf[64], lbuf[64];
     double *up, *lo;
     Py_ssize_t nu = read_pairs(args[0], ubuf, 32, &up);
@@ -702,23 +747,15 @@ PyDoc_STRVAR(repulsion_doc,
 static PyObject *
 py_repulsion(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured) {
-        PyErr_SetString(PyExc_RuntimeError, "protocol._fast is not configured");
-        return NULL;
-    }
-    if (nargs != 11) {
-        PyErr_SetString(PyExc_TypeError, "repulsion takes 11 arguments");
-        return NULL;
-    }
     double v[11];
-    for (int k = 1; k < 11; k++) {
-        v[k] = PyFloat_AsDouble(args[k]);
-        if (v[k] == -1.0 && PyErr_Occurred()) {
-            return NULL;
-        }
+    if (entry("repulsion", nargs, 11) < 0 || args_double(args, 1, 11, v) < 0) {
+        return NULL;
     }
     double vx = v[1], vy = v[2], d_r = v[3], d_c = v[4], ba = v[5], bb = v[6], bc = v[7];
     double be = v[8], k_b = v[9], swirl = v[10];
+    if (swirl != 0.0 && !domain_ok(swirl)) {  /* (Python's cos(swirl) comes first) */
+        return NULL;
+    }
     Nb buf[32];
     Nb *nb;
     Py_ssize_t n = read_geo(args[0], buf, 32, &nb);
@@ -794,8 +831,7 @@ PyDoc_STRVAR(unreversed_doc,
 static PyObject *
 py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "unreversed takes 3 arguments");
+    if (entry("unreversed", nargs, 3) < 0) {
         return NULL;
     }
     PyObject *prev = args[2];
@@ -803,11 +839,13 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_TypeError, "prev must be a dict");
         return NULL;
     }
-    PyObject *nbs = PySequence_Fast(args[0], "neighbours must be a sequence");
+    /* Snapshots: the dict operations below may run a key's __hash__ or __eq__, so every
+       item is held here, whatever that code does to the caller's lists. */
+    PyObject *nbs = PySequence_Tuple(args[0]);
     if (nbs == NULL) {
         return NULL;
     }
-    PyObject *geo = PySequence_Fast(args[1], "geo must be a sequence");
+    PyObject *geo = PySequence_Tuple(args[1]);
     if (geo == NULL) {
         Py_DECREF(nbs);
         return NULL;
@@ -817,25 +855,25 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (vel == NULL) {
         goto fail;
     }
-    Py_ssize_t n = PySequence_Fast_GET_SIZE(geo);
+    Py_ssize_t n = PyTuple_GET_SIZE(geo);
     for (Py_ssize_t k = 0; k < n; k++) {
-        PyObject *item = PySequence_Fast_GET_ITEM(geo, k);
-        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) < 9) {
-            PyErr_SetString(PyExc_ValueError, "geo items must be tuples of 9");
+        PyObject *item = PyTuple_GET_ITEM(geo, k);
+        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 9) {
+            PyErr_SetString(PyExc_ValueError, "geo items must be tuples of 9 fields");
             goto fail;
         }
-        int b = PyObject_IsTrue(PyTuple_GET_ITEM(item, 7));
+        int b = as_flag(PyTuple_GET_ITEM(item, 7));
         if (b < 0) {
             goto fail;
         }
         if (b) {
             continue;
         }
-        if (k >= PySequence_Fast_GET_SIZE(nbs)) {
+        if (k >= PyTuple_GET_SIZE(nbs)) {
             PyErr_SetString(PyExc_IndexError, "list index out of range");
             goto fail;
         }
-        PyObject *nid = PySequence_GetItem(PySequence_Fast_GET_ITEM(nbs, k), 0);
+        PyObject *nid = PySequence_GetItem(PyTuple_GET_ITEM(nbs, k), 0);
         if (nid == NULL) {
             goto fail;
         }
@@ -844,6 +882,7 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             goto fail;
         }
         PyObject *pv = PyDict_GetItemWithError(prev, nid);  /* borrowed */
+        Py_XINCREF(pv);
         Py_DECREF(nid);
         if (pv == NULL) {
             if (PyErr_Occurred()) {
@@ -851,17 +890,23 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             }
             continue;
         }
-        if (!PyTuple_Check(pv) || PyTuple_GET_SIZE(pv) < 6) {
-            PyErr_SetString(PyExc_ValueError, "prev's values must be geo items");
-            goto fail;
+        if (pv == Py_None) {  /* (prev.get's None: absent) */
+            Py_DECREF(pv);
+            continue;
         }
-        Py_INCREF(pv);  /* (a __float__ below could change prev) */
-        double kvx = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 4));
-        double kvy = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 5));
-        double px = PyFloat_AsDouble(PyTuple_GET_ITEM(pv, 4));
-        double py = PyFloat_AsDouble(PyTuple_GET_ITEM(pv, 5));
+        double kvx, kvy, px, py;
+        int bad = !PyTuple_Check(pv) || PyTuple_GET_SIZE(pv) < 6;
+        if (bad) {
+            PyErr_SetString(PyExc_ValueError, "prev's values must be geo items");
+        }
+        else {
+            bad = as_double(PyTuple_GET_ITEM(item, 4), &kvx) < 0
+                  || as_double(PyTuple_GET_ITEM(item, 5), &kvy) < 0
+                  || as_double(PyTuple_GET_ITEM(pv, 4), &px) < 0
+                  || as_double(PyTuple_GET_ITEM(pv, 5), &py) < 0;
+        }
         Py_DECREF(pv);
-        if (PyErr_Occurred()) {
+        if (bad) {
             goto fail;
         }
         if (kvx * px + kvy * py < 0.0) {
@@ -871,7 +916,7 @@ py_unreversed(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
                     goto fail;
                 }
                 for (Py_ssize_t i = 0; i < n; i++) {
-                    PyObject *o = PySequence_Fast_GET_ITEM(geo, i);
+                    PyObject *o = PyTuple_GET_ITEM(geo, i);
                     Py_INCREF(o);
                     PyList_SET_ITEM(out, i, o);
                 }

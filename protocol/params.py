@@ -9,6 +9,16 @@ import math
 from dataclasses import dataclass, fields
 
 
+def _floats(obj: object) -> None:
+    """Store the float fields given as ints (``Params(u_max=1)``) as floats: decide's
+    compiled searches return floats, and its pure-Python reference would hand an int
+    back where it passes a parameter through."""
+    for f in fields(obj):  # type: ignore[arg-type]
+        v = getattr(obj, f.name)
+        if f.type == "float" and type(v) is int:
+            object.__setattr__(obj, f.name, float(v))
+
+
 @dataclass(frozen=True, slots=True)
 class Params:
     """Parameters of the coordination protocol, Section V of the paper."""
@@ -58,6 +68,9 @@ class Params:
     # not count). 0.5, not 0.25: 30 agents in a 10 m square (goals 1.3 m apart, 192
     # seeds, 200 s), everyone arrived in 191 runs against 183 (docs/protocol.md §8).
     yield_speed: float = 0.5
+
+    def __post_init__(self) -> None:
+        _floats(self)
 
     @property
     def d_eps(self) -> float:
@@ -113,6 +126,9 @@ class Params:
 @dataclass(frozen=True, slots=True)
 class Robust:
     """How the runtime stays safe with old information (our addition to the paper)."""
+
+    def __post_init__(self) -> None:
+        _floats(self)
 
     # s, a sensed class-A neighbour silent this long is treated as class-B
     stale_timeout: float = 0.5

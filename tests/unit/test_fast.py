@@ -129,7 +129,7 @@ def test_guard_is_the_reference_bit_for_bit(theta, u, omega, geo, margin, period
 
 
 @settings(max_examples=1000, deadline=None)
-@given(geo=_geo(), theta=_theta, d_m=st.sampled_from([0.3, 0.35, 0.4]),
+@given(geo=_geo(), theta=_theta, d_m=st.sampled_from([0.3, 0.8, 0.85, 0.9]),
        horizon=st.sampled_from([0.0, 1.0, 3.0, 5.0]),
        limits=st.sampled_from([(1.0, 10.0), (0.5, 2.0), (0.25, 3.0)]),
        seed=st.one_of(st.none(), st.tuples(st.integers(0, 35), st.sampled_from([1.0, 0.5])),
@@ -150,9 +150,11 @@ def test_escape_plan_is_the_reference_bit_for_bit(geo, theta, d_m, horizon, limi
 
 @settings(max_examples=800, deadline=None)
 @given(geo=_geo(), turn=st.floats(0.0, 2.0), a=_theta, sp=st.sampled_from([1.0, 0.5, 0.0]),
-       d_m=st.sampled_from([0.3, 0.4]), horizon=st.sampled_from([0.0, 1.0, 3.0]))
-def test_plan_clearance_is_the_reference_bit_for_bit(geo, turn, a, sp, d_m, horizon):
-    args = (geo, turn, sp * math.cos(a), sp * math.sin(a), 1.0, d_m, horizon)
+       u_max=st.sampled_from([1.0, 0.5, 0.25]), d_m=st.sampled_from([0.3, 0.8, 0.9]),
+       horizon=st.sampled_from([0.0, 1.0, 3.0, 5.0]))
+def test_plan_clearance_is_the_reference_bit_for_bit(geo, turn, a, sp, u_max, d_m, horizon):
+    args = (geo, turn, sp * u_max * math.cos(a), sp * u_max * math.sin(a), u_max, d_m,
+            horizon)
     assert _outcome(dec._fast.plan_clearance, *args) == _outcome(dec._plan_clearance_py,
                                                                   *args)
 
@@ -178,15 +180,19 @@ def _reversals(draw):
     """neighbours, their geo items and last period's velocities (dec.Memory.vel), some
     of them reversed, some ids new, some class-B"""
     geo = draw(st.lists(_geo_item(), max_size=12))
-    ids = [f"a{k:02d}" for k in range(len(geo))]
+    ids = [f"a{draw(st.integers(0, 14)):02d}" for _ in geo]  # (repeats: the last wins)
     nbs = [(nid,) for nid in ids]
     prev = {}
     for nid, item in zip(ids, geo, strict=True):
         kind = draw(st.sampled_from(["none", "same", "reversed", "free", "zero"]))
+        if nid in prev and draw(st.booleans()):
+            continue
         v = {"same": (item[4], item[5]), "reversed": (-item[4] * 0.7, -item[5] * 1.3),
              "free": (draw(_vel), draw(_vel)), "zero": (0.0, -0.0)}.get(kind)
         if v is not None:
             prev[nid] = (*item[:4], *v, *item[6:])
+        elif draw(st.booleans()):
+            prev[nid] = None  # (prev.get's None: as if absent)
     if draw(st.booleans()):
         prev["gone"] = (0.0,) * 4 + (1.0, 1.0, False, False, 0.5)
     return nbs, geo, prev
@@ -238,7 +244,7 @@ def test_bad_arguments_are_errors_not_crashes():
         dec._fast.guard(0.0, 0.0, 0.0, [], 0.3)
     with pytest.raises(TypeError):
         dec._fast.guard(0.0, 0.0, 0.0, [(1.0,) * 9], 0.3, 0.05, 0.3, "fast", 10.0)
-    with pytest.raises(ValueError, match="8 fields"):
+    with pytest.raises(ValueError, match="tuples of 9 fields"):
         dec._fast.escape_plan([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None)
     with pytest.raises(TypeError):
         dec._fast.escape_plan(5, 0.0, 1.0, 10.0, 0.3, 1.0, None)
@@ -256,6 +262,122 @@ def test_bad_arguments_are_errors_not_crashes():
         dec._fast.unreversed([("a",)], [(0.0,) * 7 + (False, 0.0)], {"a": (1.0, 2.0)})
     with pytest.raises(TypeError):
         dec._fast.repulsion([], 0.0)
+
+
+class _Clearer:
+    """A number whose __float__ empties a list: C that called it mid-read would walk
+    freed memory. The compiled functions take exact floats, ints and bools only."""
+
+    def __init__(self, lst):
+        self.lst = lst
+
+    def __float__(self):
+        self.lst.clear()
+        return 0.5
+
+    def __bool__(self):
+        self.lst.clear()
+        return False
+
+
+def test_values_that_run_code_are_refused_not_read():
+    f = dec._fast
+    geo = []
+    geo += [(_Clearer(geo), 0.2, 0.5, 0.5, 0.1, 0.0, False, False, 0.5)]
+    geo += [(0.3, 0.2, 0.5, 0.5, 0.1, 0.0, False, False, 0.5)] * 40
+    with pytest.raises(TypeError, match="expected a float, got _Clearer"):
+        f.repulsion(geo, 0.1, 0.0, 1.0, 1.2, 1.0, -2.0, 1.0, 0.5, 2.0, 0.0)
+    with pytest.raises(ValueError, match="tuples of 9 fields"):
+        f.guard(0.0, 0.5, 0.1, [[0.5] * 9], 0.8, 0.05, 0.35, 1.0, 10.0)
+    ups = []
+    ups += [(_Clearer(ups), 1.0)] + [(0.3, 1.0)] * 40
+    with pytest.raises(TypeError, match="expected a float"):
+        f.max_min(ups, [(0.1, 1.0)], -1.0, 1.0)
+    geo = []
+    geo += [(0.1, 0.2, 0.3, 0.3, 0.5, 0.0, False, _Clearer(geo), 0.5)]
+    geo += [(0.1, 0.2, 0.3, 0.3, 0.5, 0.0, False, False, 0.5)] * 40
+    with pytest.raises(TypeError, match="expected a bool"):
+        f.unreversed([(f"a{k}",) for k in range(41)], geo, {})
+    with pytest.raises(TypeError, match="expected a float"):
+        f.guard(0.0, _Clearer([]), 0.1, [], 0.8, 0.05, 0.35, 1.0, 10.0)
+    assert geo and ups  # nothing was cleared: nothing was called
+
+
+@pytest.mark.parametrize("case", [
+    # (the reference, its compiled twin, the arguments): both raise the same type
+    (dec._guard, dec._guard_c, (math.inf, 0.5, 0.1, [], P, 0.0, 0.05, 0.35)),
+    (dec._guard, dec._guard_c, (0.0, 0.5, math.inf, [], P, 0.0, 0.05, 0.35)),
+    (dec._escape_plan, dec._fast.escape_plan, ([], math.inf, 1.0, 10.0, 0.8, 5.0, None)),
+    (dec._escape_plan, dec._fast.escape_plan, ([], 0.0, 1.0, 10.0, 0.8, 5.0, (math.nan, 1.0))),
+    (dec._escape_plan, dec._fast.escape_plan, ([], 0.0, 1.0, 10.0, 0.8, 5.0, (math.inf, 1.0))),
+    (dec._repulsion_py, dec._fast.repulsion, ([], 0.0, 0.0, 1.0, 1.2, 1.0, -2.0, 1.0, 0.5,
+                                              2.0, math.inf)),
+    (dec._escape_plan, dec._fast.escape_plan, ([(0.5,) * 8], 0.0, 1.0, 10.0, 0.8, 5.0,
+                                               None)),
+    (dec._repulsion_py, dec._fast.repulsion, ([(0.5,) * 8 + (False, 1.0)], 0.0, 0.0, 1.0,
+                                              1.2, 1.0, -2.0, 1.0, 0.5, 2.0, 0.0)),
+], ids=["theta inf", "omega inf", "escape theta inf", "seed nan", "seed inf", "swirl inf",
+        "8 fields", "10 fields"])
+def test_what_python_refuses_the_compiled_kernel_refuses(case):
+    ref, fast, args = case
+    with pytest.raises(Exception) as e_ref:  # (whatever it is: the same type is the point)
+        ref(*args)
+    with pytest.raises(type(e_ref.value)):
+        fast(*args)
+
+
+def test_a_seed_may_be_a_list_and_ints_come_back_as_floats():
+    geo = [(0.9, 0.1, math.hypot(0.9, 0.1), 0.9, -0.5, 0.0, True, True, 0.5)]
+    seed = [dec._GRID36[4][0], 1.0]
+    assert dec._fast.escape_plan(geo, 0.0, 1.0, 10.0, 0.8, 5.0, seed) == dec._escape_plan(
+        geo, 0.0, 1.0, 10.0, 0.8, 5.0, tuple(seed))
+    p = Params(u_max=1, omega_max=4)  # stored as floats: both kernels return floats
+    assert type(p.u_max) is float and type(p.omega_max) is float
+    geo = [(1.0, 0.0, 1.0, 0.95, 1.0, 0.0, True, True, 0.5)]  # a class-B coming at us
+    ref = dec._guard(math.pi, 1.0, 0.0, geo, p, 0.0, 0.05, 0.35)
+    assert ref is not None and _bits(dec._guard_c(math.pi, 1.0, 0.0, geo, p, 0.0, 0.05, 0.35)) \
+        == _bits(ref) and all(type(x) is float for x in ref)
+
+
+def test_every_call_of_an_impaired_crowd_run_is_the_same_on_either_kernel(monkeypatch):
+    """Each kernel call of a crowd with class-B on a lossy, late channel (hysteresis,
+    margin, tracked class-B out of view: what the two bundled runs above do not
+    reach), made on both kernels from copies of its arguments: a divergence shows even
+    where it would not change the trajectory."""
+    import copy
+    import tomllib
+
+    from bench.scan import CHANNELS, FAMILIES, to_toml
+    from protocol.scenario import parse_scenario
+    from world.sim import simulate
+
+    drawn = list(FAMILIES["crowd-kill"](205))
+    drawn[1] = 30.0
+    sc = parse_scenario(tomllib.loads(to_toml("crowd-kill-205", 205, tuple(drawn),
+                                                CHANNELS["bad"])))
+    names = ("_guard_search", "_escape_search", "_plan_clearance", "_max_min_search",
+             "_repulsion", "_unreversed_search")
+    calls = dict.fromkeys(names, 0)
+    diffs = []
+
+    def shadow(name, py, c):
+        def both(*args):
+            calls[name] += 1
+            a_py, a_c = copy.deepcopy(args), copy.deepcopy(args)
+            r_py, r_c = _outcome(py, *a_py), _outcome(c, *a_c)
+            if name == "_unreversed_search":
+                r_py, r_c = (r_py, _bits(tuple(a_py[2].vel.items()))), (
+                    r_c, _bits(tuple(a_c[2].vel.items())))
+            if r_py != r_c and len(diffs) < 5:
+                diffs.append((name, args))
+            return py(*args)
+        return both
+
+    for name, py, c in zip(names, dec._KERNEL["python"], dec._KERNEL["c"], strict=True):
+        monkeypatch.setattr(dec, name, shadow(name, py, c))
+    simulate(sc)
+    assert not diffs, diffs[0]
+    assert all(calls.values()), calls  # every kernel was exercised
 
 
 def _run(name, kernel):
