@@ -47,6 +47,7 @@ __all__ = [
     "decide",
     "field_and_rate",
     "kernel",
+    "kernel_built",
     "kernel_from_env",
     "set_kernel",
 ]
@@ -2399,6 +2400,11 @@ def set_kernel(name: str) -> None:
 def kernel() -> str:
     """The kernel decide()'s searches run on: "c" or "python"."""
     return _kernel
+
+
+def kernel_built() -> bool:
+    """Whether the install built protocol._fast (the "c" kernel)."""
+    return _KERNEL["c"] is not None
 
 
 def kernel_from_env(env: Mapping[str, str]) -> str:

@@ -130,11 +130,18 @@ def _load(args: argparse.Namespace):
 
 
 def print_advisories(sc) -> None:
-    """A valid scenario's notes (protocol.scenario.advisories) on stderr."""
+    """A valid scenario's notes (protocol.scenario.advisories) on stderr, and one when
+    the install has no compiled kernel (slow, and otherwise silent)."""
+    from protocol.decision import kernel_built
     from protocol.scenario import advisories
 
     for path, msg in advisories(sc):
         print(f"note: {path}: {msg}", file=sys.stderr)
+    if not kernel_built():
+        print("note: protocol._fast was not built at install (no C compiler then): "
+              "decide() runs its pure-Python reference, the same decisions about 5x slower "
+              "in a crowd with a class-B; reinstall with a C compiler (make install) to "
+              "build it", file=sys.stderr)
 
 
 def _short_line(r: dict) -> str:

@@ -448,3 +448,16 @@ def test_no_call_leaks_what_it_makes():
     finally:
         tracemalloc.stop()
     assert grown < 4_000, f"{grown} bytes more after 5000 rounds"
+
+
+def test_the_cli_says_when_the_compiled_kernel_is_missing(monkeypatch, capsys):
+    from world.cli import main
+
+    assert main(["validate", "paper-20"]) == 0
+    assert "protocol._fast" not in capsys.readouterr().err
+    monkeypatch.setitem(dec._KERNEL, "c", None)
+    assert not dec.kernel_built()
+    assert main(["validate", "paper-20"]) == 0
+    err = capsys.readouterr().err
+    assert "note: protocol._fast was not built at install (no C compiler then)" in err
+    assert "5x slower" in err
