@@ -35,6 +35,7 @@ from protocol.decision import (
     Sensed,
     build_neighbours,
     decide,
+    kernel_built,
     kernel_from_env,
 )
 from protocol.fields import AgentBump, ObstacleGeom
@@ -477,5 +478,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if not kernel_built():
+        log.warning("protocol._fast was not built at install: decide() runs its pure-Python "
+                    "reference (the same decisions, about 5x slower in a crowd)")
     zenoh.init_log_from_env_or("error")
     return run_agent(args)
