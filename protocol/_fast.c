@@ -100,25 +100,38 @@ entry(const char *name, Py_ssize_t nargs, Py_ssize_t want)
     return 0;
 }
 
+/* The length of a list (or tuple) about to be read, and where to put its items: buf
+   when they fit in cap, else new memory the caller frees. NULL with an error set. */
+static void *
+room_for(PyObject *seq, const char *what, void *buf, Py_ssize_t cap, size_t size,
+         Py_ssize_t *n)
+{
+    /* (no Python code runs while the callers read: the container cannot change) */
+    if (!PyList_Check(seq) && !PyTuple_Check(seq)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a list, got %.100s", what,
+                     Py_TYPE(seq)->tp_name);
+        return NULL;
+    }
+    *n = PySequence_Fast_GET_SIZE(seq);
+    if (*n <= cap) {
+        return buf;
+    }
+    void *a = PyMem_Malloc((size_t)*n * size);
+    if (a == NULL) {
+        PyErr_NoMemory();
+    }
+    return a;
+}
+
 /* geo's items, (rx, ry, d, d_eff, kvx, kvy, heavy, is_b, s) as decide builds them,
    into a C array (caller frees *out when it is not buf). Returns the count or -1. */
 static Py_ssize_t
 read_geo(PyObject *geo, Nb *buf, Py_ssize_t cap, Nb **out)
 {
-    /* (no Python code runs below: the container cannot change while it is read) */
-    if (!PyList_Check(geo) && !PyTuple_Check(geo)) {
-        PyErr_Format(PyExc_TypeError, "geo must be a list, got %.100s",
-                     Py_TYPE(geo)->tp_name);
+    Py_ssize_t n;
+    Nb *a = (Nb *)room_for(geo, "geo", buf, cap, sizeof(Nb), &n);
+    if (a == NULL) {
         return -1;
-    }
-    Py_ssize_t n = PySequence_Fast_GET_SIZE(geo);
-    Nb *a = buf;
-    if (n > cap) {
-        a = (Nb *)PyMem_Malloc((size_t)n * sizeof(Nb));
-        if (a == NULL) {
-            PyErr_NoMemory();
-            return -1;
-        }
     }
     for (Py_ssize_t j = 0; j < n; j++) {
         PyObject *it = PySequence_Fast_GET_ITEM(geo, j);
@@ -623,20 +636,10 @@ py_plan_clearance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 static Py_ssize_t
 read_pairs(PyObject *lst, double *buf, Py_ssize_t cap, double **out)
 {
-    /* (no Python code runs below: the list cannot change while it is read) */
-    if (!PyList_Check(lst) && !PyTuple_Check(lst)) {
-        PyErr_Format(PyExc_TypeError, "bounds must be a list, got %.100s",
-                     Py_TYPE(lst)->tp_name);
+    Py_ssize_t n;
+    double *a = (double *)room_for(lst, "bounds", buf, cap, 2 * sizeof(double), &n);
+    if (a == NULL) {
         return -1;
-    }
-    Py_ssize_t n = PySequence_Fast_GET_SIZE(lst);
-    double *a = buf;
-    if (n > cap) {
-        a = (double *)PyMem_Malloc((size_t)n * 2 * sizeof(double));
-        if (a == NULL) {
-            PyErr_NoMemory();
-            return -1;
-        }
     }
     for (Py_ssize_t j = 0; j < n; j++) {
         PyObject *it = PySequence_Fast_GET_ITEM(lst, j);
