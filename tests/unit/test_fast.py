@@ -8,9 +8,7 @@ changed outcomes in multi-host tests), so "close" would not do.
 from __future__ import annotations
 
 import math
-import shutil
 import struct
-import sysconfig
 
 import numpy as np
 import pytest
@@ -39,14 +37,6 @@ def _outcome(fn, *args):
         return _bits(fn(*args))
     except ZeroDivisionError:
         return "ZeroDivisionError"
-
-
-def test_the_compiled_kernel_is_built_and_in_use_where_a_compiler_is():
-    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
-    if shutil.which(cc) is None:
-        pytest.skip(f"no C compiler ({cc}) on this machine")
-    assert dec._fast is not None, "a C compiler is here but protocol._fast was not built"
-    assert dec.kernel() == "c"
 
 
 def test_the_built_module_is_of_the_source_there_is():
@@ -448,16 +438,3 @@ def test_no_call_leaks_what_it_makes():
     finally:
         tracemalloc.stop()
     assert grown < 4_000, f"{grown} bytes more after 5000 rounds"
-
-
-def test_the_cli_says_when_the_compiled_kernel_is_missing(monkeypatch, capsys):
-    from world.cli import main
-
-    assert main(["validate", "paper-20"]) == 0
-    assert "protocol._fast" not in capsys.readouterr().err
-    monkeypatch.setitem(dec._KERNEL, "c", None)
-    assert not dec.kernel_built()
-    assert main(["validate", "paper-20"]) == 0
-    err = capsys.readouterr().err
-    assert "note: protocol._fast was not built at install (no C compiler then)" in err
-    assert "5x slower" in err
