@@ -20,7 +20,12 @@ Readings of the paper taken here (details in ``docs/protocol.md``):
   field mode).
 
 Everything here is plain-Python float arithmetic on purpose: with a handful of
-neighbours it is several times faster than numpy on 2-vectors.
+neighbours it is several times faster than numpy on 2-vectors. The hottest loops
+(the guard's and the escape plan's predictions, the squeeze's max-min, the field's
+neighbour terms, the guard's view of reversals) also exist compiled, in
+``protocol/_fast.c``, bit for bit these functions: decide calls that kernel where the
+install built it (``kernel()``, ``set_kernel``, ``ZFLEET_KERNEL``), these otherwise;
+the bottom of this file binds them.
 """
 
 from __future__ import annotations
