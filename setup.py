@@ -21,11 +21,12 @@ setup(
             # The compiled searches must give Python's results bit for bit: no fused
             # multiply-adds (aarch64 contracts by default), and sin and cos called as
             # Python's math module calls them (GCC would fuse a pair into sincos, which
-            # a libm need not round the same)
+            # a libm need not round the same; pow(x, 2.0) called, as Python's x ** 2 calls
+            # it, not folded into x * x)
             # (and no x87 excess precision, where a 32-bit build would use it)
             extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math",
                                 "-fexcess-precision=standard", "-fno-builtin-sin",
-                                "-fno-builtin-cos"],
+                                "-fno-builtin-cos", "-fno-builtin-pow"],
             optional=True,
         )
     ]

@@ -337,8 +337,9 @@ def section(rows: list[dict], quick: bool) -> str:
         "situations with a class-B inside d_c, where the guard runs.",
         "",
         f"The figures are of the `{kernel()}` kernel (`protocol.decision.kernel()`): the "
-        "guard, the planned escape, the squeeze's max-min, the field's neighbour terms and "
-        "the guard's view of reversals compiled (`protocol/_fast.c`) or, with "
+        "guard, the planned escape, the squeeze's max-min, the field's neighbour terms, "
+        "the guard's view of reversals and the speed law's pass over the neighbours "
+        "compiled (`protocol/_fast.c`) or, with "
         "`ZFLEET_KERNEL=python`, their pure-Python reference; both give the same decisions "
         "bit for bit (tests/unit/test_fast.py). \"The random mix, pure Python\" is the "
         "first column's calls on the reference.",

@@ -1,14 +1,18 @@
-/* protocol._fast: the two predictive searches of protocol.decision, compiled.
+/* protocol._fast: the hottest loops of protocol.decision, compiled.
 
    decide()'s guard (_guard) and the pincer escape's plan (_escape_plan) predict every
    neighbour's closest approach for up to 31 and 72 candidate moves per call; in
    interpreted Python they are two thirds of a call's cost in a crowd with a class-B
-   (docs/benchmarks.md). This file is an exact transcription of those Python functions,
-   which stay in protocol/decision.py as the reference and the fallback where no C
-   compiler was found at install time: the same IEEE double operations in the same
-   order (built with -ffp-contract=off, so no fused multiply-adds; cos, sin and sqrt
-   from the same libm as Python's math module), the same tie breaks, so the same
-   choice, bit for bit. tests/unit/test_fast.py holds the two to that.
+   (docs/benchmarks.md). Beside them: the squeeze's max-min (_max_min_split), the
+   field's neighbour terms (_repulsion_py), the guard's view of reversals (_unreversed)
+   and the speed law's pass over the neighbours (_speed_terms_py: the bounds (24) and
+   (25), the flags, the geo items the rest of decide() reads). This file is an exact
+   transcription of those Python functions, which stay in protocol/decision.py as the
+   reference and the fallback where no C compiler was found at install time: the same
+   IEEE double operations in the same order (built with -ffp-contract=off, so no fused
+   multiply-adds; cos, sin, pow and sqrt from the same libm as Python's math module),
+   the same tie breaks, the same objects passed on, so the same choice, bit for bit.
+   tests/unit/test_fast.py holds the two to that.
 
    No I/O, no state but the constants configure() is given once at import. */
 
@@ -23,6 +27,7 @@ static double GUARD_OK = NAN, GUARD_ENOUGH = NAN;
 static double PLAN_ENOUGH = NAN, PLAN_A_HORIZON = NAN, TWO_PI = NAN;
 static double GRID_A[36], GRID_C[36], GRID_S[36];
 static double TINY_ = NAN; /* protocol.fields.TINY */
+static double STANDING = NAN, CLOSING = NAN; /* decision._STANDING, _CLOSING */
 static int configured = 0;
 
 typedef struct {
@@ -121,6 +126,27 @@ room_for(PyObject *seq, const char *what, void *buf, Py_ssize_t cap, size_t size
         PyErr_NoMemory();
     }
     return a;
+}
+
+/* A new tuple of n items, the first len(vals) of them floats (vals), the rest empty
+   for the caller to fill. (Py_BuildValue parses its format on every call: it was a
+   sixth of a decide() call here.) */
+static PyObject *
+floats_then(Py_ssize_t n, const double *vals, Py_ssize_t nvals)
+{
+    PyObject *t = PyTuple_New(n);
+    if (t == NULL) {
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < nvals; i++) {
+        PyObject *f = PyFloat_FromDouble(vals[i]);
+        if (f == NULL) {
+            Py_DECREF(t);  /* (a tuple's empty slots are fine to free) */
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, f);
+    }
+    return t;
 }
 
 /* geo's items, (rx, ry, d, d_eff, kvx, kvy, heavy, is_b, s) as decide builds them,
@@ -366,7 +392,7 @@ py_guard(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         Py_INCREF(result);
     }
     else {
-        result = Py_BuildValue("(dd)", us[best / 6], ws[best % 6]);
+        result = floats_then(2, (double[]){us[best / 6], ws[best % 6]}, 2);
     }
 done:
     if (nb != buf) {
@@ -607,7 +633,7 @@ py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         }
     }
     PyMem_Free(th);
-    return Py_BuildValue("(dd)", best_a, best_sp);
+    return floats_then(2, (double[]){best_a, best_sp}, 2);
 }
 
 PyDoc_STRVAR(plan_clearance_doc,
@@ -822,8 +848,12 @@ py_repulsion(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (nb != buf) {
         PyMem_Free(nb);
     }
-    return Py_BuildValue("(ddNdddd)", prod, prod_dot_sum, PyBool_FromLong(saturated), rep_x,
-                         rep_y, rep_dx, rep_dy);
+    PyObject *res = floats_then(7, (double[]){prod, prod_dot_sum, 0.0, rep_x, rep_y, rep_dx,
+                                              rep_dy}, 7);
+    if (res != NULL) {  /* (the third is the flag) */
+        Py_SETREF(PyTuple_GET_ITEM(res, 2), PyBool_FromLong(saturated));
+    }
+    return res;
 }
 
 PyDoc_STRVAR(unreversed_doc,
@@ -957,16 +987,374 @@ fail:
     return NULL;
 }
 
+PyDoc_STRVAR(speed_terms_doc,
+"speed_terms(neighbours, x, y, ct, st, gx, gy, d_m, d_c, d_eps, u_max, eps_i, margin,\n"
+"            inflate, hyst, u_c, u_eps, reach_b, band, tracks) -> tuple\n\n"
+"protocol.decision._speed_terms_py: decide()'s pass over the neighbours, the safe\n"
+"speeds (24) and (25) as bounds; the same 27 values, the same entries put in tracks.");
+
+/* Python's float ** 2 (float_pow: pow of the magnitude; an overflow is an error) */
+static int
+square_of(double a, double *out)
+{
+    a = fabs(a);
+    double r = pow(a, 2.0);
+    if (isinf(r) && !isinf(a)) {
+        PyErr_SetString(PyExc_OverflowError, "(34, 'Numerical result out of range')");
+        return -1;
+    }
+    *out = r;
+    return 0;
+}
+
+static int
+zero_division(void)
+{
+    PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+    return -1;
+}
+
+/* appends (v, w) to lst */
+static int
+append_pair(PyObject *lst, double v, double w)
+{
+    PyObject *p = floats_then(2, (double[]){v, w}, 2);
+    if (p == NULL) {
+        return -1;
+    }
+    int r = PyList_Append(lst, p);
+    Py_DECREF(p);
+    return r;
+}
+
+static PyObject *
+py_speed_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    double v[18];
+    if (entry("speed_terms", nargs, 20) < 0 || args_double(args, 1, 13, v) < 0
+            || args_double(args, 14, 18, v) < 0) {
+        return NULL;
+    }
+    int inflate = as_flag(args[13]);
+    if (inflate < 0) {
+        return NULL;
+    }
+    double x = v[1], y = v[2], ct = v[3], st = v[4], gx = v[5], gy = v[6], d_m = v[7];
+    double d_c = v[8], d_eps = v[9], u_max = v[10], eps_i = v[11], margin = v[12];
+    double hyst = v[14], u_c = v[15], u_eps = v[16], reach_b = v[17];
+    PyObject *eps_obj = args[11];
+    PyObject *band = args[18] == Py_None ? NULL : args[18];
+    PyObject *tracks = args[19] == Py_None ? NULL : args[19];
+    /* A snapshot: the set and dict operations below may run a key's code, whatever it
+       does to the caller's list (the items are tuples, which nothing can change). */
+    PyObject *nbs = PySequence_Tuple(args[0]);
+    if (nbs == NULL) {
+        return NULL;
+    }
+    Py_ssize_t n = PyTuple_GET_SIZE(nbs);
+    PyObject *geo = PyList_New(n);
+    PyObject *ups = PyList_New(0);
+    PyObject *los = PyList_New(0);
+    PyObject *new_band = band == NULL ? NULL : PySet_New(NULL);
+    PyObject *jam_first = PyUnicode_FromOrdinal(0x10ffff);
+    PyObject *one = PyFloat_FromDouble(1.0);
+    PyObject *zero = PyFloat_FromDouble(0.0);
+    PyObject *dead_x = NULL, *dead_y = NULL;  /* the objects, as Python keeps them */
+    if (geo == NULL || ups == NULL || los == NULL || (band != NULL && new_band == NULL)
+            || jam_first == NULL || one == NULL || zero == NULL) {
+        goto fail;
+    }
+    Py_ssize_t n_b = 0, n_sat = 0, n_closing_b = 0;
+    int mu = 0, mu_b = 0, b_bound = 0, b_near = 0, true_b = 0, jam_near = 0;
+    int busy_near = 0, busy_ahead = 0, blocked = 0, dead_near = 0, dead_seen = 0;
+    double d_min = INFINITY, low = -u_max, high = u_max, a_low = -INFINITY;
+    double a_high = INFINITY, dead_de = INFINITY, age_max = 0.0;
+    double w_b = d_c - d_m, w_a = d_eps - d_m;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        PyObject *nb = PyTuple_GET_ITEM(nbs, k);
+        if (!PyTuple_Check(nb)) {
+            PyErr_Format(PyExc_TypeError, "neighbours must be Neighbours, got %.100s",
+                         Py_TYPE(nb)->tp_name);
+            goto fail;
+        }
+        if (PyTuple_GET_SIZE(nb) != 15) {
+            PyErr_SetString(PyExc_ValueError, "neighbours must be tuples of 15 fields");
+            goto fail;
+        }
+        PyObject *nid = PyTuple_GET_ITEM(nb, 0);
+        double nbx, nby, th, nu, age, ubound = 0.0, infl = 0.0;
+        int is_b, nbb, nnc, busy, silent, njam, nbsf;
+        if (as_double(PyTuple_GET_ITEM(nb, 1), &nbx) < 0
+                || as_double(PyTuple_GET_ITEM(nb, 2), &nby) < 0
+                || as_double(PyTuple_GET_ITEM(nb, 3), &th) < 0
+                || as_double(PyTuple_GET_ITEM(nb, 4), &nu) < 0
+                || as_double(PyTuple_GET_ITEM(nb, 5), &age) < 0
+                || (is_b = as_flag(PyTuple_GET_ITEM(nb, 6))) < 0
+                || (nbb = as_flag(PyTuple_GET_ITEM(nb, 7))) < 0
+                || (nnc = as_flag(PyTuple_GET_ITEM(nb, 8))) < 0
+                || (is_b && as_double(PyTuple_GET_ITEM(nb, 9), &ubound) < 0)
+                || (inflate && as_double(PyTuple_GET_ITEM(nb, 10), &infl) < 0)
+                || (busy = as_flag(PyTuple_GET_ITEM(nb, 11))) < 0
+                || (silent = as_flag(PyTuple_GET_ITEM(nb, 12))) < 0
+                || (njam = as_flag(PyTuple_GET_ITEM(nb, 13))) < 0
+                || (nbsf = as_flag(PyTuple_GET_ITEM(nb, 14))) < 0) {
+            goto fail;
+        }
+        if (age > age_max) {
+            age_max = age;
+        }
+        double rx = x - nbx;
+        double ry = y - nby;
+        double d = sqrt(rx * rx + ry * ry);
+        double de = d - margin - (inflate ? infl : 0.0);
+        if (de < d_min) {
+            d_min = de;
+        }
+        if (!domain_ok(th)) {
+            goto fail;
+        }
+        double kvx = nu * cos(th);
+        double kvy = nu * sin(th);
+        PyObject *heavy = is_b ? PyTuple_GET_ITEM(nb, 6) : PyTuple_GET_ITEM(nb, 11);
+        PyObject *share = is_b ? PyTuple_GET_ITEM(nb, 9) : (nnc ? one : eps_obj);
+        PyObject *item = floats_then(9, (double[]){rx, ry, d, de, kvx, kvy}, 6);
+        if (item == NULL) {
+            goto fail;
+        }
+        PyTuple_SET_ITEM(item, 6, Py_NewRef(heavy));
+        PyTuple_SET_ITEM(item, 7, Py_NewRef(PyTuple_GET_ITEM(nb, 6)));
+        PyTuple_SET_ITEM(item, 8, Py_NewRef(share));
+        PyList_SET_ITEM(geo, k, item);
+        double jk, val;
+        if (is_b) {
+            n_b++;
+            if (tracks != NULL) {
+                PyObject *tr = PyTuple_New(5);
+                PyObject *fx = PyFloat_FromDouble(kvx), *fy = PyFloat_FromDouble(kvy);
+                if (tr == NULL || fx == NULL || fy == NULL) {
+                    Py_XDECREF(tr);
+                    Py_XDECREF(fx);
+                    Py_XDECREF(fy);
+                    goto fail;
+                }
+                PyTuple_SET_ITEM(tr, 0, Py_NewRef(PyTuple_GET_ITEM(nb, 1)));
+                PyTuple_SET_ITEM(tr, 1, Py_NewRef(PyTuple_GET_ITEM(nb, 2)));
+                PyTuple_SET_ITEM(tr, 2, fx);
+                PyTuple_SET_ITEM(tr, 3, fy);
+                PyTuple_SET_ITEM(tr, 4, Py_NewRef(PyTuple_GET_ITEM(nb, 5)));
+                int r = PyObject_SetItem(tracks, nid, tr);
+                Py_DECREF(tr);
+                if (r < 0) {
+                    goto fail;
+                }
+            }
+            if (!silent) {
+                true_b = 1;
+            }
+            else if (-STANDING < nu && nu < STANDING) {
+                double gxx, gyy;
+                if (square_of(nbx - gx, &gxx) < 0 || square_of(nby - gy, &gyy) < 0) {
+                    goto fail;
+                }
+                double g2 = gxx + gyy;
+                if (g2 < reach_b * reach_b) {
+                    blocked = 1;
+                }
+                if (g2 <= d_c * d_c) {
+                    dead_seen = 1;
+                    if (de <= d_c) {
+                        dead_near = 1;
+                    }
+                    if (de < dead_de) {
+                        dead_de = de;
+                        Py_XSETREF(dead_x, Py_NewRef(PyTuple_GET_ITEM(nb, 1)));
+                        Py_XSETREF(dead_y, Py_NewRef(PyTuple_GET_ITEM(nb, 2)));
+                    }
+                }
+            }
+            if (de > d_c) {
+                continue;
+            }
+            b_near = 1;
+            if (rx * kvx + ry * kvy > CLOSING * d) {
+                n_closing_b++;
+            }
+            jk = rx * ct + ry * st;
+            if (-TINY_ < jk && jk < TINY_) {
+                n_sat++;
+                continue;
+            }
+            double u_s = ubound * d_c / jk;
+            if (u_s > u_max || u_s < -u_max) {
+                u_s = u_s > 0.0 ? u_max : -u_max;
+                n_sat++;
+            }
+            if (w_b == 0.0) {
+                zero_division();
+                goto fail;
+            }
+            double w = (de - d_m) / w_b;
+            if (w < 0.0) {
+                w = 0.0;
+            }
+            val = u_c * w + u_s * (1.0 - w);
+            if (val > u_max || val < -u_max) {
+                val = val > 0.0 ? u_max : -u_max;
+                n_sat++;
+            }
+            b_bound = 1;
+        }
+        else {
+            if (nbb) {
+                mu = 1;
+                if (!nbsf) {
+                    mu_b = 1;
+                }
+                if (!nbsf && de <= d_c && rx * kvx + ry * kvy > CLOSING * d) {
+                    busy_near = 1;
+                    if (rx * ct + ry * st <= 0.0) {
+                        busy_ahead = 1;
+                    }
+                }
+            }
+            if (njam && de <= d_c) {
+                jam_near = 1;
+                int lt = PyObject_RichCompareBool(nid, jam_first, Py_LT);
+                if (lt < 0) {
+                    goto fail;
+                }
+                if (lt) {
+                    Py_SETREF(jam_first, Py_NewRef(nid));
+                }
+            }
+            if (band != NULL) {
+                int in = PySequence_Contains(band, nid);
+                if (in < 0) {
+                    goto fail;
+                }
+                if (de > (in ? d_eps + hyst : d_eps)) {
+                    continue;
+                }
+                if (PySet_Add(new_band, nid) < 0) {
+                    goto fail;
+                }
+            }
+            else if (de > d_eps) {
+                continue;
+            }
+            jk = rx * ct + ry * st;
+            if (-TINY_ < jk && jk < TINY_) {
+                n_sat++;
+                continue;
+            }
+            double u_s = (nnc ? 1.0 : eps_i) * (rx * kvx + ry * kvy) / jk;
+            if (w_a == 0.0) {
+                zero_division();
+                goto fail;
+            }
+            double w = (de - d_m) / w_a;
+            if (w < 0.0) {
+                w = 0.0;
+            }
+            else if (w > 1.0) {
+                w = 1.0;
+            }
+            val = (jk < 0.0 ? u_eps : -u_max) * w + u_s * (1.0 - w);
+            if (val > u_max || val < -u_max) {
+                val = val > 0.0 ? u_max : -u_max;
+                n_sat++;
+            }
+            if (jk < 0.0) {
+                if (val < a_high) {
+                    a_high = val;
+                }
+            }
+            else if (val > a_low) {
+                a_low = val;
+            }
+        }
+        if (jk < 0.0) {
+            double wgt = (d > TINY_ ? -jk / d : 1.0) / ((de > d_m ? de - d_m : 0.0) + 0.05);
+            if (append_pair(ups, val, wgt) < 0) {
+                goto fail;
+            }
+            if (val < high) {
+                high = val;
+            }
+        }
+        else {
+            double wgt = (d > TINY_ ? jk / d : 1.0) / ((de > d_m ? de - d_m : 0.0) + 0.05);
+            if (append_pair(los, val, wgt) < 0) {
+                goto fail;
+            }
+            if (val > low) {
+                low = val;
+            }
+        }
+    }
+    /* (geo, ups, los, low, high, a_low, a_high, n_b, mu, mu_b, d_min, b_bound, b_near,
+        true_b, jam_near, jam_first, busy_near, busy_ahead, blocked, dead_near, dead_seen,
+        dead_x, dead_y, n_sat, n_closing_b, age_max, new_band) */
+    PyObject *res = PyTuple_New(27);
+    PyObject *fl[5] = {PyFloat_FromDouble(low), PyFloat_FromDouble(high),
+                       PyFloat_FromDouble(a_low), PyFloat_FromDouble(a_high),
+                       PyFloat_FromDouble(d_min)};
+    PyObject *counts[3] = {PyLong_FromSsize_t(n_b), PyLong_FromSsize_t(n_sat),
+                           PyLong_FromSsize_t(n_closing_b)};
+    PyObject *age_obj = PyFloat_FromDouble(age_max);
+    if (res == NULL || age_obj == NULL || !fl[0] || !fl[1] || !fl[2] || !fl[3] || !fl[4]
+            || !counts[0] || !counts[1] || !counts[2]) {
+        Py_XDECREF(res);
+        Py_XDECREF(age_obj);
+        for (int i = 0; i < 5; i++) {
+            Py_XDECREF(fl[i]);
+        }
+        for (int i = 0; i < 3; i++) {
+            Py_XDECREF(counts[i]);
+        }
+        goto fail;
+    }
+    PyObject *items[27] = {
+        geo, ups, los, fl[0], fl[1], fl[2], fl[3], counts[0], PyBool_FromLong(mu),
+        PyBool_FromLong(mu_b), fl[4], PyBool_FromLong(b_bound), PyBool_FromLong(b_near),
+        PyBool_FromLong(true_b), PyBool_FromLong(jam_near), jam_first,
+        PyBool_FromLong(busy_near), PyBool_FromLong(busy_ahead), PyBool_FromLong(blocked),
+        PyBool_FromLong(dead_near), PyBool_FromLong(dead_seen),
+        dead_x == NULL ? Py_NewRef(zero) : dead_x, dead_y == NULL ? Py_NewRef(zero) : dead_y,
+        counts[1], counts[2], age_obj, new_band == NULL ? Py_NewRef(Py_None) : new_band};
+    for (int i = 0; i < 27; i++) {
+        PyTuple_SET_ITEM(res, i, items[i]);  /* (each a reference of its own, given) */
+    }
+    Py_DECREF(one);
+    Py_DECREF(zero);
+    Py_DECREF(nbs);
+    return res;
+fail:
+    Py_XDECREF(geo);
+    Py_XDECREF(ups);
+    Py_XDECREF(los);
+    Py_XDECREF(new_band);
+    Py_XDECREF(jam_first);
+    Py_XDECREF(one);
+    Py_XDECREF(zero);
+    Py_XDECREF(dead_x);
+    Py_XDECREF(dead_y);
+    Py_DECREF(nbs);
+    return NULL;
+}
+
 PyDoc_STRVAR(configure_doc,
-"configure(guard_ok, guard_enough, plan_enough, plan_a_horizon, two_pi, tiny, grid36)\n\n"
+"configure(guard_ok, guard_enough, plan_enough, plan_a_horizon, two_pi, tiny, grid36,\n"
+"          standing, closing)\n\n"
 "protocol.decision's constants; grid36 is its _GRID36, 36 (a, cos a, sin a).");
 
 static PyObject *
 py_configure(PyObject *self, PyObject *args)
 {
     PyObject *grid;
-    double go, ge, pe, ph, tp, tiny;
-    if (!PyArg_ParseTuple(args, "ddddddO", &go, &ge, &pe, &ph, &tp, &tiny, &grid)) {
+    double go, ge, pe, ph, tp, tiny, standing, closing;
+    if (!PyArg_ParseTuple(args, "ddddddOdd", &go, &ge, &pe, &ph, &tp, &tiny, &grid, &standing,
+                          &closing)) {
         return NULL;
     }
     PyObject *seq = PySequence_Fast(grid, "grid36 must be a sequence");
@@ -995,6 +1383,8 @@ py_configure(PyObject *self, PyObject *args)
     PLAN_A_HORIZON = ph;
     TWO_PI = tp;
     TINY_ = tiny;
+    STANDING = standing;
+    CLOSING = closing;
     configured = 1;
     Py_RETURN_NONE;
 }
@@ -1009,6 +1399,8 @@ static PyMethodDef methods[] = {
     {"repulsion", (PyCFunction)(void (*)(void))py_repulsion, METH_FASTCALL, repulsion_doc},
     {"unreversed", (PyCFunction)(void (*)(void))py_unreversed, METH_FASTCALL,
      unreversed_doc},
+    {"speed_terms", (PyCFunction)(void (*)(void))py_speed_terms, METH_FASTCALL,
+     speed_terms_doc},
     {"configure", py_configure, METH_VARARGS, configure_doc},
     {NULL, NULL, 0, NULL},
 };

@@ -22,7 +22,8 @@ Readings of the paper taken here (details in ``docs/protocol.md``):
 Everything here is plain-Python float arithmetic on purpose: with a handful of
 neighbours it is several times faster than numpy on 2-vectors. The hottest loops
 (the guard's and the escape plan's predictions, the squeeze's max-min, the field's
-neighbour terms, the guard's view of reversals) also exist compiled, in
+neighbour terms, the guard's view of reversals, the speed law's pass over the
+neighbours) also exist compiled, in
 ``protocol/_fast.c``, bit for bit these functions: decide calls that kernel where the
 install built it (``kernel()``, ``set_kernel``, ``ZFLEET_KERNEL``), these otherwise;
 the bottom of this file binds them.
@@ -564,162 +565,15 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         u_eps = held if in_conflict and held is not None else u_c
     else:
         u_eps = _held_u_eps(x, y, neighbours, margin, inflate, memory, d_c, hyst, u_c)
-    n_b = 0
-    mu = False
-    mu_b = False  # µ from a neighbour's true class-B, not only a silent class-A (the swirl)
-    d_min = math.inf
-    # per neighbour (r_x, r_y, d, d_e, v_x, v_y, weighs k_b, is class-B, its speed bound
-    # if class-B else the share of (24) i takes): the field, the escape and the plane
-    # choice need it
-    geo = []
-    ups: list[tuple[float, float]] = []  # upper bounds (value, weight), in neighbour order
-    los: list[tuple[float, float]] = []  # lower bounds
-    low = -u_max  # tightest bounds
-    high = u_max
-    a_low = -math.inf  # tightest class-A bounds: is one of them missed when squeezed?
-    a_high = math.inf
-    b_bound = False  # some class-B bound
-    b_near = False  # some class-B within d_c: steer with k_omega_b
-    true_b = False  # some class-B that is not a silent class-A (the swirl's gate)
-    jam_near = False  # some jammed class-A within d_c (stepping aside)
-    jam_first = "\U0010ffff"  # the smallest id among them
-    busy_near = False  # some class-A within d_c busy with a class-B, closing in on i
-    busy_ahead = False  # ... one of them ahead of i (moving forwards closes on it)
-    blocked = False  # a standing silent body nearer than d_m (+ margin) to our goal (below)
     reach_b = d_m + margin - params.goal_radius  # (arriving needs only goal_radius)
-    dead_near = False  # a standing silent body within d_c of us and of the goal (below)
-    dead_seen = False  # ... one in view, within d_c of the goal
-    dead_de = math.inf  # ... the nearest of them, and where it stands
-    dead_x = dead_y = 0.0
-    n_sat = 0
-    n_closing_b = 0
-    age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
     band = memory.band if hyst > 0.0 else None
-    new_band: set[str] | None = set() if band is not None else None
-    w_b = d_c - d_m
-    w_a = d_eps - d_m
-    closing = _CLOSING
-    sqrt = math.sqrt
-    cos = math.cos
-    sin = math.sin
-    geo_add = geo.append
-    ups_add = ups.append
-    los_add = los.append
     # every class-B in view, as it is now (Memory.tracks: the pincer escape's plan)
     tracks = memory.tracks if robust.escape_horizon > 0.0 and not obstacles else None
-    # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
-    for (nid, nbx, nby, th, nu, age, is_b, nbb, nnc, ubound, infl, busy, silent, njam,
-         nbs) in neighbours:
-        if age > age_max:
-            age_max = age
-        rx = x - nbx
-        ry = y - nby
-        d = sqrt(rx * rx + ry * ry)
-        # Stale information: it may be this much nearer than it looks
-        # (build_neighbours: bound × age of what is old about it).
-        de = d - margin - (infl if inflate else 0.0)
-        if de < d_min:
-            d_min = de
-        # Its velocity, once: the bounds, the field and the escape all need it.
-        kvx = nu * cos(th)
-        kvy = nu * sin(th)
-        geo_add((rx, ry, d, de, kvx, kvy, is_b or busy, is_b,
-                 ubound if is_b else (1.0 if nnc else eps_i)))
-        if is_b:
-            n_b += 1
-            if tracks is not None:
-                tracks[nid] = (nbx, nby, kvx, kvy, age)
-            if not silent:
-                true_b = True
-            elif -_STANDING < nu < _STANDING:
-                g2 = (nbx - goal.x) ** 2 + (nby - goal.y) ** 2
-                if g2 < reach_b * reach_b:
-                    blocked = True
-                if g2 <= d_c * d_c:
-                    dead_seen = True  # (keeps homing past it going: below)
-                    if de <= d_c:
-                        dead_near = True
-                    if de < dead_de:
-                        dead_de = de
-                        dead_x = nbx
-                        dead_y = nby
-            if de > d_c:
-                continue
-            b_near = True
-            if rx * kvx + ry * kvy > closing * d:
-                n_closing_b += 1  # closing in on i faster than _CLOSING
-            jk = rx * ct + ry * st  # J = r_kiᵀ η_i (r_ki = r_i − r_k)
-            if -TINY < jk < TINY:
-                n_sat += 1
-                continue
-            u_s = ubound * d_c / jk  # (25): u_is|o = u_o d_c / (r_ioᵀ η_i)
-            if u_s > u_max or u_s < -u_max:
-                # Saturate before blending: moving almost tangentially (J → 0),
-                # (25) blows up and would cancel u_ic in the blend, parking the
-                # agent beside the class-B instead of letting it slide past.
-                u_s = u_max if u_s > 0.0 else -u_max
-                n_sat += 1
-            w = (de - d_m) / w_b
-            if w < 0.0:
-                w = 0.0
-            v = u_c * w + u_s * (1.0 - w)
-            if v > u_max or v < -u_max:
-                v = u_max if v > 0.0 else -u_max
-                n_sat += 1
-            b_bound = True
-        else:
-            if nbb:
-                mu = True
-                if not nbs:
-                    mu_b = True
-                if not nbs and de <= d_c and rx * kvx + ry * kvy > closing * d:
-                    busy_near = True
-                    if rx * ct + ry * st <= 0.0:
-                        busy_ahead = True
-            if njam and de <= d_c:
-                jam_near = True
-                if nid < jam_first:
-                    jam_first = nid
-            if band is not None:
-                if de > (d_eps + hyst if nid in band else d_eps):
-                    continue
-                new_band.add(nid)
-            elif de > d_eps:
-                continue
-            jk = rx * ct + ry * st
-            if -TINY < jk < TINY:
-                n_sat += 1
-                continue
-            # (24): u_is|k = u_k r_kiᵀη_k / r_kiᵀη_i, of which i takes the share ε_i
-            # (a neighbour that will not help gets none: share 1)
-            u_s = (1.0 if nnc else eps_i) * (rx * kvx + ry * kvy) / jk
-            w = (de - d_m) / w_a
-            if w < 0.0:
-                w = 0.0
-            elif w > 1.0:
-                w = 1.0
-            # Away from the neighbour the bound relaxes to "none" at d_ε.
-            v = (u_eps if jk < 0.0 else -u_max) * w + u_s * (1.0 - w)
-            if v > u_max or v < -u_max:
-                v = u_max if v > 0.0 else -u_max
-                n_sat += 1
-            if jk < 0.0:
-                if v < a_high:
-                    a_high = v
-            elif v > a_low:
-                a_low = v
-        # For the squeeze case: how much u moves this distance (|J|/d), and
-        # how near the neighbour already is to d_m.
-        if jk < 0.0:
-            wgt = (-jk / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
-            ups_add((v, wgt))
-            if v < high:
-                high = v
-        else:
-            wgt = (jk / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
-            los_add((v, wgt))
-            if v > low:
-                low = v
+    (geo, ups, los, low, high, a_low, a_high, n_b, mu, mu_b, d_min, b_bound, b_near, true_b,
+     jam_near, jam_first, busy_near, busy_ahead, blocked, dead_near, dead_seen, dead_x,
+     dead_y, n_sat, n_closing_b, age_max, new_band) = _speed_terms(
+        neighbours, x, y, ct, st, goal.x, goal.y, d_m, d_c, d_eps, u_max, eps_i, margin,
+        inflate, hyst, u_c, u_eps, reach_b, band, tracks)
     if n_sat:
         memory.n_sat_safe += n_sat
     if new_band is not None:
@@ -2280,6 +2134,175 @@ def field_and_rate(x: float, y: float, vx: float, vy: float, goal: Goal,
     return Fx, Fy, math.atan2(Fy, Fx), (Fx * Fdy - Fy * Fdx) / n2
 
 
+def _speed_terms_py(neighbours: Sequence[Neighbour], x: float, y: float, ct: float, st: float,
+                    gx: float, gy: float, d_m: float, d_c: float, d_eps: float, u_max: float,
+                    eps_i: float, margin: float, inflate: bool, hyst: float, u_c: float,
+                    u_eps: float, reach_b: float, band: set[str] | None,
+                    tracks: dict | None) -> tuple:
+    """decide()'s one pass over the neighbours: distances, the sets N_iA / N_iB, the flags
+    b_i and µ_i, the safe speeds (24) and (25) as bounds on u, and what the rest of
+    decide() needs of each neighbour (its geo item) and of all of them (the flags below).
+    Puts every class-B's track in ``tracks`` when it is a dict; returns ``band``'s
+    successor (None when ``band`` is None) with the rest, in the order decide unpacks.
+    The reference of protocol._fast.speed_terms: a change here is a change there, or
+    tests/unit/test_fast.py fails."""
+    n_b = 0
+    mu = False
+    mu_b = False  # µ from a neighbour's true class-B, not only a silent class-A (the swirl)
+    d_min = math.inf
+    # per neighbour (r_x, r_y, d, d_e, v_x, v_y, weighs k_b, is class-B, its speed bound
+    # if class-B else the share of (24) i takes): the field, the escape and the plane
+    # choice need it
+    geo = []
+    ups: list[tuple[float, float]] = []  # upper bounds (value, weight), in neighbour order
+    los: list[tuple[float, float]] = []  # lower bounds
+    low = -u_max  # tightest bounds
+    high = u_max
+    a_low = -math.inf  # tightest class-A bounds: is one of them missed when squeezed?
+    a_high = math.inf
+    b_bound = False  # some class-B bound
+    b_near = False  # some class-B within d_c: steer with k_omega_b
+    true_b = False  # some class-B that is not a silent class-A (the swirl's gate)
+    jam_near = False  # some jammed class-A within d_c (stepping aside)
+    jam_first = "\U0010ffff"  # the smallest id among them
+    busy_near = False  # some class-A within d_c busy with a class-B, closing in on i
+    busy_ahead = False  # ... one of them ahead of i (moving forwards closes on it)
+    blocked = False  # a standing silent body nearer than d_m (+ margin) to our goal (below)
+    dead_near = False  # a standing silent body within d_c of us and of the goal (below)
+    dead_seen = False  # ... one in view, within d_c of the goal
+    dead_de = math.inf  # ... the nearest of them, and where it stands
+    dead_x = dead_y = 0.0
+    n_sat = 0
+    n_closing_b = 0
+    age_max = 0.0  # of the information behind any neighbour (the plane choice's gate)
+    new_band: set[str] | None = set() if band is not None else None
+    w_b = d_c - d_m
+    w_a = d_eps - d_m
+    closing = _CLOSING
+    sqrt = math.sqrt
+    cos = math.cos
+    sin = math.sin
+    geo_add = geo.append
+    ups_add = ups.append
+    los_add = los.append
+    # (One unpacking of each Neighbour is cheaper than reading its fields by name.)
+    for (nid, nbx, nby, th, nu, age, is_b, nbb, nnc, ubound, infl, busy, silent, njam,
+         nbs) in neighbours:
+        if age > age_max:
+            age_max = age
+        rx = x - nbx
+        ry = y - nby
+        d = sqrt(rx * rx + ry * ry)
+        # Stale information: it may be this much nearer than it looks
+        # (build_neighbours: bound × age of what is old about it).
+        de = d - margin - (infl if inflate else 0.0)
+        if de < d_min:
+            d_min = de
+        # Its velocity, once: the bounds, the field and the escape all need it.
+        kvx = nu * cos(th)
+        kvy = nu * sin(th)
+        geo_add((rx, ry, d, de, kvx, kvy, is_b or busy, is_b,
+                 ubound if is_b else (1.0 if nnc else eps_i)))
+        if is_b:
+            n_b += 1
+            if tracks is not None:
+                tracks[nid] = (nbx, nby, kvx, kvy, age)
+            if not silent:
+                true_b = True
+            elif -_STANDING < nu < _STANDING:
+                g2 = (nbx - gx) ** 2 + (nby - gy) ** 2
+                if g2 < reach_b * reach_b:
+                    blocked = True
+                if g2 <= d_c * d_c:
+                    dead_seen = True  # (keeps homing past it going: below)
+                    if de <= d_c:
+                        dead_near = True
+                    if de < dead_de:
+                        dead_de = de
+                        dead_x = nbx
+                        dead_y = nby
+            if de > d_c:
+                continue
+            b_near = True
+            if rx * kvx + ry * kvy > closing * d:
+                n_closing_b += 1  # closing in on i faster than _CLOSING
+            jk = rx * ct + ry * st  # J = r_kiᵀ η_i (r_ki = r_i − r_k)
+            if -TINY < jk < TINY:
+                n_sat += 1
+                continue
+            u_s = ubound * d_c / jk  # (25): u_is|o = u_o d_c / (r_ioᵀ η_i)
+            if u_s > u_max or u_s < -u_max:
+                # Saturate before blending: moving almost tangentially (J → 0),
+                # (25) blows up and would cancel u_ic in the blend, parking the
+                # agent beside the class-B instead of letting it slide past.
+                u_s = u_max if u_s > 0.0 else -u_max
+                n_sat += 1
+            w = (de - d_m) / w_b
+            if w < 0.0:
+                w = 0.0
+            v = u_c * w + u_s * (1.0 - w)
+            if v > u_max or v < -u_max:
+                v = u_max if v > 0.0 else -u_max
+                n_sat += 1
+            b_bound = True
+        else:
+            if nbb:
+                mu = True
+                if not nbs:
+                    mu_b = True
+                if not nbs and de <= d_c and rx * kvx + ry * kvy > closing * d:
+                    busy_near = True
+                    if rx * ct + ry * st <= 0.0:
+                        busy_ahead = True
+            if njam and de <= d_c:
+                jam_near = True
+                if nid < jam_first:
+                    jam_first = nid
+            if band is not None:
+                if de > (d_eps + hyst if nid in band else d_eps):
+                    continue
+                new_band.add(nid)
+            elif de > d_eps:
+                continue
+            jk = rx * ct + ry * st
+            if -TINY < jk < TINY:
+                n_sat += 1
+                continue
+            # (24): u_is|k = u_k r_kiᵀη_k / r_kiᵀη_i, of which i takes the share ε_i
+            # (a neighbour that will not help gets none: share 1)
+            u_s = (1.0 if nnc else eps_i) * (rx * kvx + ry * kvy) / jk
+            w = (de - d_m) / w_a
+            if w < 0.0:
+                w = 0.0
+            elif w > 1.0:
+                w = 1.0
+            # Away from the neighbour the bound relaxes to "none" at d_ε.
+            v = (u_eps if jk < 0.0 else -u_max) * w + u_s * (1.0 - w)
+            if v > u_max or v < -u_max:
+                v = u_max if v > 0.0 else -u_max
+                n_sat += 1
+            if jk < 0.0:
+                if v < a_high:
+                    a_high = v
+            elif v > a_low:
+                a_low = v
+        # For the squeeze case: how much u moves this distance (|J|/d), and
+        # how near the neighbour already is to d_m.
+        if jk < 0.0:
+            wgt = (-jk / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
+            ups_add((v, wgt))
+            if v < high:
+                high = v
+        else:
+            wgt = (jk / d if d > TINY else 1.0) / ((de - d_m if de > d_m else 0.0) + 0.05)
+            los_add((v, wgt))
+            if v > low:
+                low = v
+    return (geo, ups, los, low, high, a_low, a_high, n_b, mu, mu_b, d_min, b_bound, b_near,
+            true_b, jam_near, jam_first, busy_near, busy_ahead, blocked, dead_near, dead_seen,
+            dead_x, dead_y, n_sat, n_closing_b, age_max, new_band)
+
+
 def _repulsion_py(geo: Sequence[tuple], vx: float, vy: float, d_r: float, d_c: float,
                   ba: float, bb: float, bc: float, be: float, k_b: float,
                   swirl: float) -> tuple[float, float, bool, float, float, float, float]:
@@ -2342,12 +2365,14 @@ def _repulsion_py(geo: Sequence[tuple], vx: float, vy: float, d_r: float, d_c: f
     return prod, prod_dot_sum, saturated, rep_x, rep_y, rep_dx, rep_dy
 
 
-# --- the searches' kernel ---------------------------------------------------------------
-# _guard and _escape_plan above are the reference; protocol/_fast.c is their compiled
+# --- the kernel ------------------------------------------------------------------------
+# _guard, _escape_plan, _plan_clearance_py, _max_min_split, _repulsion_py, _unreversed and
+# _speed_terms_py above are the reference; protocol/_fast.c is their compiled
 # transcription (the same float operations in the same order, so the same results bit for
-# bit: tests/unit/test_fast.py), built at install where a C compiler is found. They are
-# two thirds of decide()'s cost in a crowd with a class-B, and interpreted Python cannot
-# bring them within its budget (docs/benchmarks.md). decide calls whichever is bound here.
+# bit: tests/unit/test_fast.py), built at install where a C compiler is found. The two
+# searches are two thirds of decide()'s cost in a crowd with a class-B, the pass over the
+# neighbours most of the rest, and interpreted Python cannot bring them within its budget
+# (docs/benchmarks.md). decide calls whichever is bound here.
 KERNELS = ("c", "python")
 
 try:
@@ -2356,7 +2381,7 @@ except ImportError:  # built without a C compiler: the reference alone
     _fast = None
 else:
     _fast.configure(_GUARD_OK, _GUARD_ENOUGH, _PLAN_ENOUGH, _PLAN_A_HORIZON, _TWO_PI, TINY,
-                    _GRID36)
+                    _GRID36, _STANDING, _CLOSING)
 
 
 def _guard_c(theta: float, u: float, omega: float, geo: Sequence[tuple], params: Params,
@@ -2373,15 +2398,17 @@ def _unreversed_c(neighbours: Sequence[Neighbour], geo: list[tuple],
 
 
 # what decide calls, per kernel: the guard, the escape plan, one move's plan clearance,
-# the squeeze's max-min, the field's neighbour terms, the guard's view of reversals
+# the squeeze's max-min, the field's neighbour terms, the guard's view of reversals, the
+# speed law's pass over the neighbours
 _KERNEL = {
     "python": (_guard, _escape_plan, _plan_clearance_py, _max_min_split, _repulsion_py,
-               _unreversed),
+               _unreversed, _speed_terms_py),
     "c": None if _fast is None else (_guard_c, _fast.escape_plan, _fast.plan_clearance,
-                                     _fast.max_min, _fast.repulsion, _unreversed_c),
+                                     _fast.max_min, _fast.repulsion, _unreversed_c,
+                                     _fast.speed_terms),
 }
 (_guard_search, _escape_search, _plan_clearance, _max_min_search, _repulsion,
- _unreversed_search) = _KERNEL["python"]
+ _unreversed_search, _speed_terms) = _KERNEL["python"]
 _kernel = "python"
 
 
@@ -2390,7 +2417,7 @@ def set_kernel(name: str) -> None:
     was built) or "python" (the reference). Both give the same decisions; "c" is faster.
     Raises ValueError for another name, or "c" where the install built no protocol._fast."""
     global _guard_search, _escape_search, _plan_clearance, _max_min_search, _repulsion
-    global _unreversed_search, _kernel
+    global _unreversed_search, _speed_terms, _kernel
     if name not in _KERNEL:
         raise ValueError(f"kernel {name!r} is not one of {', '.join(KERNELS)}")
     fns = _KERNEL[name]
@@ -2398,7 +2425,7 @@ def set_kernel(name: str) -> None:
         raise ValueError("kernel 'c' was not built at install (no C compiler found then); "
                          "reinstall with one, or use 'python'")
     (_guard_search, _escape_search, _plan_clearance, _max_min_search, _repulsion,
-     _unreversed_search) = fns
+     _unreversed_search, _speed_terms) = fns
     _kernel = name
 
 

@@ -1,8 +1,9 @@
 """protocol._fast, the compiled searches, give the pure-Python reference's results bit
-for bit: the guard, the pincer escape's plan, the plan's clearance of one move and the
-squeeze's max-min, on random inputs and on inputs built to tie; and whole simulations
-are identical on either kernel. The simulations are chaotic (a last-bit change once
-changed outcomes in multi-host tests), so "close" would not do.
+for bit: the guard, the pincer escape's plan, the plan's clearance of one move, the
+squeeze's max-min, the field's neighbour terms, the guard's view of reversals and the
+speed law's pass over the neighbours, on random inputs and on inputs built to tie; and
+whole simulations are identical on either kernel. The simulations are chaotic (a
+last-bit change once changed outcomes in multi-host tests), so "close" would not do.
 """
 
 from __future__ import annotations
@@ -62,10 +63,12 @@ def test_set_kernel_names_what_is_wrong(monkeypatch):
         assert dec.kernel() == "python"
         assert dec._guard_search is dec._guard
         assert dec._max_min_search is dec._max_min_split
+        assert dec._speed_terms is dec._speed_terms_py
     finally:
         monkeypatch.undo()
         dec.set_kernel("c")
     assert dec._escape_search is dec._fast.escape_plan
+    assert dec._speed_terms is dec._fast.speed_terms
 
 
 # --- neighbours as decide builds them: (rx, ry, d, d_eff, vx, vy, heavy, is_b, s) ---
@@ -229,6 +232,125 @@ def test_max_min_matches_the_reference_on_values_that_are_not_numbers(ups, los, 
     assert _outcome(dec._fast.max_min, ups, los, *ends) == ref
 
 
+# --- decide()'s pass over the neighbours: the speed law's bounds (24), (25) -------------
+
+_ids = st.sampled_from(["a01", "a02", "a10", "b01", "b02", "a1", "Z", "a01"])
+
+
+@st.composite
+def _neighbour(draw):
+    is_b = draw(st.booleans())
+    silent = is_b and draw(st.booleans())
+    u = draw(st.one_of(_vel, st.sampled_from([0.0, 0.005, -0.005, 0.01])))
+    return dec.Neighbour(
+        draw(_ids), draw(_coord), draw(_coord), draw(_theta), u,
+        draw(st.sampled_from([0.0, 0.05, 0.1, 0.6, 1])), is_b, draw(st.booleans()),
+        draw(st.booleans()), draw(st.sampled_from([0.1, 0.5, 1.0, 0.0, 1])),
+        draw(st.sampled_from([0.0, 0.03, 0.2])), draw(st.booleans()), silent,
+        draw(st.booleans()), draw(st.booleans()))
+
+
+@st.composite
+def _terms_case(draw):
+    nbs = draw(st.lists(_neighbour(), max_size=14))
+    at_origin = draw(st.booleans())
+    for _ in range(draw(st.integers(0, 3)) if nbs else 0):
+        nb = nbs[draw(st.integers(0, len(nbs) - 1))]
+        # ties: a duplicate, or (about an agent at the origin) a neighbour as far away
+        # elsewhere, its mirror image or its coordinates swapped
+        way = draw(st.sampled_from(["same", "mirror", "swap"] if at_origin else ["same"]))
+        nbs.append(nb if way == "same" else nb._replace(x=-nb.x) if way == "mirror"
+                   else nb._replace(x=nb.y, y=nb.x))
+    d_m = draw(st.sampled_from([P.d_m, 0.3, 0.5]))
+    d_c = d_m + draw(st.sampled_from([P.d_c - P.d_m, 0.2, 1.0]))
+    d_eps = d_m + draw(st.sampled_from([P.d_r - P.epsilon - P.d_m, 0.05, 0.6]))
+    u_max = draw(st.sampled_from([P.u_max, 0.5, 1]))
+    goal = (draw(_coord), draw(_coord))
+    theta = draw(_theta)
+    band = draw(st.one_of(st.none(), st.sets(_ids, max_size=4)))
+    hyst = 0.0 if band is None else draw(st.sampled_from([0.05, 0.2]))
+    tracks = draw(st.one_of(st.none(), st.just({}), st.just({"b01": (0.0,) * 5, "x": None})))
+    at = (0.0, 0.0) if at_origin else (draw(_coord), draw(_coord))
+    return (nbs, *at, math.cos(theta), math.sin(theta), *goal, d_m,
+            d_c, d_eps, u_max, draw(st.sampled_from([P.epsilon_i, 0.3, 1.0])),
+            draw(st.sampled_from([0.0, 0.05])), draw(st.booleans()), hyst,
+            draw(st.one_of(st.sampled_from([0.0, -0.0, u_max]), st.floats(0.0, 1.0))),
+            draw(st.one_of(st.sampled_from([0.0, -0.0, u_max]), st.floats(0.0, 1.0))),
+            d_m + draw(st.sampled_from([0.0, 0.05])) - 0.1, band, tracks)
+
+
+def _terms_bits(fn, args):
+    """fn's outcome on copies of args, every float by its bits, with what it put in the
+    copy of tracks"""
+    import copy
+
+    args = copy.deepcopy(args)
+    try:
+        out = fn(*args)
+    except (ZeroDivisionError, OverflowError, ValueError, TypeError) as e:
+        return type(e).__name__
+    geo, ups, los, *rest = out
+    new_band = rest[-1]
+    return ([_bits(tuple(g)) for g in geo], [_bits(tuple(p)) for p in ups],
+            [_bits(tuple(p)) for p in los], _bits(tuple(rest[:-1])),
+            None if new_band is None else sorted(new_band),
+            None if args[-1] is None else sorted((k, _bits(v)) for k, v in args[-1].items()))
+
+
+@settings(max_examples=2000, deadline=None)
+@given(case=_terms_case())
+def test_the_pass_over_the_neighbours_is_the_reference_bit_for_bit(case):
+    before = list(case[0])
+    ref = _terms_bits(dec._speed_terms_py, case)
+    assert _terms_bits(dec._fast.speed_terms, case) == ref
+    assert case[0] == before
+
+
+def test_the_pass_over_the_neighbours_keeps_python_s_objects():
+    """what Python passes on by reference (an id, a class-B's own position and age, its
+    flags) comes back as the same objects, what it makes as floats"""
+    b = dec.Neighbour("b01", 1, 0.4, 3.0, 0.0, 1, True, False, False, 0.5, 0.0, False, True)
+    a = dec.Neighbour("a07", -0.5, 0.3, 0.2, 0.4, 0.05, False, True, False, 1.0, 0.0, False,
+                      False, True)
+    args = ([b, a], 0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.8, 1.6, 1.0, 1.0, 0.5, 0.0, False, 0.1,
+            0.7, 0.7, 0.75, {"a07"}, {})
+    ref_tracks, c_tracks = {}, {}
+    ref = dec._speed_terms_py(*args[:-1], ref_tracks)
+    out = dec._fast.speed_terms(*args[:-1], c_tracks)
+    assert c_tracks == ref_tracks == {"b01": (1, 0.4, -0.0, 0.0, 1)}
+    assert [type(v) for v in c_tracks["b01"]] == [int, float, float, float, int]
+    assert out[15] is ref[15] == "a07"  # the smallest jammed id (jam_first)
+    assert out[21] == ref[21] == 1 and type(out[21]) is int  # the dead robot's x
+    assert out[26] == ref[26] == {"a07"}  # the new band
+    assert [type(v) for v in out[0][0]] == [type(v) for v in ref[0][0]]
+
+
+@pytest.mark.parametrize("change", [
+    {8: 0.8},  # d_c == d_m: (25)'s blend divides by zero
+    {9: 0.8},  # d_eps == d_m: (24)'s blend does
+    {5: 1e300},  # a standing silent body's squared distance from a goal overflows
+    {"theta": math.inf},  # a neighbour's heading
+    {"ids": 5},  # a jammed neighbour's id is not a str: it does not compare with one
+], ids=["d_c=d_m", "d_eps=d_m", "overflow", "heading inf", "id int"])
+def test_what_python_refuses_in_the_pass_the_compiled_kernel_refuses(change):
+    b = dec.Neighbour("b01", 0.5, 0.4, 3.0, 0.0, 0.0, True, False, False, 0.5, 0.0, False,
+                      True)
+    a = dec.Neighbour("a07", -0.5, 0.3, 0.2, 0.4, 0.05, False, True, False, 1.0, 0.0, False,
+                      False, True)
+    if "theta" in change:
+        a = a._replace(theta=change.pop("theta"))
+    if "ids" in change:
+        a = a._replace(id=change.pop("ids"))
+    args = [[b, a], 0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.8, 1.6, 1.0, 1.0, 0.5, 0.0, False, 0.0,
+            0.7, 0.7, 0.75, None, None]
+    for k, v in change.items():
+        args[k] = v
+    with pytest.raises(Exception) as e_ref:  # (whatever it is: the same type is the point)
+        dec._speed_terms_py(*args)
+    with pytest.raises(type(e_ref.value)):
+        dec._fast.speed_terms(*args)
+
+
 def test_bad_arguments_are_errors_not_crashes():
     with pytest.raises(TypeError):
         dec._fast.guard(0.0, 0.0, 0.0, [], 0.3)
@@ -252,6 +374,18 @@ def test_bad_arguments_are_errors_not_crashes():
         dec._fast.unreversed([("a",)], [(0.0,) * 7 + (False, 0.0)], {"a": (1.0, 2.0)})
     with pytest.raises(TypeError):
         dec._fast.repulsion([], 0.0)
+    terms = (0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.8, 1.6, 1.0, 1.0, 0.5, 0.0, False, 0.0, 0.7, 0.7,
+             0.75, None, None)
+    with pytest.raises(TypeError, match="Neighbours, got list"):
+        dec._fast.speed_terms([["a"] * 15], *terms)
+    with pytest.raises(ValueError, match="tuples of 15 fields"):
+        dec._fast.speed_terms([("a", 0.0)], *terms)
+    with pytest.raises(TypeError, match="expected a float, got str"):
+        dec._fast.speed_terms([("a", "x") + (0.0,) * 13], *terms)
+    with pytest.raises(TypeError):
+        dec._fast.speed_terms(5, *terms)
+    with pytest.raises(TypeError, match="takes 20 arguments"):
+        dec._fast.speed_terms([], *terms[:-1])
 
 
 class _Clearer:
@@ -290,7 +424,13 @@ def test_values_that_run_code_are_refused_not_read():
         f.unreversed([(f"a{k}",) for k in range(41)], geo, {})
     with pytest.raises(TypeError, match="expected a float"):
         f.guard(0.0, _Clearer([]), 0.1, [], 0.8, 0.05, 0.35, 1.0, 10.0)
-    assert geo and ups  # nothing was cleared: nothing was called
+    nbs = []
+    nbs += [dec.Neighbour("a1", 0.3, 0.2, 0.0, _Clearer(nbs), 0.0, False, False, False, 1.0)]
+    nbs += [dec.Neighbour("a2", 0.3, 0.2, 0.0, 0.1, 0.0, False, False, False, 1.0)] * 40
+    with pytest.raises(TypeError, match="expected a float, got _Clearer"):
+        f.speed_terms(nbs, 0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.8, 1.6, 1.0, 1.0, 0.5, 0.0, False,
+                      0.0, 0.7, 0.7, 0.75, None, None)
+    assert geo and ups and nbs  # nothing was cleared: nothing was called
 
 
 @pytest.mark.parametrize("case", [
@@ -346,7 +486,7 @@ def test_every_call_of_an_impaired_crowd_run_is_the_same_on_either_kernel(monkey
     sc = parse_scenario(tomllib.loads(to_toml("crowd-kill-205", 205, tuple(drawn),
                                                 CHANNELS["bad"])))
     names = ("_guard_search", "_escape_search", "_plan_clearance", "_max_min_search",
-             "_repulsion", "_unreversed_search")
+             "_repulsion", "_unreversed_search", "_speed_terms")
     calls = dict.fromkeys(names, 0)
     diffs = []
 
@@ -358,6 +498,8 @@ def test_every_call_of_an_impaired_crowd_run_is_the_same_on_either_kernel(monkey
             if name == "_unreversed_search":
                 r_py, r_c = (r_py, _bits(tuple(a_py[2].vel.items()))), (
                     r_c, _bits(tuple(a_c[2].vel.items())))
+            if name == "_speed_terms":
+                r_py, r_c = _terms_bits(py, args), _terms_bits(c, args)
             if r_py != r_c and len(diffs) < 5:
                 diffs.append((name, args))
             return py(*args)
@@ -406,10 +548,17 @@ def test_no_call_leaks_what_it_makes():
     nbs = [("a1",), ("b1",)]
     rev = {"a1": (0.5, 0.2, 0.54, 0.5, 0.3, -0.1, False, False, 0.5)}
     f = dec._fast
+    terms_nbs = [
+        dec.Neighbour("b01", 0.5, 0.4, 3.0, 0.0, 0.0, True, False, False, 0.5, 0.0, False,
+                      True),
+        dec.Neighbour("a07", -0.5, 0.3, 0.2, 0.4, 0.05, False, True, False, 1.0, 0.02, False,
+                      False, True)]
     # (called bare, not under pytest.raises, which keeps what it caught)
     bad = ((f.unreversed, (nbs, [(1.0,)], rev)),
            (f.max_min, ([(1.0, 0.0)], [(0.5, 0.0)], -1.0, 1.0)),
-           (f.escape_plan, ([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None)))
+           (f.escape_plan, ([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None)),
+           (f.speed_terms, (terms_nbs, 0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.8, 0.8, 1.0, 1.0, 0.5,
+                            0.0, False, 0.0, 0.7, 0.7, 0.75, None, {})))
 
     def calls():
         f.guard(0.0, 0.5, 0.1, geo, 0.8, 0.05, 0.35, P.u_max, P.omega_max)
@@ -418,6 +567,8 @@ def test_no_call_leaks_what_it_makes():
         f.max_min([(0.2, 1.0), (0.5, 2.0)], [(0.3, 1.0), (-0.1, 0.5)], -1.0, 1.0)
         f.repulsion(geo, 0.1, 0.0, 0.3, 1.25, 1.0, -2.0, 1.0, 0.5, 2.0, 0.3)
         f.unreversed(nbs, geo, rev)
+        f.speed_terms(terms_nbs, 0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.8, 1.6, 1.0, 1.0, 0.5, 0.05,
+                      True, 0.1, 0.7, 0.7, 0.75, {"a07"}, {})
         for fn, args in bad:
             try:
                 fn(*args)
