@@ -87,6 +87,7 @@ class MemNp:
     stall_out: float = 0.0  # s since the last neighbour left d_c
     home_dead: bool = False  # homing past a dead robot beside the goal (as decide)
     yield_t: float = 0.0  # s, left of stepping aside
+    aside: float = 0.0  # s, stepping aside without a break (as decide)
     escape: bool = False  # escaping a pincer of class-B
     plan: tuple | None = None  # ... the last period's plan (direction, speed), if it planned
     stale: bool = False  # stale information seen while class-B are near (plane choice)
@@ -109,6 +110,27 @@ def bump_coefficients(d_r: float, d_c: float) -> np.ndarray:
     D = (d_r - d_c) ** 3
     return np.array([-2.0 / D, 3.0 * (d_r + d_c) / D, -6.0 * d_r * d_c / D,
                      d_c * d_c * (3.0 * d_r - d_c) / D])
+
+
+ASIDE_OFF = 5.0  # s (as decide's _ASIDE_OFF)
+
+
+def out_of_the_way_np(geo, nbrs, d_c):
+    """Stepping aside for long: off a jammed neighbour's line of travel (as decide)."""
+    out = list(geo)
+    for k, (nb, (r_ki, d, de)) in enumerate(zip(nbrs, geo, strict=True)):
+        if nb.is_b or not nb.jam or de > d_c:
+            continue
+        eta_k = np.array([np.cos(nb.theta), np.sin(nb.theta)])
+        along = np.dot(r_ki, eta_k)
+        if along <= 0.0:
+            continue
+        perp = r_ki - along * eta_k
+        n = np.linalg.norm(perp)
+        if n < 1e-3 * d:
+            perp, n = np.array([-eta_k[1], eta_k[0]]), 1.0
+        out[k] = (perp * d / n, d, de)
+    return out
 
 
 def field_np(r, v, goal, nbrs, geo, p, coef, dcoef, swirl=0.0, attract=True):
@@ -430,6 +452,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.jammed = False
         mem.stall = 0.0
         mem.yield_t = 0.0
+        mem.aside = 0.0
         if mem.tracks:
             track_np(mem, nbrs, rb.escape_horizon)  # out of view: older
         if u_c == 0.0:
@@ -544,6 +567,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             mem.jam = 0.0
             mem.jammed = False
             mem.stall = 0.0
+    mem.aside = mem.aside + mem.period if yielding else 0.0
 
     bounds = []
     new_band = set()
@@ -677,7 +701,9 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         elif home:
             F, phi, phi_dot = field_np(r, u * eta, goal, [], [], p, coef, dcoef)
         else:
-            F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo, p, coef, dcoef, swirl,
+            geo_f = (out_of_the_way_np(geo, nbrs, d_c)
+                     if yielding and jammed_near and mem.aside >= ASIDE_OFF else geo)
+            F, phi, phi_dot = field_np(r, u * eta, goal, nbrs, geo_f, p, coef, dcoef, swirl,
                                        not yielding)
     else:
         back = np.cos(theta - esc) < 0.0

@@ -138,8 +138,8 @@ class Heard(NamedTuple):
 class Memory:
     """What an agent carries from one control period to the next."""
 
-    __slots__ = ("aim", "arrived", "band", "best", "detour", "detour_t", "detours", "escape",
-                 "home_dead", "in_conflict", "jam", "jammed", "n_blocked", "n_detour",
+    __slots__ = ("aim", "arrived", "aside", "band", "best", "detour", "detour_t", "detours",
+                 "escape", "home_dead", "in_conflict", "jam", "jammed", "n_blocked", "n_detour",
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
                  "n_sat_u", "n_yield", "orbit", "orbit_best", "owner", "period", "plan",
                  "returning", "seen", "stale", "stall", "stall_best", "stall_out", "stuck",
@@ -190,6 +190,7 @@ class Memory:
         self.orbit_best = math.inf
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
+        self.aside = 0.0  # s, stepping aside without a break (decide's _out_of_the_way)
         self.n_blocked = 0  # control periods waiting at a goal a silent body covers (decide)
         self.home_dead = False  # homing past a dead robot beside the goal (decide)
         # s among obstacles, with neighbours, without coming 0.1 m nearer the goal than
@@ -459,6 +460,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.jammed = False
         memory.stall = 0.0
         memory.yield_t = 0.0
+        memory.aside = 0.0
         if memory.home_dead:
             memory.home_dead = False  # the dead robot is out of view
         if obstacles:
@@ -638,7 +640,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # the one with the larger id once its jam has lasted _YIELD_JAMMED × jam_time
     # (a total order, so a knot of jammed agents cannot all wait for each other).
     # Stepping aside, the agent drives away from its neighbours (the field without
-    # its goal term) at yield_speed under the same speed law, and _YIELD_HOLD after
+    # its goal term; after _ASIDE_OFF, off the line of travel of a jammed one it stands
+    # ahead of: _out_of_the_way) at yield_speed under the same speed law, and _YIELD_HOLD after
     # the last jammed neighbour left d_c it drives back to its goal. Never with a
     # class-B within R_c: that crowd has no room to spare. (A class-A that fell silent
     # does not count, as for the swirl: a dead robot does not move, and in dense
@@ -668,6 +671,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     elif memory.yield_t > 0.0:
         memory.yield_t -= memory.period
         yielding = memory.yield_t > 0.0
+    memory.aside = memory.aside + memory.period if yielding else 0.0
     if yielding:
         # not jammed itself: stepping aside must not ask others to step aside
         memory.jam = 0.0
@@ -886,7 +890,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             # does not hold it off: on dense circle swaps at 0.3 s / 50 % µ was on for
             # nearly everyone, and the swirl never ran.
             fx, fy, phi, phi_dot = field_and_rate(
-                x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump, geo,
+                x, y, u * ct, u * st, goal, neighbours, params, obstacles, bump,
+                (_out_of_the_way(geo, neighbours, d_c)
+                 if yielding and jam_near and memory.aside >= _ASIDE_OFF else geo),
                 0.0 if true_b or mu_b or memory.jam < params.jam_time else params.swirl,
                 not yielding)
     else:
@@ -1103,6 +1109,43 @@ def _round_dead(x: float, y: float, gx: float, gy: float, bx: float, by: float,
     return tx / nt, ty / nt
 
 
+def _out_of_the_way(geo: list[tuple], neighbours: Sequence[Neighbour],
+                    d_c: float) -> list[tuple]:
+    """geo for the field of an agent that has stepped aside for _ASIDE_OFF: a jammed
+    class-A neighbour within d_c that we stand ahead of repels us off its line of
+    travel, not along it (its node moved to the foot of the perpendicular from us, at
+    the same distance; on the line itself, to its left).
+
+    Driven straight away from a jammed neighbour that was coming at it, a parked agent
+    was pushed ahead of it all the way into that neighbour's own goal, between parked
+    others, and neither got home: bench.scan swap 9608 (two blocks of 3 × 3 swapping,
+    goals 1.41 m apart in rows, each approached along its row through the parked agent
+    before it), 5 of 18 not home at 200 s in a 100 s cycle; off the line, 18 of 18.
+    From the first period, though, it pushed parked agents on a ring of goals 0.9 m
+    apart along the ring into each other's (ring 9458: 14 of 19, against 19): straight
+    away is outwards there, and the jammed one passes within 5 s (docs/protocol.md §8)."""
+    out = geo
+    for k, item in enumerate(geo):
+        nb = neighbours[k]
+        if item[7] or not nb.jam or item[3] > d_c:
+            continue
+        rx, ry, d = item[0], item[1], item[2]
+        c = math.cos(nb.theta)
+        s = math.sin(nb.theta)
+        along = rx * c + ry * s
+        if along <= 0.0:
+            continue  # behind it: away from it is out of its way
+        px = rx - along * c
+        py = ry - along * s
+        n = math.sqrt(px * px + py * py)
+        if n < 1e-3 * d:
+            px, py, n = -s, c, 1.0  # on its line: to its left
+        if out is geo:
+            out = list(geo)
+        out[k] = (px * d / n, py * d / n, *item[2:])
+    return out
+
+
 def _turn_first(theta: float, phi: float, phi_dot: float, u: float, omega: float,
                 floor: float, wide: float, k_w: float, om: float) -> tuple[float, float]:
     """decide's (u, ω) once (26) asks for more than ω_max (ours; the paper's ω is not
@@ -1235,6 +1278,10 @@ _HOME_CLEAR = 0.05  # m
 # _ORBIT_PROGRESS ϱ nearer in jam_time homes (decide); 1 m and 0.1 m at ϱ = 0.4 m.
 _ORBIT_REACH = 2.5
 _ORBIT_PROGRESS = 0.25
+# s of stepping aside without a break after which a jammed neighbour's line of travel
+# is left sideways, not along (_out_of_the_way): straight away first, since on a ring of
+# goals sideways is where the parked neighbours stand
+_ASIDE_OFF = 5.0
 _YIELD_HOLD = 1.0  # s, stepping aside lasts this long after its last reason (neighbour)
 _YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
 # m/s: a silent body sensed slower than this stands (a goal it covers is blocked: decide)

@@ -137,3 +137,37 @@ def test_the_baseline_mirrors_homing_from_d_r_after_a_push():
         assert m1.returning == m2.returning == was_home
         omegas[was_home] = d.omega
     assert omegas[True] < 0.0 < omegas[False]  # turning to the goal (φ = 0), or away (π)
+
+
+def test_the_baseline_mirrors_stepping_off_a_jammed_neighbour_s_line():
+    # Parked on its goal, a jammed class-A neighbour 1 m east heading west at it: 100
+    # calls (5 s) straight away from it, then off its line of travel, in both.
+    import math
+
+    import numpy as np
+
+    from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
+    from protocol.decision import Goal, Memory, Neighbour, decide
+    from protocol.fields import AgentBump
+    from protocol.params import Params, Robust
+
+    p, rb = Params(), Robust()
+    bump = AgentBump(p.d_r, p.d_c)
+    coef = bump_coefficients(p.d_r, p.d_c)
+    dcoef = np.polyder(coef)
+    nb = Neighbour("k", 1.0, 0.1, math.pi, 0.0, 0.0, False, False, False, p.u_max, 0.0,
+                   jam=True)
+    nbi = NbInfo("k", np.array([1.0, 0.1]), math.pi, 0.0, 0.0, False, False, False, p.u_max,
+                 name="k", jam=True)
+    m1, m2 = Memory(0.05, "p"), MemNp(period=0.05, owner="p")
+    m1.arrived = m2.arrived = True
+    omegas = []
+    for _ in range(101):
+        d = decide(0.0, 0.0, math.pi, Goal.make(0.0, 0.0, math.pi), [nb], p, rb, m1, (), bump)
+        u, w, *_ = decide_np(np.zeros(2), math.pi, make_goal(0.0, 0.0, math.pi), [nbi], p, rb,
+                             m2, coef, dcoef)
+        assert abs(d.u - u) < 1e-9 and abs(d.omega - w) < 1e-9
+        omegas.append(d.omega)
+    assert m1.aside >= 5.0 and m2.aside >= 5.0
+    # facing west, away from k: first hardly turning, then turning south, off k's line
+    assert abs(omegas[0]) < abs(omegas[-1]) and omegas[-1] > 0.0

@@ -11,6 +11,7 @@ import tomllib
 import pytest
 
 from protocol.decision import (
+    _ASIDE_OFF,
     _JAM_GRACE,
     _YIELD_JAMMED,
     Goal,
@@ -18,6 +19,7 @@ from protocol.decision import (
     Memory,
     Neighbour,
     Sensed,
+    _out_of_the_way,
     build_neighbours,
     decide,
 )
@@ -126,6 +128,48 @@ def test_a_parked_agent_steps_aside_for_a_jammed_neighbour():
     # facing k instead, the speed law does not let it close in
     toward = step([k], parked(), theta=math.atan2(0.2, 1.0))
     assert toward.u <= P.yield_speed
+
+
+def _aside_for(seconds, k, theta=math.pi):
+    m = parked()
+    m.aside = seconds - m.period  # this call adds its period
+    return step([k], m, theta=theta), m
+
+
+def test_stepping_aside_for_long_it_leaves_a_jammed_neighbour_s_line_of_travel():
+    k = nb(1.0, 0.2, jam=True)  # coming its way (heading π)
+    d, m = _aside_for(_ASIDE_OFF - 0.05, k)
+    assert d.phi == pytest.approx(math.atan2(-0.2, -1.0)) and m.aside < _ASIDE_OFF
+    # after _ASIDE_OFF without a break: k's node moved to the perpendicular's foot,
+    # off k's line, not along it
+    d, m = _aside_for(_ASIDE_OFF, k)
+    assert d.phi == pytest.approx(-math.pi / 2) and d.u == pytest.approx(P.yield_speed)
+    # behind k (k heading away, θ = 0) straight away from it is out of its way
+    d, _ = _aside_for(_ASIDE_OFF, nb(1.0, 0.2, jam=True, theta=0.0))
+    assert d.phi == pytest.approx(math.atan2(-0.2, -1.0))
+    # on k's line, to k's left (its heading π: the −y side)
+    d, _ = _aside_for(_ASIDE_OFF, nb(1.0, 0.0, jam=True))
+    assert d.phi == pytest.approx(-math.pi / 2)
+    # only a jammed class-A within d_c that we stand ahead of has its node moved
+    def geo_of(n, de=None, is_b=False):
+        rx, ry = -n.x, -n.y
+        d = math.hypot(rx, ry)
+        return (rx, ry, d, d if de is None else de, 0.0, 0.0, is_b, is_b, 0.5)
+
+    cases = [(k, geo_of(k), True), (nb(1.0, 0.2), geo_of(nb(1.0, 0.2)), False),
+             (k, geo_of(k, de=P.d_c + 0.01), False), (k, geo_of(k, is_b=True), False),
+             (nb(1.0, 0.2, jam=True, theta=0.0), geo_of(k), False)]
+    for n, g, moved in cases:
+        out = _out_of_the_way([g], [n], P.d_c)
+        assert (out[0] != g) is moved, (n, g)
+        assert out[0][2:] == g[2:] and math.hypot(*out[0][:2]) == pytest.approx(g[2])
+    # the clock: one period per call while stepping aside, cleared when it stops
+    m = parked()
+    for _ in range(3):
+        step([k], m, theta=math.pi)
+    assert m.aside == pytest.approx(3 * m.period)
+    step([], m, theta=math.pi)
+    assert m.aside == 0.0
 
 
 @functools.cache
@@ -364,8 +408,10 @@ def test_homing_not_onto_an_occupied_goal_nor_far_from_it_nor_near_a_class_b():
     # d_m ring is gone round, not pressed against)
     dead = Neighbour("k", P.d_m + 0.04, 0.0, math.pi, 0.0, 0.0, True, False, False, 0.0,
                      0.0, False, True)
-    for k in (nb(P.d_m + 0.04, 0.0, nid="k", u=0.3), nb(P.d_m + 0.04, 0.0, jam=True, nid="k"),
-              dead):
+    # (the jammed one heads away from us: ahead of it we would step off its line of
+    # travel, test_a_parked_agent_steps_aside_for_a_jammed_neighbour)
+    jammed = nb(P.d_m + 0.04, 0.0, jam=True, nid="k", theta=0.0)
+    for k in (nb(P.d_m + 0.04, 0.0, nid="k", u=0.3), jammed, dead):
         d = step([k], Memory(0.05, "i"), x=-0.2, goal=goal)
         assert d.phi == pytest.approx(field_and_rate(-0.2, 0.0, d.u, 0.0, goal, [k], P)[2])
     k = nb(0.9, 0.0, nid="k")
@@ -426,6 +472,19 @@ def test_an_agent_pushed_off_its_goal_homes_from_d_r():
     # home again: the next push starts from the same rule, nothing left over
     step(ks, m, x=0.0, goal=goal)
     assert m.arrived and not m.returning
+
+
+@pytest.mark.slow
+def test_a_parked_agent_steps_off_a_jammed_neighbour_s_way_not_along_it():
+    """bench.scan swap 9608: each goal of a row approached along the row, through the
+    agent parked at the one before it. Stepping aside straight away from the jammed
+    a04 pushed a05 ahead of it into a04's own goal, between parked agents, in a 100 s
+    cycle (13 of 18 home at 200 s)."""
+    from bench import scan
+
+    res = scan.run_one(("swap", 9608, "ideal"))
+    assert res["A"] == 18 and res["collisions"] == 0 and res["violations"] == 0
+    assert res["converged"] == 18
 
 
 @pytest.mark.slow
