@@ -448,3 +448,14 @@ def test_a_planned_escape_goes_on_while_the_way_to_the_goal_closes(monkeypatch):
     mem.escape = True
     decide(0.0, 0.0, 0.0, goal, one, p, rb, mem)
     assert not mem.escape
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known: the planned way out flips between opposite "
+                   "directions (docs/reliability.md §4.5, fresh seeds 9620-9639)")
+def test_a_pincer_whose_way_out_flips_between_opposite_directions():
+    """bench.scan circle-b 9632, ideal channel: a15 between b01 and b02, whose paths
+    converge westwards, plans by turns backing west and driving south-east, and b01
+    comes to 0.794 m. Held here so that a cure shows up (this test then XPASSes)."""
+    s = _scan("circle-b", 9632)
+    assert s["violations"] == 0 and s["collisions"] == 0

@@ -643,3 +643,17 @@ def test_a_random_class_b_crowd_where_a_parked_agent_walled_in_a_fleeing_one():
     s = simulate(random_crossing(168, n=24, n_b=6)).summary
     assert (s["collisions"], s["violations"]) == (0, 0), s["violation_pairs"]
     assert s["rules"]["step_aside"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known: a knot of pushed-off agents around goals "
+                   "0.9-1.3 m apart (docs/reliability.md §4.5, fresh seeds 9620-9639)")
+def test_a_knot_of_agents_on_each_other_s_goals_unties():
+    """bench.scan tight 9633, ideal channel: a13 parked on a21's goal, a21 beside a13's,
+    and five neighbours stepping aside for them in turn; 18 of 24 home at 250 s (all
+    24 at 0.2 s / 30 %). Held here so that a cure shows up (this test then XPASSes)."""
+    from bench import scan
+
+    res = scan.run_one(("tight", 9633, "ideal"))
+    assert res["violations"] == 0
+    assert res["converged"] == res["A"]
