@@ -88,6 +88,8 @@ class MemNp:
     home_dead: bool = False  # homing past a dead robot beside the goal (as decide)
     yield_t: float = 0.0  # s, left of stepping aside
     aside: float = 0.0  # s, stepping aside without a break (as decide)
+    aside_pin: tuple | None = None  # (where, aside then): has stepping aside moved it?
+    aside_rest: float = 0.0  # s left without stepping aside for jammed neighbours
     escape: bool = False  # escaping a pincer of class-B
     plan: tuple | None = None  # ... the last period's plan (direction, speed), if it planned
     stale: bool = False  # stale information seen while class-B are near (plane choice)
@@ -113,6 +115,7 @@ def bump_coefficients(d_r: float, d_c: float) -> np.ndarray:
 
 
 ASIDE_OFF = 5.0  # s (as decide's _ASIDE_OFF)
+PIN_TIME, PIN_MOVE, PIN_REST = 10.0, 0.1, 10.0  # s, m, s (as decide's _PIN_*)
 
 
 def out_of_the_way_np(geo, nbrs, d_c):
@@ -510,6 +513,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.best = dist_g
         mem.jam = 0.0
     u_eps = mem.u_eps if mem.u_eps is not None else u_c
+    if mem.returning and u_eps < u_c:
+        u_eps = u_c  # pushed off its goal: held no lower than u_c (as decide)
     if mem.in_conflict and not mem.arrived and not blocked:
         if dist_g < mem.best - 0.1:
             mem.best = dist_g
@@ -548,26 +553,38 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     busy_near = bool(busy)
     busy_ahead = any(np.dot(r_ki, eta) <= 0.0 for r_ki in busy)
     yielding = False
+    resting = mem.aside_rest > 0.0  # gave up stepping aside, pinned (as decide)
+    if resting:
+        mem.aside_rest -= mem.period
     if (busy_near and not b_flag and not true_b and p.yield_speed > 0.0
             and (mem.arrived or dist_g < 0.3 or blocked)):
         mem.yield_t = 1.0
         yielding = True
-        mem.jam = 0.0
-        mem.jammed = False
-        mem.stall = 0.0
     elif (mem.yield_t > 0.0 or mem.arrived or dist_g < 0.3 or blocked
             or (mem.stall >= 2.0 * p.jam_time and jammed_near and min(jammed_near) < mem.owner)):
-        if jammed_near and not true_b and p.yield_speed > 0.0:
+        if jammed_near and not resting and not true_b and p.yield_speed > 0.0:
             mem.yield_t = 1.0
             yielding = True
         elif mem.yield_t > 0.0:
             mem.yield_t -= mem.period
             yielding = mem.yield_t > 0.0
-        if yielding:
-            mem.jam = 0.0
-            mem.jammed = False
-            mem.stall = 0.0
+    if yielding:
+        # pinned: not moved PIN_MOVE in PIN_TIME of stepping aside (as decide)
+        if mem.aside == 0.0 or mem.aside_pin is None:
+            mem.aside_pin = (r.copy(), 0.0)
+        at, t_at = mem.aside_pin
+        if mem.aside + mem.period - t_at >= PIN_TIME:
+            if np.linalg.norm(r - at) < PIN_MOVE:
+                yielding = False
+                mem.yield_t = 0.0
+                mem.aside_rest = PIN_REST
+            else:
+                mem.aside_pin = (r.copy(), mem.aside + mem.period)
     mem.aside = mem.aside + mem.period if yielding else 0.0
+    if yielding:
+        mem.jam = 0.0
+        mem.jammed = False
+        mem.stall = 0.0
 
     bounds = []
     new_band = set()

@@ -138,8 +138,9 @@ class Heard(NamedTuple):
 class Memory:
     """What an agent carries from one control period to the next."""
 
-    __slots__ = ("aim", "arrived", "aside", "band", "best", "detour", "detour_t", "detours",
-                 "escape", "home_dead", "in_conflict", "jam", "jammed", "n_blocked", "n_detour",
+    __slots__ = ("aim", "arrived", "aside", "aside_pin", "aside_rest", "band", "best",
+                 "detour", "detour_t", "detours", "escape", "home_dead", "in_conflict", "jam",
+                 "jammed", "n_blocked", "n_detour",
                  "n_dropped", "n_escape", "n_guard", "n_plane", "n_sat_omega", "n_sat_safe",
                  "n_sat_u", "n_yield", "orbit", "orbit_best", "owner", "period", "plan",
                  "returning", "seen", "stale", "stall", "stall_best", "stall_out", "stuck",
@@ -191,6 +192,9 @@ class Memory:
         self.yield_t = 0.0  # s, left of stepping aside for a jammed neighbour
         self.n_yield = 0  # control periods spent stepping aside
         self.aside = 0.0  # s, stepping aside without a break (decide's _out_of_the_way)
+        # where it stood (m, m) and self.aside then (s): has stepping aside moved it?
+        self.aside_pin: tuple[float, float, float] | None = None
+        self.aside_rest = 0.0  # s left without stepping aside for jammed neighbours
         self.n_blocked = 0  # control periods waiting at a goal a silent body covers (decide)
         self.home_dead = False  # homing past a dead robot beside the goal (decide)
         # s among obstacles, with neighbours, without coming 0.1 m nearer the goal than
@@ -567,6 +571,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         u_eps = held if in_conflict and held is not None else u_c
     else:
         u_eps = _held_u_eps(x, y, neighbours, margin, inflate, memory, d_c, hyst, u_c)
+    if memory.returning and u_eps < u_c:
+        u_eps = u_c  # (held below u_c: see the conflict state below)
     reach_b = d_m + margin - params.goal_radius  # (arriving needs only goal_radius)
     band = memory.band if hyst > 0.0 else None
     # every class-B in view, as it is now (Memory.tracks: the pincer escape's plan)
@@ -629,6 +635,13 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             memory.stall += memory.period
     u_eps = memory.u_eps if memory.u_eps is not None else u_c
+    if memory.returning and u_eps < u_c:
+        # Pushed off its goal, it re-enters the conflict just past the arrival latch's
+        # 2 goal_radius, and the u_iε held from there (k_u tanh(0.05) = 0.025 m/s) kept it
+        # crawling for the rest of the conflict however far it was pushed: bench.scan
+        # tight 9633, a13 1.2 m from its goal at 0.025 m/s for 200 s. Returning, the held
+        # value is not below u_c (docs/protocol.md §12.1).
+        u_eps = u_c
 
     # --- stepping aside (our addition): make way for a jammed class-A neighbour
     # within d_c. A field (19) cannot pass between two bodies nearer than about
@@ -641,8 +654,9 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # (a total order, so a knot of jammed agents cannot all wait for each other).
     # Stepping aside, the agent drives away from its neighbours (the field without
     # its goal term; after _ASIDE_OFF, off the line of travel of a jammed one it stands
-    # ahead of: _out_of_the_way) at yield_speed under the same speed law, and _YIELD_HOLD after
-    # the last jammed neighbour left d_c it drives back to its goal. Never with a
+    # ahead of: _out_of_the_way) at yield_speed under the same speed law, and _YIELD_HOLD
+    # after the last jammed neighbour left d_c it drives back to its goal (or at once,
+    # for _PIN_REST, when stepping aside does not move it: pinned). Never with a
     # class-B within R_c: that crowd has no room to spare. (A class-A that fell silent
     # does not count, as for the swirl: a dead robot does not move, and in dense
     # crossings with a kill the others arrived more often.)
@@ -661,16 +675,36 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     # 0.3 s / 50 % + bursts: 20 of 30 home, 25 with this).
     yielding = False
     parked = memory.arrived or dist_g < _YIELD_NEAR or blocked
+    resting = memory.aside_rest > 0.0
+    if resting:
+        memory.aside_rest -= memory.period
     if not true_b and params.yield_speed > 0.0 and (
             (busy_near and parked and not n_b)
-            or (jam_near and (memory.yield_t > 0.0 or parked
-                              or (memory.stall >= _YIELD_JAMMED * params.jam_time
-                                  and jam_first < memory.owner)))):
+            or (jam_near and not resting
+                and (memory.yield_t > 0.0 or parked
+                     or (memory.stall >= _YIELD_JAMMED * params.jam_time
+                         and jam_first < memory.owner)))):
         memory.yield_t = _YIELD_HOLD
         yielding = True
     elif memory.yield_t > 0.0:
         memory.yield_t -= memory.period
         yielding = memory.yield_t > 0.0
+    if yielding:
+        # Pinned: stepping aside for _PIN_TIME has not moved it _PIN_MOVE. It cannot
+        # make way, and stepping aside keeps it off its goal and from homing: give it up
+        # for _PIN_REST (bench.scan tight 9633: a21, 0.22 m from its goal, stepped aside
+        # for a jammed a17 0.82 m off for 130 s at u = 0, pressed between a17 and two
+        # parked agents, and a17 stood jammed too; given up, a21 went home and a17 by).
+        if memory.aside == 0.0 or memory.aside_pin is None:
+            memory.aside_pin = (x, y, 0.0)
+        px_, py_, pt_ = memory.aside_pin
+        if memory.aside + memory.period - pt_ >= _PIN_TIME:
+            if (x - px_) ** 2 + (y - py_) ** 2 < _PIN_MOVE * _PIN_MOVE:
+                yielding = False
+                memory.yield_t = 0.0
+                memory.aside_rest = _PIN_REST
+            else:
+                memory.aside_pin = (x, y, memory.aside + memory.period)
     memory.aside = memory.aside + memory.period if yielding else 0.0
     if yielding:
         # not jammed itself: stepping aside must not ask others to step aside
@@ -1282,6 +1316,11 @@ _ORBIT_PROGRESS = 0.25
 # is left sideways, not along (_out_of_the_way): straight away first, since on a ring of
 # goals sideways is where the parked neighbours stand
 _ASIDE_OFF = 5.0
+# stepping aside that has not moved the agent _PIN_MOVE (m) in _PIN_TIME (s) is given up
+# for _PIN_REST (s), for jammed neighbours (decide)
+_PIN_TIME = 10.0
+_PIN_MOVE = 0.1
+_PIN_REST = 10.0
 _YIELD_HOLD = 1.0  # s, stepping aside lasts this long after its last reason (neighbour)
 _YIELD_NEAR = 0.3  # m, this near its goal an agent steps aside as if it were parked
 # m/s: a silent body sensed slower than this stands (a goal it covers is blocked: decide)

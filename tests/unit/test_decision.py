@@ -190,6 +190,28 @@ def test_u_eps_is_held_through_the_conflict():
     assert m.u_eps is None and not m.in_conflict
 
 
+def test_u_eps_of_an_agent_pushed_off_its_goal_is_not_held_below_u_c():
+    # Parked at its goal, pushed 5 cm off (past the latch's 2 goal_radius) with a
+    # neighbour 1.1 m away (within d_c, beyond d_ε: the conflict, and no bound from it):
+    # u_iε is captured there, 0.5 tanh(0.05). Pushed on to 0.8 m it is not held at
+    # that: its nominal speed is u_c (bench.scan tight 9633 crawled at 0.025 m/s).
+    goal = Goal.make(0.0, 0.0, 0.0)
+    m = Memory()
+    m.arrived = True
+    run([nb_a(1.15, 0.0, 0.0, 0.0)], x=0.05, theta=math.pi, goal=goal, memory=m)
+    assert m.returning and m.in_conflict
+    held = m.u_eps
+    assert held == pytest.approx(0.5 * math.tanh(0.05))
+    d = run([nb_a(1.9, 0.0, 0.0, 0.0)], x=0.8, theta=math.pi, goal=goal, memory=m)
+    assert m.in_conflict and m.u_eps == held  # still the value it entered with
+    assert d.u == pytest.approx(0.5 * math.tanh(0.8))
+    # never home, the same conflict holds its u_iε (test_u_eps_is_held_through_the_conflict)
+    m2 = Memory()
+    run([nb_a(1.15, 0.0, 0.0, 0.0)], x=0.05, theta=math.pi, goal=goal, memory=m2)
+    d2 = run([nb_a(1.9, 0.0, 0.0, 0.0)], x=0.8, theta=math.pi, goal=goal, memory=m2)
+    assert not m2.returning and d2.u == pytest.approx(m2.u_eps) and m2.u_eps < 0.05
+
+
 def test_hysteresis_keeps_neighbour_in_band():
     p = Params(hysteresis=0.05)
     m = Memory()

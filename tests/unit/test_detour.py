@@ -119,10 +119,15 @@ def test_no_detour_without_obstacles_with_a_class_b_in_view_or_stepping_aside():
     assert mem.n_yield > 0 and mem.n_detour == 0
 
 
-def test_stepping_aside_in_turn_does_not_restart_the_detours_clock():
+def test_stepping_aside_in_turn_does_not_restart_the_detours_clock(monkeypatch):
     """Knots of agents that take turns stepping aside for each other restart the stall
     clock with every turn (obstacle crossings with 6 obstacles: 19 of 224 agents
     stuck, no detour begun); the detour's own clock only restarts with progress."""
+    import protocol.decision as decision
+
+    # held at one pose, stepping aside here would be given up as pinned after 10 s
+    # (decide's _PIN_TIME); this is about the detour's clock, so it is not
+    monkeypatch.setattr(decision, "_PIN_TIME", math.inf)
     p, goal, obs, a06, pose = _knot()
     mem = Memory(PERIOD, "a09")  # a larger id than a06's: the id rule has it step aside
     jammed = a06._replace(jam=True)

@@ -451,11 +451,13 @@ def test_a_planned_escape_goes_on_while_the_way_to_the_goal_closes(monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: the planned way out flips between opposite "
-                   "directions (docs/reliability.md §4.5, fresh seeds 9620-9639)")
-def test_a_pincer_whose_way_out_flips_between_opposite_directions():
-    """bench.scan circle-b 9632, ideal channel: a15 between b01 and b02, whose paths
-    converge westwards, plans by turns backing west and driving south-east, and b01
-    comes to 0.794 m. Held here so that a cure shows up (this test then XPASSes)."""
-    s = _scan("circle-b", 9632)
+@pytest.mark.xfail(strict=True, reason="known: class-B pincers on the ideal channel "
+                   "(docs/reliability.md §4.5, fresh seeds 9620-9659)")
+@pytest.mark.parametrize("seed", [9632, 9649])
+def test_known_class_b_pincers_of_fresh_seeds(seed):
+    """bench.scan circle-b on the ideal channel. 9632: a15 between b01 and b02, whose
+    paths converge westwards, plans by turns backing west and driving south-east, and
+    b01 comes to 0.794 m. 9649: a07 and b03 at 0.745 m (not traced). Held here so that
+    a cure shows up (the test then XPASSes, and fails for it)."""
+    s = _scan("circle-b", seed)
     assert s["violations"] == 0 and s["collisions"] == 0

@@ -13,6 +13,8 @@ import pytest
 from protocol.decision import (
     _ASIDE_OFF,
     _JAM_GRACE,
+    _PIN_REST,
+    _PIN_TIME,
     _YIELD_JAMMED,
     Goal,
     Heard,
@@ -170,6 +172,31 @@ def test_stepping_aside_for_long_it_leaves_a_jammed_neighbour_s_line_of_travel()
     assert m.aside == pytest.approx(3 * m.period)
     step([], m, theta=math.pi)
     assert m.aside == 0.0
+
+
+def test_stepping_aside_that_does_not_move_the_agent_is_given_up_for_a_while():
+    k = nb(1.0, 0.2, jam=True)
+    m = parked()
+    calls = 0
+    while m.aside_rest == 0.0 and calls < 1000:  # held where it is: pinned
+        d = step([k], m, theta=math.pi)
+        calls += 1
+    n = round(_PIN_TIME / m.period)
+    assert calls in (n, n + 1) and m.n_yield == calls - 1
+    assert m.aside_rest == _PIN_REST and m.aside == 0.0 and m.yield_t == 0.0
+    assert d.u == 0.0  # parked, not stepping aside: it stays on its goal
+    for _ in range(round(_PIN_REST / m.period) - 1):
+        d = step([k], m, theta=math.pi)
+        assert d.u == 0.0
+    assert m.n_yield == calls - 1
+    step([k], m, theta=math.pi)
+    step([k], m, theta=math.pi)
+    assert m.n_yield == calls  # rested: it steps aside again
+    # where stepping aside moves it (1 cm a period here, k following), it goes on
+    m = parked()
+    for i in range(3 * n):
+        step([nb(1.0 - 0.01 * i, 0.2, jam=True)], m, x=-0.01 * i, theta=math.pi)
+    assert m.aside_rest == 0.0 and m.n_yield == 3 * n
 
 
 @functools.cache
@@ -646,12 +673,12 @@ def test_a_random_class_b_crowd_where_a_parked_agent_walled_in_a_fleeing_one():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: a knot of pushed-off agents around goals "
-                   "0.9-1.3 m apart (docs/reliability.md §4.5, fresh seeds 9620-9639)")
 def test_a_knot_of_agents_on_each_other_s_goals_unties():
-    """bench.scan tight 9633, ideal channel: a13 parked on a21's goal, a21 beside a13's,
-    and five neighbours stepping aside for them in turn; 18 of 24 home at 250 s (all
-    24 at 0.2 s / 30 %). Held here so that a cure shows up (this test then XPASSes)."""
+    """bench.scan tight 9633, ideal channel: a13 pushed onto a21's goal and crawling at
+    the 0.025 m/s u_iε it had re-entered the conflict with, a21 beside a13's, and later
+    a21 stepping aside at u = 0 for a jammed a17, pressed between it and two parked
+    agents; 18 of 24 home at 250 s. With the returning u_iε not below u_c, 22; with a
+    pinned stepping aside given up as well, 24."""
     from bench import scan
 
     res = scan.run_one(("tight", 9633, "ideal"))
