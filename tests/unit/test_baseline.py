@@ -139,11 +139,11 @@ def test_the_baseline_mirrors_homing_from_d_r_after_a_push():
     assert omegas[True] < 0.0 < omegas[False]  # turning to the goal (φ = 0), or away (π)
 
 
-def test_the_baseline_mirrors_stepping_off_a_jammed_neighbour_s_line():
-    # Parked on its goal, a jammed class-A neighbour 1 m east heading west at it: 100
-    # calls (5 s) straight away from it, then off its line of travel, in both.
-    import math
-
+def _side_by_side():
+    """decide() and decide_np() stepped together, the agent parked at first: each step
+    is from (x, 0, θ), to a goal at the origin, with class-A neighbours given as
+    (x, y, θ, u, jam), and must give the same control in both. Returns the step
+    function and the two memories."""
     import numpy as np
 
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
@@ -155,19 +155,31 @@ def test_the_baseline_mirrors_stepping_off_a_jammed_neighbour_s_line():
     bump = AgentBump(p.d_r, p.d_c)
     coef = bump_coefficients(p.d_r, p.d_c)
     dcoef = np.polyder(coef)
-    nb = Neighbour("k", 1.0, 0.1, math.pi, 0.0, 0.0, False, False, False, p.u_max, 0.0,
-                   jam=True)
-    nbi = NbInfo("k", np.array([1.0, 0.1]), math.pi, 0.0, 0.0, False, False, False, p.u_max,
-                 name="k", jam=True)
     m1, m2 = Memory(0.05, "p"), MemNp(period=0.05, owner="p")
     m1.arrived = m2.arrived = True
-    omegas = []
-    for _ in range(101):
-        d = decide(0.0, 0.0, math.pi, Goal.make(0.0, 0.0, math.pi), [nb], p, rb, m1, (), bump)
-        u, w, *_ = decide_np(np.zeros(2), math.pi, make_goal(0.0, 0.0, math.pi), [nbi], p, rb,
-                             m2, coef, dcoef)
+
+    def step(x, theta, goal_theta, nbs):
+        a = [Neighbour("k", kx, ky, th, u, 0.0, False, False, False, p.u_max, 0.0, jam=jam)
+             for kx, ky, th, u, jam in nbs]
+        b = [NbInfo("k", np.array([kx, ky]), th, u, 0.0, False, False, False, p.u_max,
+                    name="k", jam=jam) for kx, ky, th, u, jam in nbs]
+        d = decide(x, 0.0, theta, Goal.make(0.0, 0.0, goal_theta), a, p, rb, m1, (), bump)
+        u, w, *_ = decide_np(np.array([x, 0.0]), theta, make_goal(0.0, 0.0, goal_theta), b,
+                             p, rb, m2, coef, dcoef)
         assert abs(d.u - u) < 1e-9 and abs(d.omega - w) < 1e-9
-        omegas.append(d.omega)
+        return d
+
+    return step, m1, m2
+
+
+def test_the_baseline_mirrors_stepping_off_a_jammed_neighbour_s_line():
+    # Parked on its goal, a jammed class-A neighbour 1 m east heading west at it: 100
+    # calls (5 s) straight away from it, then off its line of travel, in both.
+    import math
+
+    step, m1, m2 = _side_by_side()
+    omegas = [step(0.0, math.pi, math.pi, [(1.0, 0.1, math.pi, 0.0, True)]).omega
+              for _ in range(101)]
     assert m1.aside >= 5.0 and m2.aside >= 5.0
     # facing west, away from k: first hardly turning, then turning south, off k's line
     assert abs(omegas[0]) < abs(omegas[-1]) and omegas[-1] > 0.0
@@ -179,42 +191,14 @@ def test_the_baseline_mirrors_giving_up_a_pinned_stepping_aside_and_the_returnin
     # conflict, then 0.8 m off: u_iε not below u_c. Both the same in the baseline.
     import math
 
-    import numpy as np
-
-    from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
-    from protocol.decision import Goal, Memory, Neighbour, decide
-    from protocol.fields import AgentBump
-    from protocol.params import Params, Robust
-
-    p, rb = Params(), Robust()
-    bump = AgentBump(p.d_r, p.d_c)
-    coef = bump_coefficients(p.d_r, p.d_c)
-    dcoef = np.polyder(coef)
-    nb = Neighbour("k", 1.0, 0.1, math.pi, 0.0, 0.0, False, False, False, p.u_max, 0.0,
-                   jam=True)
-    nbi = NbInfo("k", np.array([1.0, 0.1]), math.pi, 0.0, 0.0, False, False, False, p.u_max,
-                 name="k", jam=True)
-    m1, m2 = Memory(0.05, "p"), MemNp(period=0.05, owner="p")
-    m1.arrived = m2.arrived = True
+    step, m1, m2 = _side_by_side()
     for _ in range(420):
-        d = decide(0.0, 0.0, math.pi, Goal.make(0.0, 0.0, math.pi), [nb], p, rb, m1, (), bump)
-        u, w, *_ = decide_np(np.zeros(2), math.pi, make_goal(0.0, 0.0, math.pi), [nbi], p, rb,
-                             m2, coef, dcoef)
-        assert abs(d.u - u) < 1e-9 and abs(d.omega - w) < 1e-9
+        step(0.0, math.pi, math.pi, [(1.0, 0.1, math.pi, 0.0, True)])
         assert (m1.aside_rest > 0.0) == (m2.aside_rest > 0.0)
     assert 200 <= m1.n_yield <= 240  # 10 s stepping aside, 10 s resting, then again
 
-    def nbs(x):
-        return ([Neighbour("k", x, 0.0, 0.0, 0.0, 0.0, False, False, False, p.u_max, 0.0)],
-                [NbInfo("k", np.array([x, 0.0]), 0.0, 0.0, 0.0, False, False, False, p.u_max,
-                        name="k")])
-
-    m1, m2 = Memory(0.05, "p"), MemNp(period=0.05, owner="p")
-    m1.arrived = m2.arrived = True
-    for x, kx in ((0.05, 1.15), (0.8, 1.9)):
-        a, b = nbs(kx)
-        d = decide(x, 0.0, math.pi, Goal.make(0.0, 0.0, 0.0), a, p, rb, m1, (), bump)
-        u, w, *_ = decide_np(np.array([x, 0.0]), math.pi, make_goal(0.0, 0.0, 0.0), b, p, rb,
-                             m2, coef, dcoef)
-        assert abs(d.u - u) < 1e-9 and abs(d.omega - w) < 1e-9
+    step, m1, m2 = _side_by_side()
+    step(0.05, math.pi, 0.0, [(1.15, 0.0, 0.0, 0.0, False)])
+    d = step(0.8, math.pi, 0.0, [(1.9, 0.0, 0.0, 0.0, False)])
+    assert m1.returning and m2.returning
     assert abs(d.u - 0.5 * math.tanh(0.8)) < 1e-12
