@@ -513,7 +513,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
         mem.best = dist_g
         mem.jam = 0.0
     u_eps = mem.u_eps if mem.u_eps is not None else u_c
-    if mem.returning and u_eps < u_c:
+    if mem.returning and u_eps < u_c and not true_b:
         u_eps = u_c  # pushed off its goal: held no lower than u_c (as decide)
     if mem.in_conflict and not mem.arrived and not blocked:
         if dist_g < mem.best - 0.1:

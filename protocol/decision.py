@@ -571,7 +571,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         u_eps = held if in_conflict and held is not None else u_c
     else:
         u_eps = _held_u_eps(x, y, neighbours, margin, inflate, memory, d_c, hyst, u_c)
-    if memory.returning and u_eps < u_c:
+    if memory.returning and u_eps < u_c and not any(nb[6] and not nb[12] for nb in neighbours):
         u_eps = u_c  # (held below u_c: see the conflict state below)
     reach_b = d_m + margin - params.goal_radius  # (arriving needs only goal_radius)
     band = memory.band if hyst > 0.0 else None
@@ -635,12 +635,15 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         else:
             memory.stall += memory.period
     u_eps = memory.u_eps if memory.u_eps is not None else u_c
-    if memory.returning and u_eps < u_c:
+    if memory.returning and u_eps < u_c and not true_b:
         # Pushed off its goal, it re-enters the conflict just past the arrival latch's
         # 2 goal_radius, and the u_iε held from there (k_u tanh(0.05) = 0.025 m/s) kept it
         # crawling for the rest of the conflict however far it was pushed: bench.scan
         # tight 9633, a13 1.2 m from its goal at 0.025 m/s for 200 s. Returning, the held
-        # value is not below u_c (docs/protocol.md §12.1).
+        # value is not below u_c (docs/protocol.md §12.1). Not with a class-B in view:
+        # in crowd-many-b 9676 a01, returning at u_c instead of 0.021 m/s among circling
+        # class-B, ran into a pincer of three of them (0.68 m; 0.87 m held). A silent
+        # class-A is none here (lossy links, dead robots: the floor helped there too).
         u_eps = u_c
 
     # --- stepping aside (our addition): make way for a jammed class-A neighbour

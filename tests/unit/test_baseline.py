@@ -142,8 +142,9 @@ def test_the_baseline_mirrors_homing_from_d_r_after_a_push():
 def _side_by_side():
     """decide() and decide_np() stepped together, the agent parked at first: each step
     is from (x, 0, θ), to a goal at the origin, with class-A neighbours given as
-    (x, y, θ, u, jam), and must give the same control in both. Returns the step
-    function and the two memories."""
+    (x, y, θ, u, jam) and class-B ones as (x, y, θ, u) (silent class-A with
+    ``silent``), and must give the same control in both. Returns the step function
+    and the two memories."""
     import numpy as np
 
     from bench.numpy_baseline import MemNp, NbInfo, bump_coefficients, decide_np, make_goal
@@ -158,11 +159,15 @@ def _side_by_side():
     m1, m2 = Memory(0.05, "p"), MemNp(period=0.05, owner="p")
     m1.arrived = m2.arrived = True
 
-    def step(x, theta, goal_theta, nbs):
+    def step(x, theta, goal_theta, nbs, class_b=(), silent=False):
         a = [Neighbour("k", kx, ky, th, u, 0.0, False, False, False, p.u_max, 0.0, jam=jam)
              for kx, ky, th, u, jam in nbs]
         b = [NbInfo("k", np.array([kx, ky]), th, u, 0.0, False, False, False, p.u_max,
                     name="k", jam=jam) for kx, ky, th, u, jam in nbs]
+        a += [Neighbour("o", kx, ky, th, u, 0.0, True, False, False, 0.3, silent=silent)
+              for kx, ky, th, u in class_b]
+        b += [NbInfo("o", np.array([kx, ky]), th, u, 0.0, True, False, False, 0.3, name="o",
+                     silent=silent) for kx, ky, th, u in class_b]
         d = decide(x, 0.0, theta, Goal.make(0.0, 0.0, goal_theta), a, p, rb, m1, (), bump)
         u, w, *_ = decide_np(np.array([x, 0.0]), theta, make_goal(0.0, 0.0, goal_theta), b,
                              p, rb, m2, coef, dcoef)
@@ -201,4 +206,15 @@ def test_the_baseline_mirrors_giving_up_a_pinned_stepping_aside_and_the_returnin
     step(0.05, math.pi, 0.0, [(1.15, 0.0, 0.0, 0.0, False)])
     d = step(0.8, math.pi, 0.0, [(1.9, 0.0, 0.0, 0.0, False)])
     assert m1.returning and m2.returning
+    assert abs(d.u - 0.5 * math.tanh(0.8)) < 1e-12
+    # ... but not with a class-B in view
+    step, m1, m2 = _side_by_side()
+    step(0.05, math.pi, 0.0, [(1.15, 0.0, 0.0, 0.0, False)])
+    d = step(0.8, math.pi, 0.0, [(1.9, 0.0, 0.0, 0.0, False)], [(0.8, -1.22, 0.0, 0.0)])
+    assert abs(d.u - 0.5 * math.tanh(0.05)) < 1e-12
+    # ... where a silent class-A is no class-B
+    step, m1, m2 = _side_by_side()
+    step(0.05, math.pi, 0.0, [(1.15, 0.0, 0.0, 0.0, False)])
+    d = step(0.8, math.pi, 0.0, [(1.9, 0.0, 0.0, 0.0, False)], [(0.8, -1.22, 0.0, 0.0)],
+             silent=True)
     assert abs(d.u - 0.5 * math.tanh(0.8)) < 1e-12

@@ -205,6 +205,22 @@ def test_u_eps_of_an_agent_pushed_off_its_goal_is_not_held_below_u_c():
     d = run([nb_a(1.9, 0.0, 0.0, 0.0)], x=0.8, theta=math.pi, goal=goal, memory=m)
     assert m.in_conflict and m.u_eps == held  # still the value it entered with
     assert d.u == pytest.approx(0.5 * math.tanh(0.8))
+    # with a class-B in view the held value stands (among circling class-B, returning
+    # faster ran an agent into a pincer: bench.scan crowd-many-b 9676)
+    m3 = Memory()
+    m3.arrived = True
+    run([nb_a(1.15, 0.0, 0.0, 0.0)], x=0.05, theta=math.pi, goal=goal, memory=m3)
+    d3 = run([nb_a(1.9, 0.0, 0.0, 0.0), nb_b(0.8, -1.22, 0.0, u=0.0)], x=0.8, theta=math.pi,
+             goal=goal, memory=m3)
+    assert m3.returning and d3.u == pytest.approx(held)
+    # a silent class-A (a lossy link, a dead robot) is no class-B for this
+    m4 = Memory()
+    m4.arrived = True
+    run([nb_a(1.15, 0.0, 0.0, 0.0)], x=0.05, theta=math.pi, goal=goal, memory=m4)
+    silent = Neighbour("s", 0.8, -1.22, 0.0, 0.0, 0.0, True, False, False, P.u_max, 0.0,
+                       silent=True)
+    d4 = run([nb_a(1.9, 0.0, 0.0, 0.0), silent], x=0.8, theta=math.pi, goal=goal, memory=m4)
+    assert d4.u == pytest.approx(0.5 * math.tanh(0.8))
     # never home, the same conflict holds its u_iε (test_u_eps_is_held_through_the_conflict)
     m2 = Memory()
     run([nb_a(1.15, 0.0, 0.0, 0.0)], x=0.05, theta=math.pi, goal=goal, memory=m2)

@@ -461,3 +461,14 @@ def test_known_class_b_pincers_of_fresh_seeds(seed):
     a cure shows up (the test then XPASSes, and fails for it)."""
     s = _scan("circle-b", seed)
     assert s["violations"] == 0 and s["collisions"] == 0
+
+
+@pytest.mark.slow
+def test_a_returning_agent_among_class_b_keeps_its_held_conflict_speed():
+    """bench.scan crowd-many-b 9676, ideal channel: with a pushed-off agent's u_iε
+    floored at u_c under class-B too, a01 returned at u_c instead of 0.021 m/s among
+    eight circling class-B and ran into a pincer of three of them (0.68 m). The floor
+    is off with a class-B in view (docs/protocol.md §12.1)."""
+    s = _scan("crowd-many-b", 9676)
+    assert s["violations"] == 0 and s["collisions"] == 0
+    assert s["min_distance"]["AB"] > 0.85
