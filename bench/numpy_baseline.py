@@ -313,7 +313,7 @@ def escape_plan_np(nbrs, geo, theta, p, horizon, margin=0.0):
     """The pincer escape's plan (as decide's _escape_plan): of 36 directions × {1, ½}
     u_max, each a turn in place at ω_max (the nearer way round, forwards or backwards)
     and then straight on, the one with the largest nearest approach minus d_m to every
-    neighbour at its velocity (class-B over ``horizon``, class-A over 1 s; capped at
+    neighbour at its velocity (class-B over ``horizon``, class-A over 0.8 s; capped at
     0.3 m), then the faster, the less turning, the first: (direction, speed)."""
     best_key, best = (-np.inf, 0.0, 0.0), (theta, 0.0)
     for k in range(36):
@@ -336,7 +336,7 @@ def plan_clear_np(nbrs, geo, theta, a, sp, p, horizon, margin=0.0):
         return 0.3, turn
     R = np.array([r for r, _d, _de in geo])  # (N, 2): r_i − r_k
     V = np.array([nb.u * np.array([np.cos(nb.theta), np.sin(nb.theta)]) for nb in nbrs])
-    T_end = np.array([horizon if nb.is_b else 1.0 for nb in nbrs])
+    T_end = np.array([horizon if nb.is_b else 0.8 for nb in nbrs])
     ww = np.sum(V * V, axis=1)
     t1 = np.minimum(turn, T_end)
     # standing while it turns: r moves at −v_k

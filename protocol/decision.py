@@ -1345,8 +1345,16 @@ _GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI 
 
 # the pincer escape's plan (_escape_plan): class-A are predicted over this long (s): they
 # react; the clearance that counts as enough (m); the heading error (rad) from which it
-# drives
-_PLAN_A_HORIZON = 1.0
+# drives. 0.8 s, not 1 s: held to their velocity for 1 s, the class-A a pincer pressed an
+# agent against ruled out every way out (the best planned clearance stayed 0.02-0.08 m
+# below d_m), and the plan flipped between opposite ways until the class-B hit
+# (bench.scan circle-b 9704, a12, 24.8-25.4 s), while the class-A backed off as (24)
+# has them do. Runs touching, of 1906 with class-B (fresh scan seeds on three channels,
+# the perturbed paper-20-classB and random crowds this escape was tuned on, the fault
+# sweep): 7 -> 4, two of them new. A change of course with fewer runs on the wrong
+# side, not a cure: 0.75 s did as well but broke the fault sweep's kill run, 0.5 and
+# 0.25 s broke more (docs/reliability.md §2, "the plan lets class-A react")
+_PLAN_A_HORIZON = 0.8
 _PLAN_ENOUGH = 0.3
 _PLAN_ALIGN = 0.35
 _GRID36 = tuple((_TWO_PI * k / 36, math.cos(_TWO_PI * k / 36), math.sin(_TWO_PI * k / 36))
@@ -1360,7 +1368,7 @@ def _escape_plan(geo: Sequence[tuple], theta: float, u_max: float, omega_max: fl
     speed, m/s). Each of 36 directions × {½, 1} u_max is predicted as a turn in place at
     ω_max (forwards or backwards, whichever turns less) and then straight on, every
     neighbour at its known velocity: class-B over ``horizon``, class-A over
-    _PLAN_A_HORIZON. The largest nearest approach minus d_m wins (capped at
+    _PLAN_A_HORIZON (0.8 s). The largest nearest approach minus d_m wins (capped at
     _PLAN_ENOUGH), then the faster, then the less turning, then the first.
 
     Why: the opening-rate heading (_escape_heading) looks at the rates now, and class-B

@@ -170,7 +170,7 @@ class Robust:
     # s, > 0: the pincer escape plans its way out. Of 36 directions × {½, 1} u_max, each
     # reached by turning in place and then driving straight, it takes the one whose
     # nearest approach to every class-B over this horizon (at their sensed velocities;
-    # class-A over 1 s) is the largest, the fastest and least turning among equals, and
+    # class-A over 0.8 s) is the largest, the fastest and least turning among equals, and
     # drives it at its speed. The class-B scored include those sensed in the last this
     # many s and out of view now (Memory.tracks). 0 = the heading that opens the
     # distances fastest, at the speed law's speed (docs/reliability.md §2, the pincer

@@ -450,16 +450,72 @@ def test_a_planned_escape_goes_on_while_the_way_to_the_goal_closes(monkeypatch):
     assert not mem.escape
 
 
+@pytest.fixture
+def class_a_horizon():
+    """Set the plan's class-A horizon (_PLAN_A_HORIZON, s) in both kernels; restored after."""
+    def configure():
+        if dec._fast is not None:
+            dec._fast.configure(dec._GUARD_OK, dec._GUARD_ENOUGH, dec._PLAN_ENOUGH,
+                                dec._PLAN_A_HORIZON, dec._TWO_PI, dec.TINY, dec._GRID36,
+                                dec._STANDING, dec._CLOSING)
+
+    old = dec._PLAN_A_HORIZON
+
+    def set_to(value):
+        dec._PLAN_A_HORIZON = value
+        configure()
+
+    yield set_to
+    set_to(old)
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: class-B pincers on the ideal channel "
-                   "(docs/reliability.md §4.5, fresh seeds 9620-9659)")
-@pytest.mark.parametrize("seed", [9632, 9649])
-def test_known_class_b_pincers_of_fresh_seeds(seed):
-    """bench.scan circle-b on the ideal channel. 9632: a15 between b01 and b02, whose
-    paths converge westwards, plans by turns backing west and driving south-east, and
-    b01 comes to 0.794 m. 9649: a07 and b03 at 0.745 m (not traced). Held here so that
-    a cure shows up (the test then XPASSes, and fails for it)."""
-    s = _scan("circle-b", seed)
+@pytest.mark.parametrize(("seed", "channel"), [(9632, "ideal"), (9704, "ideal"),
+                                               (9737, "ideal"), (9748, "mid")])
+def test_the_plan_lets_class_a_react(class_a_horizon, seed, channel):
+    """bench.scan circle-b, fresh seeds. Holding the class-A pressing on an agent to
+    their velocity for 1 s, the plan ruled out every way out (9704: a12's best planned
+    clearance 0.02-0.08 m below d_m from 24.8 s, the plan flipping between 50° and 170°)
+    while they backed off as (24) has them do, and a class-B hit (0.79-0.80 m); over
+    0.8 s it gets out (docs/reliability.md §2, "the plan lets class-A react")."""
+    assert dec._PLAN_A_HORIZON == 0.8
+    s = _scan("circle-b", seed, channel=channel)
+    assert s["violations"] == 0 and s["collisions"] == 0
+    assert s["converged"] == s["agents"]["A"]
+    class_a_horizon(1.0)
+    before = _scan("circle-b", seed, channel=channel)
+    assert before["collisions"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known: class-B pincers (docs/reliability.md §2 and "
+                   "§4.5, fresh seeds 9620-9779)")
+@pytest.mark.parametrize(("seed", "channel"), [(9649, "ideal"), (9721, "ideal"), (9727, "mid")])
+def test_known_class_b_pincers_of_fresh_seeds(seed, channel):
+    """bench.scan circle-b. 9649, ideal channel: a single class-B, b03, drives at 0.35
+    m/s into a07, boxed in by three class-A 0.85-0.95 m off, 1.2 s after coming into
+    view (R_c = 1.25 m); one class-B is not a pincer for the escape, and the guard's
+    grid of constant (u, ω) finds nothing better than 0.745 m, though a search over
+    sequences of them, against the paths the others took, keeps 0.84 m from 27.9 s.
+    9721 (ideal; clean with the class-A horizon at 1 s) and 9727 (0.2 s / 30 %, 0.785
+    m): not traced. Held here so that a cure shows up (the test then XPASSes, and
+    fails for it)."""
+    s = _scan("circle-b", seed, channel=channel)
+    assert s["violations"] == 0 and s["collisions"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known: tipped by the class-A horizon of 0.8 s "
+                   "(docs/reliability.md §2)")
+def test_known_pincer_of_a_perturbed_paper_20_classb():
+    """Perturbed paper-20-classB 40 at 0.2 s / 0.05 s / 30 %: clean with the plan's
+    class-A horizon at 1 s, a class-B at 0.795 m at 0.8 s (not traced)."""
+    from protocol.scenario import load_scenario
+    from tests.support.gen import perturbed_starts
+
+    sc = load_scenario("paper-20-classB", ["channel.delay=0.2", "channel.jitter=0.05",
+                                           "channel.loss=0.3"])
+    s = simulate(perturbed_starts(sc, 40)).summary
     assert s["violations"] == 0 and s["collisions"] == 0
 
 
