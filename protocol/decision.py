@@ -1349,11 +1349,12 @@ _GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI 
 # agent against ruled out every way out (the best planned clearance stayed 0.02-0.08 m
 # below d_m), and the plan flipped between opposite ways until the class-B hit
 # (bench.scan circle-b 9704, a12, 24.8-25.4 s), while the class-A backed off as (24)
-# has them do. Runs touching, of 1906 with class-B (fresh scan seeds on three channels,
+# has them do. Runs touching, of 2614 with class-B (fresh scan seeds on three channels,
 # the perturbed paper-20-classB and random crowds this escape was tuned on, the fault
-# sweep): 7 -> 4, two of them new. A change of course with fewer runs on the wrong
-# side, not a cure: 0.75 s did as well but broke the fault sweep's kill run, 0.5 and
-# 0.25 s broke more (docs/reliability.md §2, "the plan lets class-A react")
+# sweep): 10 -> 6, two of them new, and one agent herded off (never before). A change
+# of course with fewer runs on the wrong side, not a cure: 0.75 s did as well but broke
+# the fault sweep's kill run, 0.5 and 0.25 s broke more (docs/reliability.md §2, "the
+# plan lets class-A react")
 _PLAN_A_HORIZON = 0.8
 _PLAN_ENOUGH = 0.3
 _PLAN_ALIGN = 0.35

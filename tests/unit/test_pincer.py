@@ -497,11 +497,27 @@ def test_known_class_b_pincers_of_fresh_seeds(seed, channel):
     view (R_c = 1.25 m); one class-B is not a pincer for the escape, and the guard's
     grid of constant (u, ω) finds nothing better than 0.745 m, though a search over
     sequences of them, against the paths the others took, keeps 0.84 m from 27.9 s.
-    9721 (ideal; clean with the class-A horizon at 1 s) and 9727 (0.2 s / 30 %, 0.785
-    m): not traced. Held here so that a cure shows up (the test then XPASSes, and
+    9721 (ideal; clean with the class-A horizon at 1 s): a08 between b03 and b02,
+    closing on it from either side, the plan flipping between north and south every
+    period or two from 32.4 s (the known flip, docs/reliability.md §4.5), to 0.792 m.
+    9727 (0.2 s / 30 %, 0.785 m): not traced. Held here so that a cure shows up (the test then XPASSes, and
     fails for it)."""
     s = _scan("circle-b", seed, channel=channel)
     assert s["violations"] == 0 and s["collisions"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known: herded ahead of class-B (docs/reliability.md §2)")
+def test_known_agent_herded_ahead_of_two_class_b():
+    """bench.scan circle-b 9824, ideal channel: from 35 s a10 stays 1.1 m ahead of b02
+    (0.37 m/s, with b03 at 0.36 m/s beside it on a parallel line, its goal behind them),
+    steered by the plane choice and the field, not escaping, and is driven 35 m from its
+    goal before it turns back at 105 s; 18 m short at 150 s. Home with the plan's class-A
+    horizon at 1 s (the run takes another course from 20 s); the only agent of 1748
+    class-B scan runs at 0.8 s that never arrived, none at 1 s."""
+    s = _scan("circle-b", 9824)
+    assert s["violations"] == 0 and s["collisions"] == 0
+    assert s["converged"] == s["agents"]["A"]
 
 
 @pytest.mark.slow
