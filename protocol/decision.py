@@ -2477,9 +2477,16 @@ try:
     from protocol import _fast
 except ImportError:  # built without a C compiler: the reference alone
     _fast = None
-else:
-    _fast.configure(_GUARD_OK, _GUARD_ENOUGH, _PLAN_ENOUGH, _PLAN_A_HORIZON, _TWO_PI, TINY,
-                    _GRID36, _STANDING, _CLOSING)
+
+
+def _configure_fast() -> None:
+    """Hand the searches' constants to protocol._fast (again after a test changes one)."""
+    if _fast is not None:
+        _fast.configure(_GUARD_OK, _GUARD_ENOUGH, _PLAN_ENOUGH, _PLAN_A_HORIZON, _TWO_PI, TINY,
+                        _GRID36, _STANDING, _CLOSING)
+
+
+_configure_fast()
 
 
 def _guard_c(theta: float, u: float, omega: float, geo: Sequence[tuple], params: Params,

@@ -453,17 +453,11 @@ def test_a_planned_escape_goes_on_while_the_way_to_the_goal_closes(monkeypatch):
 @pytest.fixture
 def class_a_horizon():
     """Set the plan's class-A horizon (_PLAN_A_HORIZON, s) in both kernels; restored after."""
-    def configure():
-        if dec._fast is not None:
-            dec._fast.configure(dec._GUARD_OK, dec._GUARD_ENOUGH, dec._PLAN_ENOUGH,
-                                dec._PLAN_A_HORIZON, dec._TWO_PI, dec.TINY, dec._GRID36,
-                                dec._STANDING, dec._CLOSING)
-
     old = dec._PLAN_A_HORIZON
 
     def set_to(value):
         dec._PLAN_A_HORIZON = value
-        configure()
+        dec._configure_fast()
 
     yield set_to
     set_to(old)
@@ -500,8 +494,8 @@ def test_known_class_b_pincers_of_fresh_seeds(seed, channel):
     9721 (ideal; clean with the class-A horizon at 1 s): a08 between b03 and b02,
     closing on it from either side, the plan flipping between north and south every
     period or two from 32.4 s (the known flip, docs/reliability.md §4.5), to 0.792 m.
-    9727 (0.2 s / 30 %, 0.785 m): not traced. Held here so that a cure shows up (the test then XPASSes, and
-    fails for it)."""
+    9727 (0.2 s / 30 %, 0.785 m): not traced. Held here so that a cure shows up (the
+    test then XPASSes, and fails for it)."""
     s = _scan("circle-b", seed, channel=channel)
     assert s["violations"] == 0 and s["collisions"] == 0
 
