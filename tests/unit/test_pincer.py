@@ -504,9 +504,12 @@ def test_known_class_b_pincers_of_fresh_seeds(seed, channel):
 @pytest.mark.xfail(strict=True, reason="known: herded ahead of class-B (docs/reliability.md §2)")
 def test_known_agent_herded_ahead_of_two_class_b():
     """bench.scan circle-b 9824, ideal channel: from 35 s a10 stays 1.1 m ahead of b02
-    (0.37 m/s, with b03 at 0.36 m/s beside it on a parallel line, its goal behind them),
-    steered by the plane choice and the field, not escaping, and is driven 35 m from its
-    goal before it turns back at 105 s; 18 m short at 150 s. Home with the plan's class-A
+    (0.37 m/s, with b03 at 0.36 m/s beside it on a parallel line, its goal behind them)
+    and is driven 35 m from its goal before it turns back at 105 s; 18 m short at 150 s.
+    Steered by the plane choice (952 of its periods in 35-105 s) and the pincer escape
+    (391), whose plan backs it straight away ahead of them each time it turns for its
+    goal: among ways out with enough clearance, straight back is the fastest and the
+    least turning. Home with the plan's class-A
     horizon at 1 s (the run takes another course from 20 s); the only agent of 1748
     class-B scan runs at 0.8 s that never arrived, none at 1 s."""
     s = _scan("circle-b", 9824)
