@@ -309,18 +309,21 @@ def with_tracks_np(mem, nbrs, geo, r, sense):
     return nbrs, geo
 
 
-def escape_plan_np(nbrs, geo, theta, p, horizon, margin=0.0):
+def escape_plan_np(nbrs, geo, theta, p, horizon, margin=0.0, g=None):
     """The pincer escape's plan (as decide's _escape_plan): of 36 directions × {1, ½}
     u_max, each a turn in place at ω_max (the nearer way round, forwards or backwards)
     and then straight on, the one with the largest nearest approach minus d_m to every
     neighbour at its velocity (class-B over ``horizon``, class-A over 0.8 s; capped at
-    0.3 m), then the faster, the less turning, the first: (direction, speed)."""
-    best_key, best = (-np.inf, 0.0, 0.0), (theta, 0.0)
+    0.3 m), then the faster, then one that does not turn its back on the goal (``g``,
+    its unit vector), then the less turning, then the first: (direction, speed)."""
+    g = np.zeros(2) if g is None else g
+    best_key, best = (-np.inf, 0.0, 0.0, 0.0), (theta, 0.0)
     for k in range(36):
         a = 2.0 * np.pi * k / 36
+        fwd = 0.0 if np.cos(a) * g[0] + np.sin(a) * g[1] < 0.0 else 1.0
         for sp in (p.u_max, 0.5 * p.u_max):
             clear, turn = plan_clear_np(nbrs, geo, theta, a, sp, p, horizon, margin)
-            key = (clear, sp, -turn)
+            key = (clear, sp, fwd, -turn)
             if key > best_key:
                 best_key, best = key, (a, sp)
     return best
@@ -671,7 +674,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if not (mem.escape and going):
         esc = None
     elif rb.escape_horizon > 0.0:
-        esc, plan = escape_plan_np(tn, tg, theta, p, rb.escape_horizon, rb.margin)
+        g = -delta / dist_g if dist_g > 0.0 else np.zeros(2)
+        esc, plan = escape_plan_np(tn, tg, theta, p, rb.escape_horizon, rb.margin, g)
     else:
         esc = escape_np(nbrs, geo, p)
     mem.plan = None if plan is None else (esc, plan)

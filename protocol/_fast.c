@@ -513,7 +513,7 @@ plan_clear(Threat *th, Py_ssize_t n, double turn, double vx, double vy, double d
 static int
 key_greater(const double *a, const double *b)
 {
-    for (int k = 0; k < 3; k++) {
+    for (int k = 0; k < 4; k++) {
         if (a[k] != b[k]) {
             return a[k] > b[k];
         }
@@ -533,18 +533,28 @@ turn_to(double a, double theta, double omega_max)
     return (e < M_PI - e ? e : M_PI - e) / omega_max;
 }
 
+/* 1 where grid direction k does not turn its back on the goal (unit vector g), else 0:
+   _escape_plan's fwd */
+static double
+forward_of(int k, double gx, double gy)
+{
+    return GRID_C[k] * gx + GRID_S[k] * gy < 0.0 ? 0.0 : 1.0;
+}
+
 PyDoc_STRVAR(escape_plan_doc,
-"escape_plan(geo, theta, u_max, omega_max, d_m, horizon, seed) -> (a, sp)\n\n"
+"escape_plan(geo, theta, u_max, omega_max, d_m, horizon, seed, gx, gy) -> (a, sp)\n\n"
 "protocol.decision._escape_plan: the same result.");
 
 static PyObject *
 py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    double v[6];
-    if (entry("escape_plan", nargs, 7) < 0 || args_double(args, 1, 6, v) < 0) {
+    double v[6], g[9];
+    if (entry("escape_plan", nargs, 9) < 0 || args_double(args, 1, 6, v) < 0
+            || args_double(args, 7, 9, g) < 0) {
         return NULL;
     }
     double theta = v[1], u_max = v[2], omega_max = v[3], d_m = v[4], horizon = v[5];
+    double gx = g[7], gy = g[8];
     if (omega_max == 0.0) {
         PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
         return NULL;
@@ -577,11 +587,11 @@ py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (n < 0) {
         return NULL;
     }
-    double best_key[3] = {-INFINITY, 0.0, 0.0};
+    double best_key[4] = {-INFINITY, 0.0, 0.0, 0.0};
     double best_a = theta, best_sp = 0.0;
     double bound = -INFINITY;
     int have_seed_key = 0;
-    double seed_key[3] = {0.0, 0.0, 0.0};
+    double seed_key[4] = {0.0, 0.0, 0.0, 0.0};
     if (has_seed && isfinite(sa_) && fabs(sa_) < 1e12) {
         /* round(sa_ / 2π * 36) % 36, Python's round half to even and its modulo */
         double r = nearbyint(sa_ / TWO_PI * 36);
@@ -599,7 +609,8 @@ py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
                                -INFINITY);
             seed_key[0] = bound;
             seed_key[1] = ssp;
-            seed_key[2] = -turn;
+            seed_key[2] = forward_of((int)k, gx, gy);
+            seed_key[3] = -turn;
             have_seed_key = 1;
         }
     }
@@ -611,20 +622,23 @@ py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             PyMem_Free(th);
             return NULL;
         }
+        double fwd = forward_of(k, gx, gy);
         for (int s = 0; s < 2; s++) {
             double sp = sps[s];
             if (best_key[0] >= PLAN_ENOUGH && (sp < best_key[1] || (
-                    sp == best_key[1] && -turn <= best_key[2]))) {
+                    sp == best_key[1] && (fwd < best_key[2] || (
+                        fwd == best_key[2] && -turn <= best_key[3]))))) {
                 continue;
             }
             if (have_seed_key && bound >= PLAN_ENOUGH && (
-                    sp < seed_key[1] || (sp == seed_key[1] && -turn < seed_key[2]))) {
+                    sp < seed_key[1] || (sp == seed_key[1] && (fwd < seed_key[2] || (
+                        fwd == seed_key[2] && -turn < seed_key[3]))))) {
                 continue;
             }
             double stop = best_key[0] > bound ? best_key[0] : bound;
             double least = plan_clear(th, n, turn, sp * GRID_C[k], sp * GRID_S[k], d_m,
                                       stop);
-            double key[3] = {least, sp, -turn};
+            double key[4] = {least, sp, fwd, -turn};
             if (key_greater(key, best_key)) {
                 memcpy(best_key, key, sizeof(key));
                 best_a = a;

@@ -837,8 +837,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         if not going:
             esc = None
         elif planning:
+            gx = gy = 0.0  # the way to the goal (not to memory.aim: the same point)
+            if dist_g > 0.0:
+                gx, gy = -dgx / dist_g, -dgy / dist_g
             esc, plan = _escape_search(seen_b, theta, u_max, params.omega_max, d_m + margin,
-                                       robust.escape_horizon, memory.plan)
+                                       robust.escape_horizon, memory.plan, gx, gy)
             memory.plan = (esc, plan)
         else:
             esc = _escape_heading(geo, d_c, d_eps, u_max)
@@ -1364,25 +1367,31 @@ _GRID36 = tuple((_TWO_PI * k / 36, math.cos(_TWO_PI * k / 36), math.sin(_TWO_PI 
 
 def _escape_plan(geo: Sequence[tuple], theta: float, u_max: float, omega_max: float,
                  d_m: float, horizon: float,
-                 seed: tuple[float, float] | None = None) -> tuple[float, float]:
+                 seed: tuple[float, float] | None = None,
+                 gx: float = 0.0, gy: float = 0.0) -> tuple[float, float]:
     """The pincer escape's way out (Robust.escape_horizon): (direction of travel, rad;
     speed, m/s). Each of 36 directions × {½, 1} u_max is predicted as a turn in place at
     ω_max (forwards or backwards, whichever turns less) and then straight on, every
     neighbour at its known velocity: class-B over ``horizon``, class-A over
     _PLAN_A_HORIZON (0.8 s). The largest nearest approach minus d_m wins (capped at
-    _PLAN_ENOUGH), then the faster, then the less turning, then the first.
+    _PLAN_ENOUGH), then the faster, then one that does not turn its back on the goal
+    (within 90° of ``gx, gy``, the unit vector to it; zeros at it), then the less
+    turning, then the first.
 
     Why: the opening-rate heading (_escape_heading) looks at the rates now, and class-B
     whose paths converge keep closing on an agent that backs away ahead of them; each
     of the 5 pile-ups of 778 crowd runs traced (docs/reliability.md §2) had straight
     ways out at u_max that kept d_m from every class-B for 5 s until 1-1.8 s before the
     hit, while the agent backed off at the law's 0.17-0.5 m/s. ``d_m`` here includes
-    Robust.margin.
+    Robust.margin. Why the goal before the turning: two class-B closing on parallel
+    lines make a pincer too, and of the ways out that keep enough clearance from them,
+    straight back ahead of them turns least; each time the agent turned for its goal
+    behind them the plan backed it away again, and herded it 35 m off (bench.scan
+    circle-b 9824, docs/reliability.md §2).
 
     The reference of protocol._fast.escape_plan (with _plan_threats and _plan_clear): a
     change here is a change there, or tests/unit/test_fast.py fails."""
     threats = _plan_threats(geo, u_max, d_m, horizon)
-    best_key = (-math.inf, 0.0, 0.0)
     best = (theta, 0.0)
     # A warm start: the last period's plan, when it is a candidate still, is scored
     # first. No candidate with less clearance than it can be the answer, so each is
@@ -1397,20 +1406,25 @@ def _escape_plan(geo: Sequence[tuple], theta: float, u_max: float, omega_max: fl
             turn = (e if e < math.pi - e else math.pi - e) / omega_max
             bound = _plan_clear(threats, turn, ssp * _GRID36[k][1], ssp * _GRID36[k][2],
                                 d_m, -math.inf)
-            seed_key = (bound, ssp, -turn)
+            seed_key = (bound, ssp,
+                        0.0 if _GRID36[k][1] * gx + _GRID36[k][2] * gy < 0.0 else 1.0, -turn)
+    best_key = (-math.inf, 0.0, 0.0, 0.0)
     for a, ca, sa in _GRID36:
         e = abs(wrap(a - theta))
         turn = (e if e < math.pi - e else math.pi - e) / omega_max
+        fwd = 0.0 if ca * gx + sa * gy < 0.0 else 1.0  # not turning its back on the goal
         for sp in (u_max, 0.5 * u_max):
             if best_key[0] >= _PLAN_ENOUGH and (sp < best_key[1] or (
-                    sp == best_key[1] and -turn <= best_key[2])):
-                continue  # cannot beat an enough clearance on speed or turning
+                    sp == best_key[1] and (fwd < best_key[2] or (
+                        fwd == best_key[2] and -turn <= best_key[3])))):
+                continue  # cannot beat an enough clearance on speed, goal or turning
             if seed_key is not None and bound >= _PLAN_ENOUGH and (
-                    sp < seed_key[1] or (sp == seed_key[1] and -turn < seed_key[2])):
+                    sp < seed_key[1] or (sp == seed_key[1] and (fwd < seed_key[2] or (
+                        fwd == seed_key[2] and -turn < seed_key[3])))):
                 continue  # below the warm start's key: cannot be the answer
             stop = best_key[0] if best_key[0] > bound else bound
             least = _plan_clear(threats, turn, sp * ca, sp * sa, d_m, stop)
-            key = (least, sp, -turn)
+            key = (least, sp, fwd, -turn)
             if key > best_key:
                 best_key = key
                 best = (a, sp)

@@ -126,19 +126,29 @@ def test_guard_is_the_reference_bit_for_bit(theta, u, omega, geo, margin, period
        horizon=st.sampled_from([0.0, 1.0, 3.0, 5.0]),
        limits=st.sampled_from([(1.0, 10.0), (0.5, 2.0), (0.25, 3.0)]),
        seed=st.one_of(st.none(), st.tuples(st.integers(0, 35), st.sampled_from([1.0, 0.5])),
-                      st.tuples(st.floats(-7.0, 7.0), st.floats(0.0, 1.0))))
-def test_escape_plan_is_the_reference_bit_for_bit(geo, theta, d_m, horizon, limits, seed):
+                      st.tuples(st.floats(-7.0, 7.0), st.floats(0.0, 1.0))),
+       goal=st.one_of(st.just(None), st.integers(0, 35), st.floats(-4.0, 4.0)))
+def test_escape_plan_is_the_reference_bit_for_bit(geo, theta, d_m, horizon, limits, seed,
+                                                  goal):
     u_max, omega_max = limits
     if seed is not None and isinstance(seed[0], int):
         # a grid direction at a grid speed: the warm start is taken
         seed = (dec._GRID36[seed[0]][0], seed[1] * u_max)
+    # the way to the goal: none (at it), along a grid direction (square to the grid's
+    # perpendicular ones: the sign of a rounding decides), any
+    if goal is None:
+        g = (0.0, 0.0)
+    elif isinstance(goal, int):
+        g = dec._GRID36[goal][1:]
+    else:
+        g = (math.cos(goal), math.sin(goal))
     args = (geo, theta, u_max, omega_max, d_m, horizon)
-    ref = _outcome(dec._escape_plan, *args, seed)
-    assert _outcome(dec._fast.escape_plan, *args, seed) == ref
+    ref = _outcome(dec._escape_plan, *args, seed, *g)
+    assert _outcome(dec._fast.escape_plan, *args, seed, *g) == ref
     # and warm-started from its own answer, as decide does the next period
-    nxt = dec._escape_plan(*args, seed)
-    assert _outcome(dec._fast.escape_plan, *args, nxt) == _outcome(dec._escape_plan, *args,
-                                                                    nxt)
+    nxt = dec._escape_plan(*args, seed, *g)
+    assert _outcome(dec._fast.escape_plan, *args, nxt, *g) == _outcome(dec._escape_plan, *args,
+                                                                        nxt, *g)
 
 
 @settings(max_examples=800, deadline=None)
@@ -357,9 +367,11 @@ def test_bad_arguments_are_errors_not_crashes():
     with pytest.raises(TypeError):
         dec._fast.guard(0.0, 0.0, 0.0, [(1.0,) * 9], 0.3, 0.05, 0.3, "fast", 10.0)
     with pytest.raises(ValueError, match="tuples of 9 fields"):
-        dec._fast.escape_plan([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None)
+        dec._fast.escape_plan([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None, 0.0, 0.0)
     with pytest.raises(TypeError):
-        dec._fast.escape_plan(5, 0.0, 1.0, 10.0, 0.3, 1.0, None)
+        dec._fast.escape_plan(5, 0.0, 1.0, 10.0, 0.3, 1.0, None, 0.0, 0.0)
+    with pytest.raises(TypeError):  # the way to the goal is two floats
+        dec._fast.escape_plan([], 0.0, 1.0, 10.0, 0.3, 1.0, None, "north", 0.0)
     with pytest.raises(TypeError):
         dec._fast.max_min([(1.0, "w")], [], -1.0, 1.0)
     with pytest.raises(ZeroDivisionError):
@@ -437,13 +449,16 @@ def test_values_that_run_code_are_refused_not_read():
     # (the reference, its compiled twin, the arguments): both raise the same type
     (dec._guard, dec._guard_c, (math.inf, 0.5, 0.1, [], P, 0.0, 0.05, 0.35)),
     (dec._guard, dec._guard_c, (0.0, 0.5, math.inf, [], P, 0.0, 0.05, 0.35)),
-    (dec._escape_plan, dec._fast.escape_plan, ([], math.inf, 1.0, 10.0, 0.8, 5.0, None)),
-    (dec._escape_plan, dec._fast.escape_plan, ([], 0.0, 1.0, 10.0, 0.8, 5.0, (math.nan, 1.0))),
-    (dec._escape_plan, dec._fast.escape_plan, ([], 0.0, 1.0, 10.0, 0.8, 5.0, (math.inf, 1.0))),
+    (dec._escape_plan, dec._fast.escape_plan, ([], math.inf, 1.0, 10.0, 0.8, 5.0, None, 0.0,
+                                               0.0)),
+    (dec._escape_plan, dec._fast.escape_plan, ([], 0.0, 1.0, 10.0, 0.8, 5.0, (math.nan, 1.0),
+                                               1.0, 0.0)),
+    (dec._escape_plan, dec._fast.escape_plan, ([], 0.0, 1.0, 10.0, 0.8, 5.0, (math.inf, 1.0),
+                                               1.0, 0.0)),
     (dec._repulsion_py, dec._fast.repulsion, ([], 0.0, 0.0, 1.0, 1.2, 1.0, -2.0, 1.0, 0.5,
                                               2.0, math.inf)),
     (dec._escape_plan, dec._fast.escape_plan, ([(0.5,) * 8], 0.0, 1.0, 10.0, 0.8, 5.0,
-                                               None)),
+                                               None, 0.0, 0.0)),
     (dec._repulsion_py, dec._fast.repulsion, ([(0.5,) * 8 + (False, 1.0)], 0.0, 0.0, 1.0,
                                               1.2, 1.0, -2.0, 1.0, 0.5, 2.0, 0.0)),
 ], ids=["theta inf", "omega inf", "escape theta inf", "seed nan", "seed inf", "swirl inf",
@@ -456,11 +471,20 @@ def test_what_python_refuses_the_compiled_kernel_refuses(case):
         fast(*args)
 
 
+def test_a_goal_direction_of_nan_is_read_alike():
+    # (decide passes a unit vector or zeros; a NaN compares false either way)
+    geo = [(0.9, 0.1, math.hypot(0.9, 0.1), 0.9, -0.5, 0.0, True, True, 0.5),
+           (-0.9, 0.2, math.hypot(0.9, 0.2), 0.9, 0.4, 0.0, True, True, 0.5)]
+    for g in ((math.nan, 0.0), (0.0, math.nan), (math.inf, -math.inf)):
+        assert dec._fast.escape_plan(geo, 0.5, 1.0, 10.0, 0.8, 5.0, None, *g) == \
+            dec._escape_plan(geo, 0.5, 1.0, 10.0, 0.8, 5.0, None, *g)
+
+
 def test_a_seed_may_be_a_list_and_ints_come_back_as_floats():
     geo = [(0.9, 0.1, math.hypot(0.9, 0.1), 0.9, -0.5, 0.0, True, True, 0.5)]
     seed = [dec._GRID36[4][0], 1.0]
-    assert dec._fast.escape_plan(geo, 0.0, 1.0, 10.0, 0.8, 5.0, seed) == dec._escape_plan(
-        geo, 0.0, 1.0, 10.0, 0.8, 5.0, tuple(seed))
+    assert dec._fast.escape_plan(geo, 0.0, 1.0, 10.0, 0.8, 5.0, seed, 0.0, 1.0) == \
+        dec._escape_plan(geo, 0.0, 1.0, 10.0, 0.8, 5.0, tuple(seed), 0.0, 1.0)
     p = Params(u_max=1, omega_max=4)  # stored as floats: both kernels return floats
     assert type(p.u_max) is float and type(p.omega_max) is float
     geo = [(1.0, 0.0, 1.0, 0.95, 1.0, 0.0, True, True, 0.5)]  # a class-B coming at us
@@ -556,13 +580,13 @@ def test_no_call_leaks_what_it_makes():
     # (called bare, not under pytest.raises, which keeps what it caught)
     bad = ((f.unreversed, (nbs, [(1.0,)], rev)),
            (f.max_min, ([(1.0, 0.0)], [(0.5, 0.0)], -1.0, 1.0)),
-           (f.escape_plan, ([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None)),
+           (f.escape_plan, ([(1.0, 2.0)], 0.0, 1.0, 10.0, 0.3, 1.0, None, 0.0, 0.0)),
            (f.speed_terms, (terms_nbs, 0.0, 0.0, 1.0, 0.0, 1.0, 0.5, 0.8, 0.8, 1.0, 1.0, 0.5,
                             0.0, False, 0.0, 0.7, 0.7, 0.75, None, {})))
 
     def calls():
         f.guard(0.0, 0.5, 0.1, geo, 0.8, 0.05, 0.35, P.u_max, P.omega_max)
-        f.escape_plan(geo, 0.0, 1.0, 10.0, 0.8, 5.0, (dec._GRID36[3][0], 1.0))
+        f.escape_plan(geo, 0.0, 1.0, 10.0, 0.8, 5.0, (dec._GRID36[3][0], 1.0), 0.0, 1.0)
         f.plan_clearance(geo, 0.1, 1.0, 0.0, 1.0, 0.8, 5.0)
         f.max_min([(0.2, 1.0), (0.5, 2.0)], [(0.3, 1.0), (-0.1, 0.5)], -1.0, 1.0)
         f.repulsion(geo, 0.1, 0.0, 0.3, 1.25, 1.0, -2.0, 1.0, 0.5, 2.0, 0.3)

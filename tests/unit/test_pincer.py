@@ -145,13 +145,15 @@ def test_an_agent_that_goes_past_its_re_approach_re_aims_and_arrives():
     assert mem.arrived and far < 0.5, (x, y, far)
 
 
-def _plan_brute(geo, theta, p, horizon, n=2000):
-    """_escape_plan's docstring by stepping each candidate finely in time."""
+def _plan_brute(geo, theta, p, horizon, g=(0.0, 0.0), n=2000):
+    """_escape_plan's docstring by stepping each candidate finely in time (``g``: the
+    unit vector to the goal)."""
     out = []
     for k in range(36):
         a = 2 * math.pi * k / 36
         e = abs(wrap(a - theta))
         turn = min(e, math.pi - e) / p.omega_max
+        fwd = 0.0 if math.cos(a) * g[0] + math.sin(a) * g[1] < 0.0 else 1.0
         for sp in (p.u_max, 0.5 * p.u_max):
             least = dec._PLAN_ENOUGH
             for rx, ry, _d, _de, kvx, kvy, _h, is_b, _s in geo:
@@ -161,7 +163,7 @@ def _plan_brute(geo, theta, p, horizon, n=2000):
                 dx = rx + go * math.cos(a) - kvx * t
                 dy = ry + go * math.sin(a) - kvy * t
                 least = min(least, float(np.hypot(dx, dy).min()) - p.d_m)
-            out.append(((least, sp, -turn), (a, sp)))
+            out.append(((least, sp, fwd, -turn), (a, sp)))
     return out
 
 
@@ -184,16 +186,44 @@ def test_the_escape_plan_is_the_best_of_its_grid():
                 else rng.uniform(-1.0, 1.0)
             geo.append((rx, ry, d, d, sp * math.cos(th), sp * math.sin(th), is_b, is_b, 0.3))
         theta = rng.uniform(-math.pi, math.pi)
-        got = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0)
-        brute = _plan_brute(geo, theta, p, 5.0)
+        ga = rng.uniform(-math.pi, math.pi)
+        g = (math.cos(ga), math.sin(ga))
+        got = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0, None, *g)
+        brute = _plan_brute(geo, theta, p, 5.0, g)
         top = max(key[0] for key, _c in brute)
         mine = next(key for key, c in brute if c == got)
         # fine steps can only miss a nearest approach, by far less than this
         assert mine[0] >= top - 1e-4
-        if top >= dec._PLAN_ENOUGH:  # enough clearance: then the fastest
-            assert mine[1] == max(key[1] for key, _c in brute if key[0] >= dec._PLAN_ENOUGH)
+        if top >= dec._PLAN_ENOUGH:  # enough clearance: the fastest, then towards the goal
+            ok = [key for key, _c in brute if key[0] >= dec._PLAN_ENOUGH]
+            assert mine[1] == max(key[1] for key in ok)
+            assert mine[2] == max(key[2] for key in ok if key[1] == mine[1])
             enough += 1
     assert enough >= 10, enough
+
+
+def test_among_clear_ways_out_the_plan_does_not_turn_its_back_on_the_goal():
+    """bench.scan circle-b 9824 in miniature: two class-B side by side 1.5 m behind an
+    agent, on parallel lines at 0.37 m/s, its goal behind them. Straight back ahead of
+    them (no turn) and aside both keep enough clearance; the plan took straight back,
+    the least turning, and herded the agent 35 m from its goal. It now takes the way
+    out that does not turn its back on the goal: aside, on the goal's side."""
+    p = Params()
+    geo = []
+    for bx, by in ((-1.5, 0.4), (-1.5, -0.4)):
+        d = math.hypot(bx, by)
+        geo.append((-bx, -by, d, d, 0.37, 0.0, True, True, 0.3))
+    for goal_at, aside in ((175.0, 90.0), (185.0, 270.0)):  # just north, just south of west
+        g = (math.cos(math.radians(goal_at)), math.sin(math.radians(goal_at)))
+        for theta in (math.pi, 0.0, 2.5):  # facing its goal, facing away, between
+            a, sp = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0, None, *g)
+            assert (round(math.degrees(a)), sp) == (aside, p.u_max)
+            # without a goal (at it), the least turning of the clear ways, as before
+            a0, sp0 = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0)
+            assert sp0 == p.u_max and round(math.degrees(a0)) in (0, 320)
+            brute = dict((c, key) for key, c in _plan_brute(geo, theta, p, 5.0, g))
+            assert brute[(a, sp)][0] >= dec._PLAN_ENOUGH
+            assert brute[(a0, sp0)][0] >= dec._PLAN_ENOUGH and brute[(a0, sp0)][2] == 0.0
 
 
 def _scan(family, seed, *overrides, channel="ideal"):
@@ -465,13 +495,14 @@ def class_a_horizon():
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("seed", "channel"), [(9632, "ideal"), (9704, "ideal"),
-                                               (9737, "ideal"), (9748, "mid")])
+                                               (9748, "mid")])
 def test_the_plan_lets_class_a_react(class_a_horizon, seed, channel):
     """bench.scan circle-b, fresh seeds. Holding the class-A pressing on an agent to
     their velocity for 1 s, the plan ruled out every way out (9704: a12's best planned
     clearance 0.02-0.08 m below d_m from 24.8 s, the plan flipping between 50° and 170°)
     while they backed off as (24) has them do, and a class-B hit (0.79-0.80 m); over
-    0.8 s it gets out (docs/reliability.md §2, "the plan lets class-A react")."""
+    0.8 s it gets out (docs/reliability.md §2, "the plan lets class-A react"). (9737, a
+    fourth, is clean at 1 s too since the plan stopped turning its back on the goal.)"""
     assert dec._PLAN_A_HORIZON == 0.8
     s = _scan("circle-b", seed, channel=channel)
     assert s["violations"] == 0 and s["collisions"] == 0
@@ -501,20 +532,22 @@ def test_known_class_b_pincers_of_fresh_seeds(seed, channel):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: herded ahead of class-B (docs/reliability.md §2)")
-def test_known_agent_herded_ahead_of_two_class_b():
-    """bench.scan circle-b 9824, ideal channel: from 35 s a10 stays 1.1 m ahead of b02
-    (0.37 m/s, with b03 at 0.36 m/s beside it on a parallel line, its goal behind them)
-    and is driven 35 m from its goal before it turns back at 105 s; 18 m short at 150 s.
-    Steered by the plane choice (952 of its periods in 35-105 s) and the pincer escape
-    (391), whose plan backs it straight away ahead of them each time it turns for its
-    goal: among ways out with enough clearance, straight back is the fastest and the
-    least turning. Home with the plan's class-A
-    horizon at 1 s (the run takes another course from 20 s); the only agent of 1748
-    class-B scan runs at 0.8 s that never arrived, none at 1 s."""
+def test_an_agent_ahead_of_two_class_b_is_not_herded_off(monkeypatch):
+    """bench.scan circle-b 9824, ideal channel: a10 stayed 1.1 m ahead of b02 (0.37 m/s,
+    with b03 at 0.36 m/s beside it on a parallel line, its goal behind them) from 35 s
+    and was driven 35 m from its goal before it turned back at 105 s, 18 m short at
+    150 s: of its periods in 35-105 s, 952 plane-steered and 391 escaping, and each time
+    it turned for its goal the plan backed it straight away ahead of them (among ways
+    out with enough clearance, straight back is the fastest and the least turning). The
+    plan now prefers a way that does not turn its back on the goal; all home."""
     s = _scan("circle-b", 9824)
     assert s["violations"] == 0 and s["collisions"] == 0
     assert s["converged"] == s["agents"]["A"]
+    # the plan blind to the goal (as before): herded again
+    plan = dec._fast.escape_plan if dec._kernel == "c" else dec._escape_plan
+    monkeypatch.setattr(dec, "_escape_search", lambda *a: plan(*a[:7], 0.0, 0.0))
+    s = _scan("circle-b", 9824)
+    assert s["converged"] < s["agents"]["A"]
 
 
 @pytest.mark.slow
