@@ -525,8 +525,10 @@ def test_known_class_b_pincers_of_fresh_seeds(seed, channel):
     9721 (ideal; clean with the class-A horizon at 1 s): a08 between b03 and b02,
     closing on it from either side, the plan flipping between north and south every
     period or two from 32.4 s (the known flip, docs/reliability.md §4.5), to 0.792 m.
-    9727 (0.2 s / 30 %, 0.785 m): not traced. Held here so that a cure shows up (the
-    test then XPASSes, and fails for it)."""
+    9727 (0.2 s / 30 %, 0.785 m): 9649's kind, a15 boxed by three jammed class-A 0.9-1.1
+    m off while the single class-B b00 closes at 0.33 m/s from 25.5 s, the guard and the
+    plane choice steering. Held here so that a cure shows up (the test then XPASSes,
+    and fails for it)."""
     s = _scan("circle-b", seed, channel=channel)
     assert s["violations"] == 0 and s["collisions"] == 0
 
