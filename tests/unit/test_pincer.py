@@ -268,11 +268,13 @@ def test_the_escape_plans_warm_start_and_pruning_change_no_plan():
             geo.append((d * math.cos(a), d * math.sin(a), d, d, sp * math.cos(th),
                         sp * math.sin(th), is_b, is_b, 0.3))
         theta = rng.uniform(-math.pi, math.pi)
-        plain = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0)
+        ga = rng.uniform(-math.pi, math.pi)  # the way to the goal (none in a fifth)
+        g = (0.0, 0.0) if rng.random() < 0.2 else (math.cos(ga), math.sin(ga))
+        plain = dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0, None, *g)
         stale = (2 * math.pi * int(rng.integers(0, 36)) / 36, float(rng.choice([1.0, 0.5])))
         for seed in (plain, stale, (0.123, 1.0)):
             assert dec._escape_plan(geo, theta, p.u_max, p.omega_max, p.d_m, 5.0,
-                                    seed) == plain
+                                    seed, *g) == plain
 
 
 def _b(nid, x, y, th, sp):
