@@ -650,8 +650,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             for up, v, lev, _w in bounds:
                 if lev > 0 and ((low > v + 1e-9) if up else (low < v - 1e-9)):
                     nc = True
-            if n_closing_b >= 2 and b_bound:
-                mem.escape = True
+            if (n_closing_b >= 2 or (n_closing_b == 1 and mem.jam >= p.jam_time)) and b_bound:
+                mem.escape = True  # (one class-B on a jammed agent too, as decide)
         u = np.clip(nominal, low, high)
         if case == "a" and u < 0.0:
             u = 0.0
@@ -663,7 +663,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if rb.escape_horizon > 0.0 and (n_b or mem.tracks):
         track_np(mem, nbrs, rb.escape_horizon)
     plan = None
-    going = n_closing_b >= 2
+    going = n_closing_b >= 2 or (n_closing_b == 1 and mem.jam >= p.jam_time)
     if mem.escape and rb.escape_horizon > 0.0 and (going or (n_closing_b == 1
                                                              and mem.plan is not None)):
         tn, tg = with_tracks_np(mem, nbrs, geo, r, p.R_c)

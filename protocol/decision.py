@@ -787,8 +787,11 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.n_dropped += 1
             if low > a_high + 1e-9 or low < a_low - 1e-9:
                 nc = True
-            if n_closing_b >= 2 and b_bound:
-                memory.escape = True  # kept while two or more class-B close in (below)
+            if (n_closing_b >= 2 or (n_closing_b == 1 and _JAM_JAW
+                                     and memory.jam >= params.jam_time)) and b_bound:
+                # kept while two or more class-B close in, or one on a jammed agent
+                # (below)
+                memory.escape = True
         u = nominal
         if u < low:
             u = low
@@ -822,7 +825,14 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # (_escape_heading), at the speed law's speed. (Escaping, the field is not
         # needed: it is only computed when not escaping.)
         planning = robust.escape_horizon > 0.0 and not obstacles
-        going = n_closing_b >= 2
+        # One class-B closing on an agent jammed among class-A is a pincer too: the
+        # jam is the other jaw. (Boxed by three jammed class-A 0.9-1.1 m off while one
+        # class-B closed at 0.33 m/s, the guard and the plane choice had no way out:
+        # bench.scan circle-b 9727, 0.2 s / 30 %. For any one class-B closing on a
+        # squeezed agent the escape tipped five clean runs of 1101; docs/reliability.md
+        # §2.)
+        going = n_closing_b >= 2 or (n_closing_b == 1 and _JAM_JAW
+                                     and memory.jam >= params.jam_time)
         seen_b = geo
         if planning and (going or (n_closing_b == 1 and memory.plan is not None)):
             seen_b = _with_tracks(geo, neighbours, memory, x, y, params.R_c)
@@ -1341,6 +1351,9 @@ _ROUND_GAIN = 2.0
 # lasted this many times jam_time: the swirl gets its chance first.
 _YIELD_JAMMED = 2.0
 _CLOSING = 0.02  # m/s, a class-B approaching faster than this can close a pincer
+# a jam (jam_time in the conflict with no progress) is a pincer's second jaw: one class-B
+# closing on a jammed agent is escaped as two are (decide, the pincer escape)
+_JAM_JAW = True
 _TWO_PI = 2.0 * math.pi
 _GRID16 = tuple((_TWO_PI * k / 16, math.cos(_TWO_PI * k / 16), math.sin(_TWO_PI * k / 16))
                 for k in range(16))

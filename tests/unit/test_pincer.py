@@ -498,7 +498,7 @@ def class_a_horizon():
 @pytest.mark.slow
 @pytest.mark.parametrize(("seed", "channel"), [(9632, "ideal"), (9704, "ideal"),
                                                (9748, "mid")])
-def test_the_plan_lets_class_a_react(class_a_horizon, seed, channel):
+def test_the_plan_lets_class_a_react(class_a_horizon, monkeypatch, seed, channel):
     """bench.scan circle-b, fresh seeds. Holding the class-A pressing on an agent to
     their velocity for 1 s, the plan ruled out every way out (9704: a12's best planned
     clearance 0.02-0.08 m below d_m from 24.8 s, the plan flipping between 50° and 170°)
@@ -509,27 +509,78 @@ def test_the_plan_lets_class_a_react(class_a_horizon, seed, channel):
     s = _scan("circle-b", seed, channel=channel)
     assert s["violations"] == 0 and s["collisions"] == 0
     assert s["converged"] == s["agents"]["A"]
+    # (a jam as a pincer's jaw, since, clears these at 1 s too: measured without it)
+    monkeypatch.setattr(dec, "_JAM_JAW", False)
+    s = _scan("circle-b", seed, channel=channel)
+    assert s["violations"] == 0 and s["collisions"] == 0
     class_a_horizon(1.0)
     before = _scan("circle-b", seed, channel=channel)
     assert before["collisions"] > 0
 
 
+def test_one_class_b_closing_on_a_jammed_agent_is_a_pincer(monkeypatch):
+    """One class-B closing from ahead and a class-A closing from behind contradict the
+    law's bounds (squeezed). Jammed (jam_time in the conflict with no progress), the
+    agent escapes along a planned way out, as between two class-B; not jammed, it
+    does not (one class-B on a squeezed agent, jammed or not, tipped clean runs)."""
+    p, rb = Params(), Robust()
+    goal = Goal.make(5.0, 0.0, 0.0)
+    nbrs = [Neighbour("b0", 0.88, 0.0, math.pi, 0.3, 0.0, True, False, False, 0.3),
+            Neighbour("a1", -0.85, 0.0, 0.0, 0.5, 0.0, False, False, False, p.u_max)]
+    for jam, escapes in ((0.0, False), (p.jam_time - 0.5, False), (p.jam_time, True)):
+        if escapes:
+            monkeypatch.setattr(dec, "_JAM_JAW", False)  # off: no escape
+            mem = Memory()
+            decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)
+            mem.jam = jam
+            decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)
+            assert not mem.escape and mem.n_dropped >= 1
+            monkeypatch.setattr(dec, "_JAM_JAW", True)
+        mem = Memory()
+        decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)  # into the conflict
+        mem.jam = jam
+        d = decide(0.0, 0.0, 0.0, goal, nbrs, p, rb, mem)
+        assert mem.n_dropped >= 1  # squeezed either way
+        assert mem.escape is escapes and mem.n_escape == int(escapes)
+        assert (mem.plan is not None) is escapes
+        if escapes:  # out sideways, at u_max, neither towards b0 nor back into a1
+            assert abs(math.cos(mem.plan[0])) < 0.5 and mem.plan[1] == p.u_max
+            assert d.phi == mem.plan[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("family", "seed", "channel"), [
+    ("circle-b", 9727, "mid"), ("circle-b", 9721, "ideal"), ("circle-b", 9817, "mid"),
+    ("crowd", 9838, "mid")])
+def test_a_class_b_closing_on_a_jam_is_escaped(monkeypatch, family, seed, channel):
+    """bench.scan, fresh seeds, each touching with the escape for two class-B only.
+    circle-b 9727 (0.2 s / 30 %): a15 boxed by three jammed class-A 0.9-1.1 m off while
+    the single class-B b00 closed at 0.33 m/s from 25.5 s, the guard and the plane
+    choice steering, to 0.785 m. 9721: a08 between b03 and b02, the plan flipping
+    between north and south (the known flip) to 0.792 m. 9817 (0.2 s / 30 %): three
+    class-B converging on a00 jammed among five class-A, to 0.567 m. crowd 9838 (0.2 s
+    / 30 %): 0.781 m. With one class-B closing on a jammed agent taken as a pincer, all
+    clean and all home (docs/reliability.md §2)."""
+    s = _scan(family, seed, channel=channel)
+    assert s["violations"] == 0 and s["collisions"] == 0
+    assert s["converged"] == s["agents"]["A"]
+    monkeypatch.setattr(dec, "_JAM_JAW", False)
+    assert _scan(family, seed, channel=channel)["collisions"] > 0
+
+
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="known: class-B pincers (docs/reliability.md §2 and "
-                   "§4.5, fresh seeds 9620-9779)")
-@pytest.mark.parametrize(("seed", "channel"), [(9649, "ideal"), (9721, "ideal"), (9727, "mid")])
+                   "§4.5)")
+@pytest.mark.parametrize(("seed", "channel"), [(9649, "ideal"), (9817, "ideal")])
 def test_known_class_b_pincers_of_fresh_seeds(seed, channel):
     """bench.scan circle-b. 9649, ideal channel: a single class-B, b03, drives at 0.35
     m/s into a07, boxed in by three class-A 0.85-0.95 m off, 1.2 s after coming into
-    view (R_c = 1.25 m); one class-B is not a pincer for the escape, and the guard's
+    view (R_c = 1.25 m): flagged jammed, but its jam clock restarts with every bit of
+    progress (under 1 s through the squeeze), so not a pincer for the escape; the guard's
     grid of constant (u, ω) finds nothing better than 0.745 m, though a search over
     sequences of them, against the paths the others took, keeps 0.84 m from 27.9 s.
-    9721 (ideal; clean with the class-A horizon at 1 s): a08 between b03 and b02,
-    closing on it from either side, the plan flipping between north and south every
-    period or two from 32.4 s (the known flip, docs/reliability.md §4.5), to 0.792 m.
-    9727 (0.2 s / 30 %, 0.785 m): 9649's kind, a15 boxed by three jammed class-A 0.9-1.1
-    m off while the single class-B b00 closes at 0.33 m/s from 25.5 s, the guard and the
-    plane choice steering. Held here so that a cure shows up (the test then XPASSes,
+    9817, ideal (new with the escape for one class-B on a jammed agent; clean before,
+    0.790 m): not traced. Held here so that a cure shows up (the test then XPASSes,
     and fails for it)."""
     s = _scan("circle-b", seed, channel=channel)
     assert s["violations"] == 0 and s["collisions"] == 0
@@ -547,7 +598,9 @@ def test_an_agent_ahead_of_two_class_b_is_not_herded_off(monkeypatch):
     s = _scan("circle-b", 9824)
     assert s["violations"] == 0 and s["collisions"] == 0
     assert s["converged"] == s["agents"]["A"]
-    # the plan blind to the goal (as before): herded again
+    # the plan blind to the goal (as before, and without a jam as a pincer's jaw,
+    # which came after and gets it home too): herded again
+    monkeypatch.setattr(dec, "_JAM_JAW", False)
     plan = dec._fast.escape_plan if dec._kernel == "c" else dec._escape_plan
     monkeypatch.setattr(dec, "_escape_search", lambda *a: plan(*a[:7], 0.0, 0.0))
     s = _scan("circle-b", 9824)
@@ -555,11 +608,10 @@ def test_an_agent_ahead_of_two_class_b_is_not_herded_off(monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: tipped by the class-A horizon of 0.8 s "
-                   "(docs/reliability.md §2)")
-def test_known_pincer_of_a_perturbed_paper_20_classb():
+def test_a_pincer_of_a_perturbed_paper_20_classb():
     """Perturbed paper-20-classB 40 at 0.2 s / 0.05 s / 30 %: clean with the plan's
-    class-A horizon at 1 s, a class-B at 0.795 m at 0.8 s (not traced)."""
+    class-A horizon at 1 s, a class-B at 0.795 m at 0.8 s (not traced); clean again
+    with one class-B closing on a jammed agent taken as a pincer."""
     from protocol.scenario import load_scenario
     from tests.support.gen import perturbed_starts
 
