@@ -640,6 +640,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
                    if jammed_near or (busy_near and not busy_ahead and not b_flag) else 0.0)
     nc = case == "b"
     low, high = -u_max, u_max
+    # two or more class-B closing, or one on a jammed agent (as decide)
+    pincer = n_closing_b >= 2 or (n_closing_b == 1 and mem.jam >= p.jam_time)
     if bounds:
         uppers = [v for up, v, _l, _w in bounds if up]
         lowers = [v for up, v, _l, _w in bounds if not up]
@@ -650,8 +652,8 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
             for up, v, lev, _w in bounds:
                 if lev > 0 and ((low > v + 1e-9) if up else (low < v - 1e-9)):
                     nc = True
-            if (n_closing_b >= 2 or (n_closing_b == 1 and mem.jam >= p.jam_time)) and b_bound:
-                mem.escape = True  # (one class-B on a jammed agent too, as decide)
+            if pincer and b_bound:
+                mem.escape = True
         u = np.clip(nominal, low, high)
         if case == "a" and u < 0.0:
             u = 0.0
@@ -663,7 +665,7 @@ def decide_np(r, theta, goal, nbrs, p, rb, mem, coef, dcoef):
     if rb.escape_horizon > 0.0 and (n_b or mem.tracks):
         track_np(mem, nbrs, rb.escape_horizon)
     plan = None
-    going = n_closing_b >= 2 or (n_closing_b == 1 and mem.jam >= p.jam_time)
+    going = pincer
     if mem.escape and rb.escape_horizon > 0.0 and (going or (n_closing_b == 1
                                                              and mem.plan is not None)):
         tn, tg = with_tracks_np(mem, nbrs, geo, r, p.R_c)

@@ -548,7 +548,7 @@ PyDoc_STRVAR(escape_plan_doc,
 static PyObject *
 py_escape_plan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    double v[6], g[9];
+    double v[6], g[9];  /* (args_double fills by argument index: gx, gy are g[7], g[8]) */
     if (entry("escape_plan", nargs, 9) < 0 || args_double(args, 1, 6, v) < 0
             || args_double(args, 7, 9, g) < 0) {
         return NULL;

@@ -778,6 +778,14 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
     else:
         nominal = 0.0 if memory.arrived else (u_eps if memory.in_conflict else u_c)
     nc = case == _B  # (23b): i attends to class-B only, its class-A neighbours must yield
+    # A pincer (the escape below): two or more class-B closing in, or one closing on an
+    # agent jammed among class-A, the jam being the other jaw (_JAM_JAW). (Boxed by three
+    # jammed class-A 0.9-1.1 m off while one class-B closed at 0.33 m/s, the guard and
+    # the plane choice had no way out: bench.scan circle-b 9727, 0.2 s / 30 %. One
+    # class-B on any squeezed agent tipped five clean runs of 1101; docs/reliability.md
+    # §2.)
+    pincer = n_closing_b >= 2 or (n_closing_b == 1 and _JAM_JAW
+                                  and memory.jam >= params.jam_time)
     if ups or los:
         if low > high:
             # Squeezed: no u meets every bound. Take the best compromise
@@ -787,11 +795,8 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
             memory.n_dropped += 1
             if low > a_high + 1e-9 or low < a_low - 1e-9:
                 nc = True
-            if (n_closing_b >= 2 or (n_closing_b == 1 and _JAM_JAW
-                                     and memory.jam >= params.jam_time)) and b_bound:
-                # kept while two or more class-B close in, or one on a jammed agent
-                # (below)
-                memory.escape = True
+            if pincer and b_bound:
+                memory.escape = True  # kept while the pincer lasts (below)
         u = nominal
         if u < low:
             u = low
@@ -825,14 +830,7 @@ def decide(x: float, y: float, theta: float, goal: Goal, neighbours: Sequence[Ne
         # (_escape_heading), at the speed law's speed. (Escaping, the field is not
         # needed: it is only computed when not escaping.)
         planning = robust.escape_horizon > 0.0 and not obstacles
-        # One class-B closing on an agent jammed among class-A is a pincer too: the
-        # jam is the other jaw. (Boxed by three jammed class-A 0.9-1.1 m off while one
-        # class-B closed at 0.33 m/s, the guard and the plane choice had no way out:
-        # bench.scan circle-b 9727, 0.2 s / 30 %. For any one class-B closing on a
-        # squeezed agent the escape tipped five clean runs of 1101; docs/reliability.md
-        # §2.)
-        going = n_closing_b >= 2 or (n_closing_b == 1 and _JAM_JAW
-                                     and memory.jam >= params.jam_time)
+        going = pincer
         seen_b = geo
         if planning and (going or (n_closing_b == 1 and memory.plan is not None)):
             seen_b = _with_tracks(geo, neighbours, memory, x, y, params.R_c)
